@@ -1,0 +1,346 @@
+"""Scenario files: one validated schema, checked once at the boundary.
+
+A scenario YAML is parsed with ``yaml.safe_load`` (tags that construct objects are refused),
+validated by the pydantic models below (unknown keys are errors, physical values must be
+positive, positions must lie in the workspace), and turned into a frozen ``Scenario``.
+Everything downstream takes plain typed values from it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from sourcetrack.errors import InputError
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+Vec2 = tuple[FiniteFloat, FiniteFloat]
+
+
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+class Workspace(_Model):
+    """Rectangular workspace centred on the origin, and the tracker's grid cell."""
+
+    size: tuple[PositiveFloat, PositiveFloat] = Field(description="m, (width east, height north)")
+    cell: PositiveFloat = Field(5.0, description="m, tracker grid cell")
+
+    @model_validator(mode="after")
+    def _cells_fit(self) -> Workspace:
+        for axis, length in zip("xy", self.size, strict=True):
+            n = length / self.cell
+            if abs(n - round(n)) > 1e-9 or round(n) < 3:
+                raise ValueError(
+                    f"size[{'xy'.index(axis)}]={length} must be a whole number (>= 3) of "
+                    f"cells of {self.cell} m"
+                )
+        return self
+
+    @property
+    def half(self) -> tuple[float, float]:
+        return self.size[0] / 2.0, self.size[1] / 2.0
+
+    def contains(self, xy: tuple[float, float]) -> bool:
+        hx, hy = self.half
+        return -hx <= xy[0] <= hx and -hy <= xy[1] <= hy
+
+
+class Source(_Model):
+    position: Vec2 = Field(description="m, local frame")
+    rate: PositiveFloat = Field(description="kg/s, total release rate into the mixed layer")
+
+
+class Flow(_Model):
+    velocity: Vec2 = Field(description="m/s, where the water moves to")
+
+    @field_validator("velocity")
+    @classmethod
+    def _nonzero(cls, v: Vec2) -> Vec2:
+        if math.hypot(*v) <= 0:
+            raise ValueError("flow velocity must be non-zero (the trackers need a direction)")
+        return v
+
+    @property
+    def speed(self) -> float:
+        return math.hypot(*self.velocity)
+
+    @property
+    def direction_rad(self) -> float:
+        return math.atan2(self.velocity[1], self.velocity[0])
+
+
+class Plume(_Model):
+    solver: Literal["fv", "frames"] = "fv"
+    eddy_diffusivity: PositiveFloat = Field(0.5, description="m²/s, horizontal turbulent")
+    molecular_diffusivity: NonNegFloat = Field(4.9e-10, description="m²/s (fluorescein)")
+    depth: PositiveFloat = Field(1.0, description="m, mixed layer; concentration in kg/m³")
+    resolution: PositiveFloat = Field(2.5, description="m, solver cell")
+    duration: PositiveFloat = Field(600.0, description="s, simulated time")
+    output_interval: PositiveFloat = Field(1.0, description="s, between stored frames")
+    limiter: Literal["van_leer", "upwind"] = Field(
+        "van_leer", description="flux limiter of the advection scheme"
+    )
+    frames: str | None = Field(None, description="ParaView CSV frames (dir or .tar[.xz])")
+
+    @property
+    def diffusivity(self) -> float:
+        return self.eddy_diffusivity + self.molecular_diffusivity
+
+
+class Vehicle(_Model):
+    """BlueBoat-class USV under ArduPilot guided mode (a kinematic stand-in)."""
+
+    cruise_speed: PositiveFloat = Field(2.0, description="m/s, ArduPilot Rover default")
+    max_acceleration: PositiveFloat = Field(1.0, description="m/s²")
+    max_turn_rate: PositiveFloat = Field(1.0, description="rad/s")
+    drift_fraction: NonNegFloat = Field(0.1, description="share of the flow that moves the boat")
+    drift_noise: NonNegFloat = Field(0.05, description="m/s, std of random wave motion")
+    drift_correlation_time: PositiveFloat = Field(5.0, description="s, of the random motion")
+    arming_delay: tuple[NonNegFloat, NonNegFloat] = Field(
+        (5.0, 10.0), description="s, uniform range; the boat drifts while arming"
+    )
+    arming_drift_fraction: NonNegFloat = Field(
+        0.5, description="share of the flow the unpowered boat drifts with while arming"
+    )
+    time_step: PositiveFloat = Field(0.1, description="s, integration step")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Vehicle:
+        lo, hi = self.arming_delay
+        if lo > hi:
+            raise ValueError("arming_delay must be [min, max] with min <= max")
+        return self
+
+
+class Guidance(_Model):
+    """When the tracker is asked for a new waypoint."""
+
+    policy: Literal["on_arrival", "every_update"] = "on_arrival"
+    acceptance_radius: PositiveFloat = Field(2.0, description="m, ArduPilot WP_RADIUS default")
+    timeout: PositiveFloat = Field(60.0, description="s, re-select if not arrived by then")
+
+
+class Sonde(_Model):
+    interval: PositiveFloat = Field(1.0, description="s, between probes / tracker updates")
+    threshold: PositiveFloat = Field(0.1, description="kg/m³, hit when concentration >= this")
+    noise_std: NonNegFloat = Field(0.0, description="kg/m³, additive Gaussian noise")
+    sampling: Literal["nearest", "bilinear"] = Field(
+        "nearest", description="nearest plume cell (a CFD cell value) or bilinear"
+    )
+
+
+class KernelParams(_Model):
+    """Local angular kernel of the categorical update (SPEC §4)."""
+
+    sigma_hit: PositiveFloat = Field(1.0, description="rad")
+    sigma_miss: PositiveFloat = Field(2.0, description="rad")
+
+
+class BesselParams(_Model):
+    """Vergassola infotaxis model parameters (SPEC §6); null means derived from the scenario."""
+
+    diffusivity: PositiveFloat | None = Field(None, description="m²/s; null: plume diffusivity")
+    lifetime: PositiveFloat = Field(600.0, description="s, particle lifetime τ")
+    emission_rate: PositiveFloat | None = Field(None, description="1/s; null: calibrated")
+    sensor_radius: PositiveFloat | None = Field(None, description="m; null: half a cell")
+    outcome_model: Literal["exact", "poisson_mean"] = "exact"
+    zero_visited: bool = True
+
+
+class Tracker(_Model):
+    candidate_window: Annotated[int, Field(ge=1)] = Field(11, description="cells, odd")
+    sci_mass: Annotated[float, Field(gt=0, lt=1)] = Field(0.99, description="γ")
+    sci_threshold: PositiveFloat = Field(10.0, description="m, τ")
+    max_time: PositiveFloat = Field(600.0, description="s, a trial fails after this")
+    proposed: KernelParams = KernelParams()
+    cimb: KernelParams = KernelParams()
+    bessel: BesselParams = BesselParams()
+
+    @field_validator("candidate_window")
+    @classmethod
+    def _odd(cls, v: int) -> int:
+        if v % 2 != 1:
+            raise ValueError("candidate_window must be odd")
+        return v
+
+
+class Study(_Model):
+    methods: tuple[str, ...] = ("proposed", "cimb", "bessel")
+    min_trials: Annotated[int, Field(ge=1)] = 4
+    min_successes: Annotated[int, Field(ge=0)] = 3
+    max_trials: Annotated[int, Field(ge=1)] = 10
+    seed: Annotated[int, Field(ge=0)] = 0
+
+
+class Scenario(_Model):
+    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.]+$")]
+    workspace: Workspace
+    source: Source
+    flow: Flow
+    plume: Plume = Plume()
+    starts: Annotated[list[Vec2], Field(min_length=1)]
+    vehicle: Vehicle = Vehicle()
+    guidance: Guidance = Guidance()
+    sonde: Sonde = Sonde()
+    tracker: Tracker = Tracker()
+    study: Study = Study()
+    # Directory the YAML was read from, for relative paths (not part of the content).
+    base_dir: str = Field(".", exclude=True)
+
+    @model_validator(mode="after")
+    def _cross_checks(self) -> Scenario:
+        ws = self.workspace
+        if not ws.contains(self.source.position):
+            raise _FieldError("source.position", "is outside the workspace")
+        for i, start in enumerate(self.starts):
+            if not ws.contains(start):
+                raise _FieldError(f"starts.{i}", "is outside the workspace")
+        p = self.plume
+        for axis, length in zip("xy", ws.size, strict=True):
+            n = length / p.resolution
+            if abs(n - round(n)) > 1e-6:
+                raise _FieldError(
+                    "plume.resolution",
+                    f"must divide the workspace size ({length} m along {axis})",
+                )
+            if round(n) < 10:
+                raise _FieldError(
+                    "plume.resolution",
+                    f"is too coarse: {length} m along {axis} gives fewer than 10 solver cells",
+                )
+        if p.resolution > ws.cell + 1e-9:
+            raise _FieldError("plume.resolution", "must not be coarser than workspace.cell")
+        if p.output_interval > p.duration:
+            raise _FieldError("plume.output_interval", "is longer than plume.duration")
+        if p.solver == "frames" and not p.frames:
+            raise _FieldError("plume.frames", "is required when plume.solver is 'frames'")
+        if self.guidance.acceptance_radius <= 0:
+            raise _FieldError("guidance.acceptance_radius", "must be > 0")
+        return self
+
+    # --- derived, public information -------------------------------------------------------
+    @property
+    def variants(self) -> list[str]:
+        return [f"{self.name}-{i + 1}" for i in range(len(self.starts))]
+
+    def start(self, k: int) -> tuple[float, float]:
+        """Start position for 1-based start index ``k``."""
+        if not 1 <= k <= len(self.starts):
+            raise InputError(
+                f"start index {k} is out of range (this scenario has starts 1..{len(self.starts)})",
+                field="--start",
+            )
+        return self.starts[k - 1]
+
+    def frames_path(self) -> Path | None:
+        if self.plume.frames is None:
+            return None
+        p = Path(self.plume.frames)
+        return p if p.is_absolute() else (Path(self.base_dir) / p).resolve()
+
+    def resolved(self) -> dict[str, Any]:
+        """The fully resolved configuration as plain JSON-able data (defaults filled in)."""
+        return self.model_dump(mode="json")
+
+    def content_key(self, *sections: str) -> str:
+        """Hash of the named sections (all when none): what determines a derived artefact."""
+        data = self.resolved()
+        if sections:
+            data = {k: data[k] for k in sections}
+        blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+
+class _FieldError(ValueError):
+    def __init__(self, field: str, message: str):
+        self.field = field
+        super().__init__(message)
+
+
+class _NoObjectsLoader(yaml.SafeLoader):
+    """safe_load, plus: duplicate keys are errors (a silent override is a typo)."""
+
+
+def _construct_mapping(loader: _NoObjectsLoader, node: yaml.MappingNode, deep: bool = False):
+    seen: set[Any] = set()
+    for key_node, _ in node.value:
+        key = loader.construct_object(key_node, deep=deep)
+        if key in seen:
+            raise yaml.constructor.ConstructorError(
+                None, None, f"duplicate key {key!r}", key_node.start_mark
+            )
+        seen.add(key)
+    return loader.construct_mapping(node, deep=deep)
+
+
+_NoObjectsLoader.add_constructor(
+    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping
+)
+
+
+def _fmt_loc(loc: tuple[Any, ...]) -> str:
+    return ".".join(str(p) for p in loc) or "(top level)"
+
+
+def parse_scenario(data: Any, *, path: str = "<scenario>", base_dir: str = ".") -> Scenario:
+    """Validate already-parsed YAML data; raise ``InputError`` naming file and field."""
+    if data is None:
+        raise InputError("the file is empty", path=path)
+    if not isinstance(data, dict):
+        raise InputError(
+            f"the top level must be a mapping of sections, got {type(data).__name__}", path=path
+        )
+    try:
+        return Scenario.model_validate({**data, "base_dir": base_dir})
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        ctx_err = (err.get("ctx") or {}).get("error")
+        if isinstance(ctx_err, _FieldError):
+            raise InputError(str(ctx_err), path=path, field=ctx_err.field) from None
+        loc = _fmt_loc(err["loc"])
+        msg = err["msg"]
+        if err["type"] == "missing":
+            msg = "is required but missing"
+        elif err["type"] == "extra_forbidden":
+            msg = "is not a known field"
+        else:
+            msg = msg[0].lower() + msg[1:] if msg else msg
+            if "input" in err and err["type"] != "value_error":
+                msg += f" (got {err['input']!r})"
+        more = len(exc.errors()) - 1
+        if more:
+            msg += f" (and {more} more problem{'s' if more > 1 else ''})"
+        raise InputError(msg, path=path, field=loc) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario YAML file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("no such file", path=str(path)) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a scenario file", path=str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot be read ({exc.__class__.__name__})", path=str(path)) from None
+    try:
+        data = yaml.load(text, Loader=_NoObjectsLoader)  # noqa: S506 - SafeLoader subclass
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = (exc.problem or str(exc)).strip()
+        raise InputError(f"YAML error at {where}{problem}", path=str(path)) from None
+    except yaml.YAMLError as exc:
+        raise InputError(f"YAML error: {str(exc).splitlines()[0]}", path=str(path)) from None
+    return parse_scenario(data, path=str(path), base_dir=str(path.resolve().parent))

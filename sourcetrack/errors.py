@@ -1,0 +1,22 @@
+"""Errors that reach the user as one line and exit code 2."""
+
+from __future__ import annotations
+
+
+class InputError(Exception):
+    """Bad user input: a file, a field or an argument. Rendered as one line, exit code 2."""
+
+    exit_code = 2
+
+    def __init__(self, message: str, *, path: str | None = None, field: str | None = None):
+        self.path = path
+        self.field = field
+        where = ""
+        if path:
+            where = f"{path}"
+            if field:
+                where += f": {field}"
+            where += ": "
+        elif field:
+            where = f"{field}: "
+        super().__init__(f"{where}{message}")

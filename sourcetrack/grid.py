@@ -1,0 +1,53 @@
+"""Regular cell-centred grids over a workspace centred on the origin."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Grid:
+    """``nx`` × ``ny`` square cells of ``cell_m`` metres; arrays are indexed ``[iy, ix]``."""
+
+    nx: int
+    ny: int
+    cell_m: float
+
+    @classmethod
+    def for_workspace(cls, size_m: tuple[float, float], cell_m: float) -> Grid:
+        return cls(int(round(size_m[0] / cell_m)), int(round(size_m[1] / cell_m)), float(cell_m))
+
+    @property
+    def x0(self) -> float:
+        """West edge (m)."""
+        return -self.nx * self.cell_m / 2.0
+
+    @property
+    def y0(self) -> float:
+        """South edge (m)."""
+        return -self.ny * self.cell_m / 2.0
+
+    @property
+    def x(self) -> np.ndarray:
+        """Cell-centre x coordinates (m), west to east."""
+        return self.x0 + (np.arange(self.nx) + 0.5) * self.cell_m
+
+    @property
+    def y(self) -> np.ndarray:
+        """Cell-centre y coordinates (m), south to north."""
+        return self.y0 + (np.arange(self.ny) + 0.5) * self.cell_m
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.ny, self.nx)
+
+    def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
+        """(iy, ix) of the cell containing a point; points outside are clamped to the edge."""
+        ix = int(np.floor((x_m - self.x0) / self.cell_m))
+        iy = int(np.floor((y_m - self.y0) / self.cell_m))
+        return min(max(iy, 0), self.ny - 1), min(max(ix, 0), self.nx - 1)
+
+    def centre(self, iy: int, ix: int) -> tuple[float, float]:
+        return (self.x0 + (ix + 0.5) * self.cell_m, self.y0 + (iy + 0.5) * self.cell_m)

@@ -1,0 +1,123 @@
+"""The tracker protocol: what every search method offers, and what it may know.
+
+A tracker is built from public information only (``TrackerContext``: the grid, the flow
+vector a boat would measure, its start, the sonde threshold and interval, the search limits)
+and never sees the true source. It is driven step by step, so a ROS node on a real boat can
+call it exactly as the trial loop does::
+
+    tracker.reset(start_xy)
+    for each probe:  tracker.update(position_xy, concentration)
+                     if done(tracker.sci()): stop
+                     waypoint = tracker.next_waypoint()   # when the guidance policy asks
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+from sourcetrack.grid import Grid
+
+
+@dataclass(frozen=True)
+class TrackerContext:
+    """Everything a tracker may know: what a real boat would have before it starts."""
+
+    grid: Grid
+    flow_velocity: tuple[float, float]  # m/s, measured on site; most methods use the direction
+    start_xy: tuple[float, float]
+    threshold: float  # sonde hit threshold (concentration units)
+    sonde_interval_s: float
+    candidate_window: int = 11
+    sci_mass: float = 0.99
+    sci_threshold_m: float = 10.0
+
+
+@dataclass(frozen=True)
+class SCI:
+    """Smallest credible intervals of the x and y marginals (bin-centre coordinates, m)."""
+
+    x_lo: float
+    x_hi: float
+    y_lo: float
+    y_hi: float
+
+    @property
+    def width_x_m(self) -> float:
+        return self.x_hi - self.x_lo
+
+    @property
+    def width_y_m(self) -> float:
+        return self.y_hi - self.y_lo
+
+    @property
+    def width_m(self) -> float:
+        """The stopping statistic: the wider of the two intervals."""
+        return max(self.width_x_m, self.width_y_m)
+
+
+@runtime_checkable
+class Tracker(Protocol):
+    name: ClassVar[str]
+
+    def reset(self, start_xy: tuple[float, float]) -> None:
+        """Forget everything: uniform belief, last hit at ``start_xy``."""
+
+    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
+        """Fold in one probe taken at ``position_xy``."""
+
+    def next_waypoint(self) -> tuple[float, float]:
+        """The candidate cell centre that maximises this method's information criterion."""
+
+    def estimate(self) -> tuple[float, float]:
+        """Posterior-mean source position (m)."""
+
+    def sci(self) -> SCI:
+        """Smallest credible intervals of the current belief."""
+
+    @property
+    def belief(self) -> np.ndarray:
+        """Current belief over the grid, shape ``(ny, nx)``, sums to 1 (read-only view)."""
+
+
+_REGISTRY: dict[str, type] = {}
+
+
+def register(cls: type) -> type:
+    """Class decorator: make a tracker available under ``cls.name``."""
+    _REGISTRY[cls.name] = cls
+    return cls
+
+
+def available_methods() -> list[str]:
+    _load_builtin()
+    return sorted(_REGISTRY)
+
+
+def make_tracker(method: str, context: TrackerContext, params: Any = None) -> Tracker:
+    """Build the tracker registered as ``method``; ``params`` is its scenario sub-section."""
+    _load_builtin()
+    try:
+        cls = _REGISTRY[method]
+    except KeyError:
+        from sourcetrack.errors import InputError
+
+        raise InputError(
+            f"unknown method {method!r}; valid methods: {', '.join(available_methods())}",
+            field="--method",
+        ) from None
+    return cls(context, params)
+
+
+def _load_builtin() -> None:
+    # Importing the modules runs their @register decorators.
+    import importlib
+    import pkgutil
+
+    import sourcetrack.trackers as pkg
+
+    for mod in pkgutil.iter_modules(pkg.__path__):
+        if not mod.name.startswith("_") and mod.name != "base":
+            importlib.import_module(f"sourcetrack.trackers.{mod.name}")
