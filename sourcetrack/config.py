@@ -222,8 +222,12 @@ class Scenario(_Model):
             raise _FieldError("plume.resolution", "must not be coarser than workspace.cell")
         if p.output_interval > p.duration:
             raise _FieldError("plume.output_interval", "is longer than plume.duration")
-        if p.solver == "frames" and not p.frames:
-            raise _FieldError("plume.frames", "is required when plume.solver is 'frames'")
+        if p.solver == "frames":
+            if not p.frames:
+                raise _FieldError("plume.frames", "is required when plume.solver is 'frames'")
+            frames = self.frames_path()
+            if frames is not None and not frames.exists():
+                raise _FieldError("plume.frames", f"{frames} does not exist")
         if self.guidance.acceptance_radius <= 0:
             raise _FieldError("guidance.acceptance_radius", "must be > 0")
         return self
@@ -283,9 +287,7 @@ def _construct_mapping(loader: _NoObjectsLoader, node: yaml.MappingNode, deep: b
     return loader.construct_mapping(node, deep=deep)
 
 
-_NoObjectsLoader.add_constructor(
-    yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping
-)
+_NoObjectsLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
 def _fmt_loc(loc: tuple[Any, ...]) -> str:

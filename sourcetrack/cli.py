@@ -1,0 +1,155 @@
+"""The ``sourcetrack`` command line: a thin layer over the library API.
+
+Every user error (bad file, field or argument) ends as one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from sourcetrack.errors import InputError
+
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Batch experiment runner for active marine-pollution source tracking with a USV.",
+)
+
+
+def _fail(message: str, code: int = 2) -> None:
+    typer.echo(f"sourcetrack: error: {message}", err=True)
+    raise typer.Exit(code)
+
+
+def _load(paths: list[Path]):
+    from sourcetrack.config import load_scenario
+
+    return [load_scenario(p) for p in paths]
+
+
+@app.command()
+def simulate(
+    scenarios: Annotated[list[Path], typer.Argument(help="Scenario YAML files.")],
+    out: Annotated[Path, typer.Option(help="Directory for <name>.h5 plume files.")] = Path(
+        "results/plumes"
+    ),
+    force: Annotated[bool, typer.Option(help="Recompute even when the cache matches.")] = False,
+    plot: Annotated[
+        bool, typer.Option(help="Also save PNG snapshots (30, 60, 90, 120 s).")
+    ] = False,
+) -> None:
+    """Solve the advection–diffusion plume (or import frames) into HDF5, cached by content."""
+    from sourcetrack.sim.store import ensure_plume, is_cached, load_plume
+
+    loaded = _load(scenarios)  # validate every file before writing anything
+    for sc in loaded:
+        cached = not force and is_cached(sc, out)
+        t0 = time.perf_counter()
+        path = ensure_plume(sc, out, force=force)
+        wall = time.perf_counter() - t0
+        size_mb = path.stat().st_size / 1e6
+        state = "cached" if cached else f"computed in {wall:.2f} s"
+        typer.echo(f"{sc.name}: {path} ({state}, {size_mb:.1f} MB, solver {sc.plume.solver})")
+        if plot:
+            from sourcetrack.plotting import plot_plume_snapshots
+
+            png = plot_plume_snapshots(load_plume(path), sc, path.with_suffix(".png"))
+            typer.echo(f"{sc.name}: snapshots {png}")
+
+
+@app.command()
+def trial(
+    scenario: Annotated[Path, typer.Argument(help="Scenario YAML file.")],
+    start: Annotated[int, typer.Option(help="Start index, 1-based.")] = 1,
+    method: Annotated[str, typer.Option(help="Search method (see `sourcetrack methods`).")] = (
+        "proposed"
+    ),
+    seed: Annotated[int, typer.Option(help="Random seed (start drift, wave motion, noise).")] = 0,
+    plumes: Annotated[Path, typer.Option(help="Plume cache directory.")] = Path("results/plumes"),
+    out: Annotated[Path, typer.Option(help="Directory for the trial log.")] = Path(
+        "results/trials"
+    ),
+    plot: Annotated[bool, typer.Option(help="Save the trajectory and SCI figures.")] = False,
+) -> None:
+    """Run one search and print its result; the last stdout line is one JSON object."""
+    from sourcetrack.config import load_scenario
+    from sourcetrack.sim.store import ensure_plume, load_plume
+    from sourcetrack.trackers import available_methods
+    from sourcetrack.trial import run_trial
+
+    sc = load_scenario(scenario)
+    sc.start(start)
+    if method not in available_methods():
+        raise InputError(
+            f"unknown method {method!r}; valid methods: {', '.join(available_methods())}",
+            field="--method",
+        )
+    if seed < 0:
+        raise InputError("must be >= 0", field="--seed")
+    plume = load_plume(ensure_plume(sc, plumes))
+    variant = f"{sc.name}-{start}"
+    log_path = out / f"{variant}_{method}_seed{seed}.h5"
+    result = run_trial(sc, start, method, seed, plume, log_path=log_path)
+    status = "success" if result.success else "failure (SCI did not close)"
+    typer.echo(
+        f"{variant} {method} seed {seed}: {status} after {result.runtime_s:.0f} s "
+        f"({result.updates} updates, {result.wall_s:.3f} s wall); "
+        f"estimate ({result.estimate[0]:.1f}, {result.estimate[1]:.1f}) m, "
+        f"error {result.error_m:.2f} m, SCI {result.sci_m:.1f} m"
+    )
+    typer.echo(f"log: {log_path}")
+    if plot:
+        from sourcetrack.plotting import plot_trial
+
+        for png in plot_trial(log_path, plume, sc):
+            typer.echo(f"figure: {png}")
+    typer.echo(json.dumps(result.to_dict()))
+
+
+@app.command()
+def methods() -> None:
+    """List the search methods and their scenario parameters (``tracker.<method>``)."""
+    from sourcetrack.config import Tracker
+    from sourcetrack.trackers import available_methods
+
+    defaults = Tracker().model_dump()
+    for name in available_methods():
+        params = defaults.get(name)
+        typer.echo(f"{name}: {json.dumps(params) if params is not None else '(no parameters)'}")
+    common = {k: v for k, v in defaults.items() if not isinstance(v, dict)}
+    typer.echo(f"common (tracker.*): {json.dumps(common)}")
+
+
+def main() -> None:
+    """Console entry point: user errors become one line and exit code 2, never a traceback."""
+    try:
+        app(standalone_mode=False)
+    except InputError as exc:
+        typer.echo(f"sourcetrack: error: {exc}", err=True)
+        sys.exit(2)
+    except typer.Exit as exc:
+        sys.exit(exc.exit_code)
+    except typer.Abort:
+        typer.echo("sourcetrack: aborted", err=True)
+        sys.exit(130)
+    except KeyboardInterrupt:
+        typer.echo("sourcetrack: interrupted", err=True)
+        sys.exit(130)
+    except Exception as exc:  # click usage errors carry their own exit code (2)
+        import click
+
+        if isinstance(exc, click.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        raise
+
+
+if __name__ == "__main__":
+    main()

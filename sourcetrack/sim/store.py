@@ -1,0 +1,193 @@
+"""HDF5 plume files: the layout other tools read, the content key, and the cache.
+
+Layout of ``<name>.h5``:
+- ``concentration`` (t, y, x) float32, kg/m³ in the mixed layer, chunked one frame per chunk,
+  gzip + shuffle;
+- ``t`` (s), ``x``, ``y`` (cell-centre coordinates in the local frame, m), float64;
+- root attributes: ``config`` (JSON of the resolved plume-determining configuration),
+  ``key`` (hash of everything that determines the field), ``solver``, ``sourcetrack_version``,
+  ``units``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from sourcetrack import __version__
+from sourcetrack.atomic import atomic_path
+from sourcetrack.config import Scenario
+from sourcetrack.errors import InputError
+from sourcetrack.sim.plume import PlumeField
+
+# Bump when a change of the solver or importer changes the fields it produces.
+SOLVER_REVISION = 1
+FRAMES_REVISION = 1
+
+
+def _frames_fingerprint(path: Path) -> dict[str, Any]:
+    """Identify the imported data by content (file bytes, or names and sizes in a directory)."""
+    if not path.exists():
+        raise InputError(f"frames path {path} does not exist", field="plume.frames")
+    h = hashlib.sha256()
+    if path.is_dir():
+        for f in sorted(path.iterdir()):
+            if f.is_file():
+                st = f.stat()
+                h.update(f"{f.name}:{st.st_size}:{int(st.st_mtime)}\n".encode())
+    else:
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return {"frames_digest": h.hexdigest()[:16], "frames_revision": FRAMES_REVISION}
+
+
+def plume_config(scenario: Scenario) -> dict[str, Any]:
+    """The resolved configuration that determines the plume field (and nothing else)."""
+    data = scenario.resolved()
+    plume = dict(data["plume"])
+    cfg: dict[str, Any] = {
+        "workspace": {"size": data["workspace"]["size"]},
+        "source": data["source"],
+        "flow": data["flow"],
+        "plume": plume,
+    }
+    if scenario.plume.solver == "frames":
+        frames = scenario.frames_path()
+        assert frames is not None
+        # The import grid is the paper's 5 m tracker grid; solver settings do not apply.
+        for k in ("eddy_diffusivity", "molecular_diffusivity", "resolution", "limiter"):
+            plume.pop(k, None)
+        plume["frames"] = str(frames)
+        cfg["workspace"]["cell"] = data["workspace"]["cell"]
+        cfg.update(_frames_fingerprint(frames))
+        cfg["source"] = {}  # the data are what they are; the source is only metadata
+    else:
+        plume.pop("frames", None)
+        cfg["solver_revision"] = SOLVER_REVISION
+    return cfg
+
+
+def plume_key(scenario: Scenario) -> str:
+    blob = json.dumps(plume_config(scenario), sort_keys=True, separators=(",", ":")).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def compute_plume(scenario: Scenario) -> PlumeField:
+    """Run the solver, or import the frames, as the scenario says."""
+    p = scenario.plume
+    if p.solver == "frames":
+        from sourcetrack.sim.frames import import_frames
+
+        frames = scenario.frames_path()
+        assert frames is not None
+        if not frames.exists():
+            raise InputError(f"frames path {frames} does not exist", field="plume.frames")
+        field = import_frames(
+            frames, size_m=scenario.workspace.size, cell_m=scenario.workspace.cell
+        )
+        n_keep = int(np.floor(p.duration / p.output_interval + 1e-9)) + 1
+        if field.t[-1] > p.duration + 1e-9:
+            field = PlumeField(field.concentration[:n_keep], field.t[:n_keep], field.x, field.y)
+        return field
+    from sourcetrack.sim.solver import solve_plume
+
+    return solve_plume(
+        size_m=scenario.workspace.size,
+        resolution_m=p.resolution,
+        source_xy=scenario.source.position,
+        rate_kg_s=scenario.source.rate,
+        depth_m=p.depth,
+        diffusivity_m2_s=p.diffusivity,
+        velocity_m_s=scenario.flow.velocity,
+        duration_s=p.duration,
+        output_interval_s=p.output_interval,
+        limiter=p.limiter,
+    )
+
+
+def write_plume(
+    path: Path, field: PlumeField, *, config: dict[str, Any], key: str, solver: str
+) -> None:
+    """Write atomically: a killed run never leaves a half file under ``path``."""
+    nt, ny, nx = field.concentration.shape
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as h5:
+            h5.create_dataset(
+                "concentration",
+                data=field.concentration.astype(np.float32, copy=False),
+                chunks=(1, ny, nx),
+                compression="gzip",
+                compression_opts=4,
+                shuffle=True,
+            )
+            h5.create_dataset("t", data=np.asarray(field.t, dtype=np.float64))
+            h5.create_dataset("x", data=np.asarray(field.x, dtype=np.float64))
+            h5.create_dataset("y", data=np.asarray(field.y, dtype=np.float64))
+            h5.attrs["config"] = json.dumps(config, sort_keys=True)
+            h5.attrs["key"] = key
+            h5.attrs["solver"] = solver
+            h5.attrs["sourcetrack_version"] = __version__
+            h5.attrs["units"] = "concentration: kg/m^3; t: s; x, y: m (local frame)"
+
+
+def read_key(path: Path) -> str | None:
+    """The content key stored in a plume file, or None when it is missing or unreadable."""
+    try:
+        with h5py.File(path, "r") as h5:
+            return str(h5.attrs.get("key", "")) or None
+    except (OSError, KeyError):
+        return None
+
+
+def load_plume(path: str | os.PathLike[str]) -> PlumeField:
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as h5:
+            return PlumeField(
+                concentration=h5["concentration"][...],
+                t=h5["t"][...],
+                x=h5["x"][...],
+                y=h5["y"][...],
+                attrs={
+                    k: (v if not isinstance(v, bytes) else v.decode()) for k, v in h5.attrs.items()
+                },
+            )
+    except FileNotFoundError:
+        raise InputError("no such plume file", path=str(path)) from None
+    except (OSError, KeyError) as exc:
+        raise InputError(f"not a readable plume file ({exc})", path=str(path)) from None
+
+
+def plume_path(scenario: Scenario, plumes_dir: str | os.PathLike[str]) -> Path:
+    return Path(plumes_dir) / f"{scenario.name}.h5"
+
+
+def is_cached(scenario: Scenario, plumes_dir: str | os.PathLike[str]) -> bool:
+    """True when ``plumes_dir/<name>.h5`` exists and its content key matches the scenario."""
+    path = plume_path(scenario, plumes_dir)
+    return path.exists() and read_key(path) == plume_key(scenario)
+
+
+def ensure_plume(
+    scenario: Scenario, plumes_dir: str | os.PathLike[str], force: bool = False
+) -> Path:
+    """Reuse ``plumes_dir/<name>.h5`` when its key matches, else compute and write it."""
+    path = plume_path(scenario, plumes_dir)
+    if not force and is_cached(scenario, plumes_dir):
+        return path
+    field = compute_plume(scenario)
+    write_plume(
+        path,
+        field,
+        config=plume_config(scenario),
+        key=plume_key(scenario),
+        solver=scenario.plume.solver,
+    )
+    return path

@@ -1,0 +1,158 @@
+"""Scenario validation: one schema, clear one-line errors naming file and field."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sourcetrack.config import Scenario, load_scenario
+from sourcetrack.errors import InputError
+from tests.conftest import SCENARIOS
+
+GOOD = {
+    "name": "t",
+    "workspace": {"size": [500.0, 250.0], "cell": 5.0},
+    "source": {"position": [2.5, 2.5], "rate": 2.5},
+    "flow": {"velocity": [1.2247, 1.2247]},
+    "plume": {
+        "solver": "fv",
+        "eddy_diffusivity": 0.5,
+        "depth": 1.0,
+        "resolution": 2.5,
+        "duration": 600.0,
+        "output_interval": 1.0,
+    },
+    "starts": [[60.0, 60.0], [120.0, 120.0]],
+}
+
+
+def _write(tmp_path: Path, data, name="s.yaml") -> Path:
+    p = tmp_path / name
+    p.write_text(data if isinstance(data, str) else yaml.safe_dump(data), encoding="utf-8")
+    return p
+
+
+def _with(path: str, value):
+    data = yaml.safe_load(yaml.safe_dump(GOOD))
+    keys = path.split(".")
+    node = data
+    for k in keys[:-1]:
+        node = node[k]
+    if value is _DELETE:
+        del node[keys[-1]]
+    else:
+        node[keys[-1]] = value
+    return data
+
+
+_DELETE = object()
+
+
+@pytest.mark.parametrize("name", ["a", "b", "c"])
+def test_shipped_scenarios_load(name):
+    sc = load_scenario(SCENARIOS / f"{name}.yaml")
+    assert isinstance(sc, Scenario)
+    assert sc.variants == [f"{name}-1", f"{name}-2"]
+    assert sc.workspace.size == (500.0, 250.0)
+
+
+def test_paper_table_values():
+    a, b, c = (load_scenario(SCENARIOS / f"{n}.yaml") for n in "abc")
+    assert a.source.position == (2.5, 2.5) and b.source.position == (102.5, -52.5)
+    assert c.source.position == (-102.5, -52.5)
+    assert b.flow.velocity == (-1.2247, 1.2247) and c.flow.velocity == (1.2247, 1.2247)
+    assert a.starts == [(60.0, 60.0), (120.0, 120.0)]
+    assert b.starts == [(0.0, 50.0), (-120.0, 120.0)]
+    assert c.starts == [(0.0, 50.0), (120.0, 120.0)]
+
+
+def test_defaults_fill_later_sections(tmp_path):
+    sc = load_scenario(_write(tmp_path, GOOD))
+    assert sc.sonde.threshold == 0.1 and sc.sonde.interval == 1.0
+    assert sc.tracker.candidate_window == 11 and sc.tracker.sci_threshold == 10.0
+    assert sc.guidance.acceptance_radius == 2.0
+    assert sc.vehicle.arming_delay == (5.0, 10.0)
+
+
+BAD = [
+    ("syntax", "name: a\nworkspace: {size: [500, 250\n", "YAML error"),
+    ("empty", "", "empty"),
+    ("scalar", "just a string\n", "mapping"),
+    ("tag", "name: !!python/object/apply:os.system ['touch PWNED']\n", "YAML error"),
+    ("missing_section", _with("flow", _DELETE), "flow"),
+    ("missing_field", _with("source.rate", _DELETE), "source.rate"),
+    ("unknown_key", _with("plume.eddy_diffusivty", 0.5), "plume.eddy_diffusivty"),
+    ("wrong_type", _with("source.rate", "lots"), "source.rate"),
+    ("zero_rate", _with("source.rate", 0.0), "source.rate"),
+    ("negative_diffusivity", _with("plume.eddy_diffusivity", -1.0), "plume.eddy_diffusivity"),
+    ("negative_depth", _with("plume.depth", -1.0), "plume.depth"),
+    ("zero_duration", _with("plume.duration", 0.0), "plume.duration"),
+    ("source_outside", _with("source.position", [300.0, 0.0]), "source.position"),
+    ("start_outside", _with("starts", [[0.0, 0.0], [0.0, 200.0]]), "starts.1"),
+    ("coarse", _with("plume.resolution", 50.0), "plume.resolution"),
+    (
+        "frames_missing",
+        _with("plume", {"solver": "frames", "frames": "nope.tar.xz"}),
+        "plume.frames",
+    ),
+    ("zero_flow", _with("flow.velocity", [0.0, 0.0]), "flow.velocity"),
+    ("nan", _with("source.rate", float("nan")), "source.rate"),
+    ("duplicate_key", "name: a\nname: b\n", "duplicate"),
+]
+
+
+@pytest.mark.parametrize(("case", "data", "needle"), BAD, ids=[b[0] for b in BAD])
+def test_bad_input_is_one_line_error(tmp_path, case, data, needle):
+    path = _write(tmp_path, data)
+    with pytest.raises(InputError) as info:
+        load_scenario(path)
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert str(path) in msg
+    assert needle in msg
+
+
+def test_yaml_tag_never_runs(tmp_path):
+    marker = tmp_path / "PWNED"
+    path = _write(tmp_path, f"name: !!python/object/apply:os.system ['touch {marker}']\n")
+    with pytest.raises(InputError):
+        load_scenario(path)
+    assert not marker.exists()
+
+
+def test_missing_file():
+    with pytest.raises(InputError, match="no such file"):
+        load_scenario("does/not/exist.yaml")
+
+
+@pytest.mark.parametrize("case", ["syntax", "tag", "wrong_type", "start_outside", "coarse"])
+def test_cli_exit_code_2_no_traceback_nothing_written(tmp_path, case):
+    data = dict((b[0], b[1]) for b in BAD)[case]
+    good = _write(tmp_path, GOOD, "good.yaml")
+    bad = _write(tmp_path, data, "bad.yaml")
+    out = tmp_path / "plumes"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sourcetrack.cli",
+            "simulate",
+            str(good),
+            str(bad),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 2, proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "bad.yaml" in lines[0]
+    assert not out.exists() or not any(out.iterdir())
