@@ -114,6 +114,23 @@ def trial(
 
 
 @app.command()
+def report(
+    results: Annotated[Path, typer.Argument(help="A study directory or a trials.csv.")],
+    out: Annotated[Path | None, typer.Option(help="Output directory (default RESULTS/report).")] = (
+        None
+    ),
+    reference: Annotated[str, typer.Option(help="Reference method of the pairwise ANOVAs.")] = (
+        "proposed"
+    ),
+) -> None:
+    """Success table, two-way ANOVA with partial eta squared, Levene, figures, report.md/html."""
+    from sourcetrack.report import build_report
+
+    out_dir = build_report(results, out, reference)
+    typer.echo(f"report: {out_dir / 'report.html'} (and report.md, tables, figures in {out_dir})")
+
+
+@app.command()
 def methods() -> None:
     """List the search methods and their scenario parameters (``tracker.<method>``)."""
     from sourcetrack.config import Tracker

@@ -1,0 +1,488 @@
+"""``build_report``: read a study's trials, analyse them, write every report file atomically.
+
+Everything is computed in memory first and only then written, each file by write-then-rename,
+so a run that fails (bad input, a bug) leaves an earlier report exactly as it was.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sourcetrack.atomic import write_bytes_atomic
+from sourcetrack.errors import InputError
+from sourcetrack.report import document as d
+from sourcetrack.report import figures, tables
+from sourcetrack.report.stats import (
+    ALPHA,
+    Comparison,
+    all_comparisons,
+    anova_frame,
+    levene_frame,
+    marginal_means,
+    method_label,
+    order_methods,
+    order_variants,
+)
+
+REQUIRED_COLUMNS: tuple[str, ...] = ("variant", "method", "success", "error_m", "runtime_s")
+DEFAULT_MAX_TIME_S = 600.0
+_TRUE = {"true", "t", "yes", "y", "1", "1.0"}
+_FALSE = {"false", "f", "no", "n", "0", "0.0"}
+
+
+@dataclass
+class StudyData:
+    """Parsed trials: ``trials`` has an outcome (status != error), ``errored`` crashed."""
+
+    source: Path
+    study_dir: Path
+    trials: pd.DataFrame  # method, variant, success (bool), error_m, runtime_s (+ extras)
+    errored: pd.DataFrame  # rows with status == error (method, variant as given)
+    scenario_by_variant: dict[str, str]
+    config: dict[str, Any] | None
+
+
+def resolve_input(results: Path) -> tuple[Path, Path]:
+    """(trials.csv, study directory) for a study directory or a CSV path."""
+    results = Path(results)
+    if results.is_dir():
+        csv = results / "trials.csv"
+        if not csv.is_file():
+            raise InputError("no trials.csv in this directory", path=str(results))
+        return csv, results
+    if results.is_file():
+        return results, results.parent
+    raise InputError("no such file or directory", path=str(results))
+
+
+def _parse_float(col: pd.Series) -> np.ndarray:
+    return pd.to_numeric(col.str.strip().replace("", "nan"), errors="coerce").to_numpy(float)
+
+
+def _bad_rows(mask: np.ndarray, frame: pd.DataFrame, column: str) -> str:
+    idx = np.flatnonzero(mask)[:3]
+    # +2: header line, 1-based lines
+    shown = ", ".join(f"line {int(frame.index[i]) + 2}: {frame[column].iloc[i]!r}" for i in idx)
+    more = f" and {int(mask.sum()) - len(idx)} more" if mask.sum() > len(idx) else ""
+    return shown + more
+
+
+def load_trials(csv: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, str]]:
+    """Read and validate ``csv``; return (trials with outcome, errored rows, scenario map)."""
+    try:
+        with warnings.catch_warnings():
+            # index_col=False + ParserWarning as error: rows longer than the header are
+            # refused instead of silently becoming an index or being cut.
+            warnings.simplefilter("error", pd.errors.ParserWarning)
+            raw = pd.read_csv(
+                csv, dtype=str, keep_default_na=False, skipinitialspace=True, index_col=False
+            )
+    except pd.errors.EmptyDataError:
+        raise InputError("empty file, expected a CSV header and trials", path=str(csv)) from None
+    except (pd.errors.ParserError, pd.errors.ParserWarning, UnicodeDecodeError,
+            ValueError) as exc:
+        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise InputError(f"not a readable CSV ({msg})", path=str(csv)) from None
+    except OSError as exc:
+        raise InputError(f"cannot read ({exc.strerror})", path=str(csv)) from None
+    raw.columns = [str(c).strip() for c in raw.columns]
+    missing = [c for c in REQUIRED_COLUMNS if c not in raw.columns]
+    if missing:
+        raise InputError(
+            f"missing required column(s): {', '.join(missing)} "
+            f"(required: {', '.join(REQUIRED_COLUMNS)})",
+            path=str(csv),
+        )
+    if raw.empty:
+        raise InputError("no trials (header only)", path=str(csv))
+    for c in ("variant", "method"):
+        raw[c] = raw[c].str.strip()
+        if (raw[c] == "").any():
+            raise InputError(
+                f"empty {c} at {_bad_rows((raw[c] == '').to_numpy(), raw, c)}", path=str(csv)
+            )
+    if "status" in raw.columns:
+        is_err = raw["status"].str.strip().str.lower().eq("error").to_numpy()
+    else:
+        is_err = np.zeros(len(raw), dtype=bool)
+    errored = raw[is_err].copy()
+    t = raw[~is_err].copy()
+    if t.empty:
+        raise InputError("every trial has status 'error'; nothing to report", path=str(csv))
+    s = t["success"].str.strip().str.lower()
+    ok, fail = s.isin(_TRUE).to_numpy(), s.isin(_FALSE).to_numpy()
+    if not (ok | fail).all():
+        raise InputError(
+            "success must be boolean (true/false, 1/0), got "
+            + _bad_rows(~(ok | fail), t, "success"),
+            path=str(csv),
+        )
+    t["success"] = ok
+    t["error_m"] = _parse_float(t["error_m"])
+    t["runtime_s"] = _parse_float(t["runtime_s"])
+    for c in ("error_m", "runtime_s"):
+        v = t[c].to_numpy(float)
+        bad = ok & ~(np.isfinite(v) & (v >= 0))
+        if bad.any():
+            raise InputError(
+                f"{c} must be a finite number >= 0 for a successful trial, got "
+                + _bad_rows(bad, raw.loc[t.index], c),
+                path=str(csv),
+            )
+    scen: dict[str, str] = {}
+    if "scenario" in t.columns:
+        for v, g in t.groupby("variant"):
+            vals = set(g["scenario"].str.strip()) - {""}
+            if len(vals) == 1:
+                scen[str(v)] = vals.pop()
+    return t.reset_index(drop=True), errored.reset_index(drop=True), scen
+
+
+def load_config(study_dir: Path) -> dict[str, Any] | None:
+    path = study_dir / "study.json"
+    if not path.is_file():
+        return None
+    try:
+        cfg = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise InputError(f"not readable JSON ({exc})", path=str(path)) from None
+    return cfg if isinstance(cfg, dict) else {"study": cfg}
+
+
+def max_time_from_config(cfg: dict[str, Any] | None) -> tuple[float, str]:
+    """The trial time limit: every ``max_time``/``max_time_s`` in study.json, else 600 s."""
+    found: list[float] = []
+
+    def walk(x: Any) -> None:
+        if isinstance(x, dict):
+            for k, v in x.items():
+                number = isinstance(v, int | float) and not isinstance(v, bool)
+                if k in ("max_time", "max_time_s") and number:
+                    found.append(float(v))
+                else:
+                    walk(v)
+        elif isinstance(x, list):
+            for v in x:
+                walk(v)
+
+    walk(cfg)
+    vals = sorted({v for v in found if math.isfinite(v) and v > 0})
+    if not vals:
+        src = "study.json has no max_time" if cfg is not None else "no study.json"
+        return DEFAULT_MAX_TIME_S, f"{src}; failures counted as {DEFAULT_MAX_TIME_S:g} s"
+    if len(vals) == 1:
+        return vals[0], f"max_time from study.json: {vals[0]:g} s"
+    return vals[-1], (
+        f"study.json has several max_time values ({', '.join(f'{v:g}' for v in vals)} s); "
+        f"failures counted as the largest, {vals[-1]:g} s"
+    )
+
+
+def resolve_reference(reference: str, methods: Sequence[str], source: Path) -> str:
+    for m in methods:
+        if m == reference:
+            return m
+    for m in methods:
+        if reference.lower() in (m.lower(), method_label(m).lower()):
+            return m
+    raise InputError(
+        f"reference method {reference!r} is not in the data (methods: {', '.join(methods)})",
+        path=str(source),
+    )
+
+
+# ----------------------------------------------------------------------------- readings
+def _effect_word(eta: float) -> str:
+    # Cohen's (1988) conventional benchmarks for (partial) eta squared.
+    if eta >= 0.14:
+        return "large"
+    if eta >= 0.06:
+        return "medium"
+    if eta >= 0.01:
+        return "small"
+    return "negligible"
+
+
+_TERM_WORDS = {"method": "Method", "variant": "Variant", "method:variant": "Interaction"}
+
+
+def _p_text(p: float) -> str:
+    return "p < 0.001" if p < 0.001 else f"p = {p:.3g}"
+
+
+def anova_reading(comp: Comparison) -> str:
+    """One plain-language paragraph generated from the numbers of the type III table."""
+    t3 = comp.anova[3].set_index("term")
+    t2 = comp.anova[2].set_index("term")
+    res_df = int(t3.loc["Residual", "df"])
+    parts = [
+        f"{comp.n_obs} successful trials in {len(comp.methods) * len(comp.variants)} cells "
+        f"(variants {', '.join(comp.variants)}); type III, sum-to-zero contrasts, alpha = {ALPHA}."
+    ]
+    for term in ("method", "variant", "method:variant"):
+        r = t3.loc[term]
+        sig = r["p"] < ALPHA
+        parts.append(
+            f"{_TERM_WORDS[term]}: {'significant' if sig else 'not significant'} "
+            f"(F({int(r['df'])}, {res_df}) = {r['F']:.3g}, {_p_text(r['p'])}), partial η² = "
+            f"{r['partial_eta_sq']:.3f} ({_effect_word(r['partial_eta_sq'])} by Cohen's "
+            "benchmarks)."
+        )
+    if t3.loc["method:variant", "p"] < ALPHA:
+        parts.append(
+            "Because the interaction is significant, the difference between methods depends on "
+            "the variant; the method main effect is an average over variants and should be read "
+            "together with the error figure."
+        )
+    else:
+        parts.append("There is no evidence at 0.05 that the method difference changes with the "
+                     "variant.")
+    differ = [
+        _TERM_WORDS[t] for t in ("method", "variant", "method:variant")
+        if (t3.loc[t, "p"] < ALPHA) != (t2.loc[t, "p"] < ALPHA)
+    ]
+    parts.append(
+        "Type II (sensitivity) reaches the same verdict for every term."
+        if not differ
+        else "Type II (sensitivity) reaches a different verdict for: " + ", ".join(differ) + "."
+    )
+    mm = marginal_means(comp)
+    if mm:
+        best = min(mm, key=mm.get)
+        parts.append(
+            "Unweighted mean of the cell mean errors: "
+            + ", ".join(f"{method_label(m)} {v:.3g} m" for m, v in mm.items())
+            + f" (lowest: {method_label(best)})."
+        )
+    return " ".join(parts)
+
+
+def levene_reading(comp: Comparison) -> str:
+    lv = comp.levene
+    bits = []
+    for center, name in (("median", "median-centred (Brown-Forsythe)"),
+                         ("mean", "mean-centred (Levene's original)")):
+        r = lv[center]
+        if math.isnan(r.p):
+            bits.append(f"{name}: undefined (no within-cell spread)")
+        else:
+            bits.append(f"{name}: W({r.df1}, {r.df2}) = {r.statistic:.3g}, {_p_text(r.p)}")
+    verdict = {c: (not math.isnan(lv[c].p)) and lv[c].p < ALPHA for c in ("median", "mean")}
+    if verdict["median"] and verdict["mean"]:
+        tail = ("Both reject equal variances at 0.05: the ANOVA's homogeneity assumption is "
+                "doubtful, and with unequal cell sizes its F tests may be too liberal or too "
+                "conservative.")
+    elif not verdict["median"] and not verdict["mean"]:
+        tail = "Neither rejects equal variances at 0.05."
+    else:
+        which = "median" if verdict["median"] else "mean"
+        tail = (f"The two centres disagree: only the {which}-centred test rejects equal "
+                "variances at 0.05 (the median-centred one is the more robust to skewed errors).")
+    return "Levene's test across the method x variant cells, " + "; ".join(bits) + ". " + tail
+
+
+# ----------------------------------------------------------------------------- document
+CAVEATS: tuple[str, ...] = (
+    "Errors are conditioned on success: a method is judged only on the trials it solved, so a "
+    "method that fails in the hard cases can look more accurate than one that solves them; read "
+    "the error analysis together with the success rates.",
+    "The sampling rule depends on outcomes (four trials, then more while fewer than three "
+    "succeeded, up to ten), so the cell sizes are not fixed in advance; the ANOVA and Levene "
+    "p-values treat them as if they were.",
+    "The runtime figure counts every failed trial at the time limit, so its means are censored "
+    "and are not mean times to success.",
+    "The paper does not state which ANOVA type it used; type III with sum-to-zero contrasts is "
+    "primary here and type II is the sensitivity table.",
+)
+
+
+def _anova_section(doc: d.Document, comp: Comparison) -> None:
+    title = "All methods" if comp.name == "all" else comp.name
+    doc.add(d.Heading(3, title))
+    loud = [n for n in comp.notes if n.startswith("not estimable")]
+    quiet = [n for n in comp.notes if not n.startswith("not estimable")]
+    if loud:
+        doc.add(d.Bullets(tuple(loud), warning=True))
+    h, r = tables.counts_rows(comp.counts)
+    doc.table(h, r, "Successful trials per cell (before dropping)")
+    if quiet:
+        doc.add(d.Bullets(tuple(quiet)))
+    if not comp.estimable:
+        doc.add(d.Para(f"No ANOVA for '{comp.name}': not estimable (see above).", warning=True))
+    else:
+        doc.add(d.Para(anova_reading(comp)))
+        for typ, label in ((3, "Type III (sum-to-zero contrasts), primary"),
+                           (2, "Type II, sensitivity")):
+            h, r = tables.anova_rows(comp.anova[typ])
+            doc.table(h, r, f"{title}: {label}")
+    if comp.levene:
+        doc.add(d.Para(levene_reading(comp)))
+        rows = [
+            [f"{c} ({'Brown-Forsythe' if c == 'median' else 'original'})",
+             tables.fmt_num(v.statistic), str(v.df1), str(v.df2), tables.fmt_p(v.p)]
+            for c, v in comp.levene.items()
+        ]
+        doc.table(["Levene centre", "W", "df1", "df2", "p"], rows, f"{title}: Levene's test")
+
+
+def _paper_anova_rows(comps: Sequence[Comparison]) -> list[list[str]]:
+    ours = {c.name: c for c in comps}
+    rows = []
+    for name, terms in tables.PAPER_ANOVA.items():
+        c = ours.get(name)
+        t3 = c.anova[3].set_index("term") if c is not None and c.estimable else None
+        for term, p, eta in terms:
+            mine_p = tables.fmt_p(t3.loc[term, "p"]) if t3 is not None else "n/a"
+            mine_e = tables.fmt_num(t3.loc[term, "partial_eta_sq"], 3) if t3 is not None else "n/a"
+            rows.append([name, term, p, eta, mine_p, mine_e])
+    return rows
+
+
+def build_document(
+    data: StudyData,
+    table: tables.SuccessTable,
+    comps: Sequence[Comparison],
+    figs: Sequence[figures.RenderedFigure],
+    reference: str,
+    max_time_note: str,
+) -> d.Document:
+    doc = d.Document("sourcetrack study report")
+    n_ok = int(data.trials["success"].sum())
+    doc.add(d.Para(
+        f"Source: {data.source.name} in {data.study_dir}. {len(data.trials)} trials with an "
+        f"outcome ({n_ok} successful), {len(data.errored)} crashed trial(s) excluded, "
+        f"{len(table.methods)} methods, {len(table.variants)} variants. Reference method for "
+        f"the pairwise comparisons: {method_label(reference)}."
+    ))
+    warnings_ = [n for c in comps for n in c.notes if n.startswith("not estimable")]
+    status = (data.config or {}).get("status")
+    if isinstance(status, str) and status != "complete":
+        warnings_.insert(0, f"study.json says the study status is {status!r}, not 'complete': "
+                            "its trials may be incomplete")
+    if warnings_:
+        doc.add(d.Heading(2, "Warnings"), d.Bullets(tuple(dict.fromkeys(warnings_)), True))
+
+    doc.add(d.Heading(2, "Success rates"))
+    h, r = tables.success_rows(table)
+    doc.table(h, r, "This study: successes/trials per variant. Overall: mean of the per-variant "
+                    "rates (the paper's definition); Pooled: all successes / all trials.")
+    h, r = tables.paper_success_rows()
+    doc.table(h, r, "Paper's Table II, for comparison (not a target)")
+    if len(data.errored):
+        cnt = data.errored.groupby(["method", "variant"]).size()
+        items = tuple(f"{method_label(m)} / {v}: {n} trial(s)" for (m, v), n in cnt.items())
+        doc.add(d.Para("Trials that ended in an error (status = error) are excluded from every "
+                       "table and figure:"), d.Bullets(items))
+        if "message" in data.errored.columns:
+            msgs = sorted(set(data.errored["message"].astype(str)) - {""})[:10]
+            if msgs:
+                doc.add(d.Code("\n".join(msgs), "error messages (first 10 distinct)"))
+
+    doc.add(d.Heading(2, "Error analysis (successful trials only)"))
+    doc.add(d.Para(
+        "Two-way ANOVA of the location error, error_m ~ method x variant, on the successful "
+        "trials; failed trials are counted in the success rates only. A variant in which some "
+        "method of a comparison has no successful trial is dropped from that comparison (the "
+        "full model is not estimable with an empty cell)."
+    ))
+    if not comps:
+        doc.add(d.Para("Only one method in the data: no comparison to make."))
+    for comp in comps:
+        _anova_section(doc, comp)
+    rows = _paper_anova_rows(comps)
+    if rows:
+        doc.table(["Comparison", "Term", "p (paper)", "partial η² (paper)", "p (ours, III)",
+                   "partial η² (ours, III)"], rows,
+                  "Paper's Table III, for comparison, next to our type III values")
+
+    doc.add(d.Heading(2, "Figures"))
+    for f in figs:
+        doc.add(d.Image(f"{f.name}.png", f.png, f.caption))
+    doc.add(d.Para(max_time_note + "."))
+
+    doc.add(d.Heading(2, "Study configuration"))
+    if data.config is None:
+        doc.add(d.Para("No study.json next to the trials: the configuration is unknown."))
+    else:
+        doc.add(d.Code(json.dumps(data.config, indent=2, sort_keys=False, default=str),
+                       "study.json"))
+    doc.add(d.Heading(2, "Caveats"), d.Bullets(CAVEATS))
+    return doc
+
+
+def _csv(frame: pd.DataFrame) -> str:
+    return frame.to_csv(index=False, lineterminator="\n")
+
+
+def write_atomic(path: Path, data: bytes | str) -> None:
+    """Write-then-rename, so a failed report never leaves a half file."""
+    write_bytes_atomic(path, data.encode("utf-8") if isinstance(data, str) else data)
+
+
+def build_report(results: Path, out_dir: Path | None = None, reference: str = "proposed") -> Path:
+    """Analyse RESULTS (a study directory or a trials.csv) and write the report; return its
+    directory (default ``<study dir>/report``). Raises InputError on bad input."""
+    csv, study_dir = resolve_input(Path(results))
+    trials, errored, scen = load_trials(csv)
+    config = load_config(study_dir)
+    data = StudyData(csv, study_dir, trials, errored, scen, config)
+    methods = order_methods(trials["method"])
+    variants = order_variants(trials["variant"])
+    ref = resolve_reference(reference, methods, csv)
+    max_time_s, max_time_note = max_time_from_config(config)
+
+    table = tables.success_table(trials, methods, variants, scen)
+    errors = trials.loc[trials["success"], ["method", "variant", "error_m"]]
+    comps = all_comparisons(errors, methods, variants, ref)
+    figs = [
+        figures.error_figure(errors, methods, variants),
+        figures.runtime_figure(trials, methods, variants, max_time_s),
+    ]
+    doc = build_document(data, table, comps, figs, ref, max_time_note)
+    analysis = {
+        "source": str(csv),
+        "reference": ref,
+        "max_time_s": max_time_s,
+        "trials": int(len(trials)),
+        "successes": int(trials["success"].sum()),
+        "errored": int(len(errored)),
+        "comparisons": [
+            {
+                "comparison": c.name,
+                "methods": list(c.methods),
+                "variants": list(c.variants),
+                "dropped_variants": {v: list(ms) for v, ms in c.dropped.items()},
+                "estimable": c.estimable,
+                "n_obs": c.n_obs,
+                "notes": c.notes,
+            }
+            for c in comps
+        ],
+    }
+    text_outputs = {
+        "success_rates.csv": _csv(tables.success_frame(table)),
+        "success_rates.md": tables.success_markdown(table),
+        "success_rates.tex": tables.success_latex(table),
+        "anova.csv": _csv(anova_frame(comps)),
+        "levene.csv": _csv(levene_frame(comps)),
+        "analysis.json": json.dumps(analysis, indent=2) + "\n",
+        "report.md": d.to_markdown(doc),
+        "report.html": d.to_html(doc),
+    }
+
+    out = Path(out_dir) if out_dir is not None else study_dir / "report"
+    for f in figs:
+        write_atomic(out / f"{f.name}.png", f.png)
+        write_atomic(out / f"{f.name}.pdf", f.pdf)
+    for name, text in text_outputs.items():  # the reports last: they refer to the rest
+        write_atomic(out / name, text)
+    return out

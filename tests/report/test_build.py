@@ -1,0 +1,230 @@
+"""End to end: build_report on the R fixtures (CSV outputs equal R), counting rules, the
+self-contained HTML, input errors, and that a failed run leaves the previous report intact."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import json
+import re
+import shutil
+from collections import Counter
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from sourcetrack.errors import InputError
+from sourcetrack.report import build, build_report
+from tests.report.oracle import (
+    FIXTURES,
+    assert_anova_matches,
+    assert_levene_matches,
+    r_anova,
+    r_levene,
+)
+from tests.report.test_tables import check_tabular
+
+STUDY_JSON = {
+    "status": "interrupted",
+    "seed": 7,
+    "scenarios": {"a": {"tracker": {"max_time": 450.0}}},
+}
+
+
+def _study(tmp: Path, name: str, config: dict | None = None) -> Path:
+    tmp.mkdir(parents=True, exist_ok=True)
+    shutil.copy(FIXTURES / f"{name}.csv", tmp / "trials.csv")
+    if config is not None:
+        (tmp / "study.json").write_text(json.dumps(config))
+    return tmp
+
+
+@pytest.fixture(scope="module")
+def unbalanced_report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    study = _study(tmp_path_factory.mktemp("unb") / "study", "unbalanced", STUDY_JSON)
+    out = build_report(study)
+    assert out == study / "report"
+    return out
+
+
+@pytest.fixture(scope="module")
+def empty_cell_report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    study = _study(tmp_path_factory.mktemp("emp"), "empty_cell")
+    # a trials.csv path (not a directory) and an explicit output directory
+    return build_report(study / "trials.csv", out_dir=study / "elsewhere")
+
+
+def test_outputs_exist(unbalanced_report: Path) -> None:
+    names = {p.name for p in unbalanced_report.iterdir()}
+    for stem in ("error_by_variant", "runtime_by_variant"):
+        assert {f"{stem}.png", f"{stem}.pdf"} <= names
+    assert {"success_rates.csv", "success_rates.md", "success_rates.tex", "anova.csv",
+            "levene.csv", "report.md", "report.html"} <= names
+    assert not [n for n in names if n.endswith(".tmp")]
+    assert (unbalanced_report / "error_by_variant.pdf").read_bytes()[:5] == b"%PDF-"
+
+
+@pytest.mark.parametrize("which", ["unbalanced", "empty_cell"])
+def test_csv_outputs_match_r(which: str, unbalanced_report: Path, empty_cell_report: Path) -> None:
+    out = unbalanced_report if which == "unbalanced" else empty_cell_report
+    anova = pd.read_csv(out / "anova.csv")
+    assert list(anova.columns) == ["comparison", "type", "term", "sum_sq", "df", "F", "p",
+                                   "partial_eta_sq"]
+    assert_anova_matches(anova, r_anova(which))
+    levene = pd.read_csv(out / "levene.csv")
+    assert list(levene.columns) == ["comparison", "center", "statistic", "df1", "df2", "p"]
+    assert_levene_matches(levene, r_levene(which))
+
+
+def test_failures_counted_in_rates_not_in_errors(unbalanced_report: Path) -> None:
+    # Independent count with the csv module: crashed rows out, failures in.
+    expected: Counter[tuple[str, str, str]] = Counter()
+    with open(FIXTURES / "unbalanced.csv", newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row["status"] == "error":
+                continue
+            expected[(row["method"], row["variant"], "trials")] += 1
+            expected[(row["method"], row["variant"], "successes")] += row["success"] == "True"
+    rates = pd.read_csv(unbalanced_report / "success_rates.csv")
+    cells = rates[rates["variant"] != "Overall"]
+    n_fail = 0
+    for r in cells.itertuples(index=False):
+        assert r.trials == expected[(r.method_id, r.variant, "trials")]
+        assert r.successes == expected[(r.method_id, r.variant, "successes")]
+        n_fail += r.trials - r.successes
+    assert n_fail > 10  # the fixture has failures, and they are counted
+    # the failures' errors (>= 250 m) would change every sum of squares; R excluded them and
+    # anova.csv equals R (test_csv_outputs_match_r), and the residual df counts successes only
+    a = pd.read_csv(unbalanced_report / "anova.csv")
+    res = a[(a["comparison"] == "all") & (a["term"] == "Residual")]["df"].iloc[0]
+    n_success = sum(v for k, v in expected.items() if k[2] == "successes")
+    assert res == n_success - 18
+    info = json.loads((unbalanced_report / "analysis.json").read_text())
+    assert info["errored"] == 1
+
+
+def test_crashed_trials_reported(unbalanced_report: Path) -> None:
+    md = (unbalanced_report / "report.md").read_text()
+    assert "1 crashed trial" in md and "CIMB / a-1: 1 trial(s)" in md
+
+
+def test_max_time_from_study_json(unbalanced_report: Path) -> None:
+    info = json.loads((unbalanced_report / "analysis.json").read_text())
+    assert info["max_time_s"] == 450.0
+    md = (unbalanced_report / "report.md").read_text()
+    assert "counts as 450 s" in md
+    assert '"seed": 7' in md  # configuration shown
+    assert "study status is 'interrupted'" in md
+
+
+def test_max_time_lookup() -> None:
+    assert build.max_time_from_config(None)[0] == 600.0
+    assert build.max_time_from_config({"a": [{"max_time": 300}, {"max_time_s": 400}]})[0] == 400
+    assert build.max_time_from_config({"tracker": {"max_time": True}})[0] == 600.0
+
+
+def test_empty_cell_is_loud_in_report(empty_cell_report: Path) -> None:
+    for name in ("report.md", "report.html"):
+        text = (empty_cell_report / name).read_text()
+        assert "WARNING" in text
+        assert "not estimable: no successful trial for Bessel in variant c-2" in text
+    info = json.loads((empty_cell_report / "analysis.json").read_text())
+    dropped = {c["comparison"]: c["dropped_variants"] for c in info["comparisons"]}
+    assert dropped == {"all": {"c-2": ["bessel"]}, "Proposed vs CIMB": {},
+                       "Proposed vs Bessel": {"c-2": ["bessel"]}}
+
+
+HTTP_REF = re.compile(r"""(src|href)\s*=\s*["']?\s*(https?:)?//|url\(\s*["']?\s*(https?:)?//|"""
+                      r"""@import""", re.I)
+
+
+def test_html_is_self_contained(unbalanced_report: Path, empty_cell_report: Path) -> None:
+    for out in (unbalanced_report, empty_cell_report):
+        html = (out / "report.html").read_text()
+        assert not HTTP_REF.search(html)
+        assert "<link" not in html.lower() and "<script" not in html.lower()
+        srcs = re.findall(r'src="([^"]*)"', html)
+        assert len(srcs) == 2 and all(s.startswith("data:image/png;base64,") for s in srcs)
+        for s in srcs:
+            assert base64.b64decode(s.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_html_checker_catches_external_refs() -> None:
+    for bad in ('<img src="http://x/y.png">', "<a href='https://x'>", "url(http://x)",
+                '<img src="//cdn.x/y.png">'):
+        assert HTTP_REF.search(bad), bad
+
+
+def test_report_contents(unbalanced_report: Path) -> None:
+    md = (unbalanced_report / "report.md").read_text()
+    for needle in ("paper, for comparison", "Type III (sum-to-zero contrasts)", "Type II",
+                   "median-centred", "mean-centred", "Errors are conditioned on success",
+                   "sampling rule depends on outcomes", "error_by_variant.png",
+                   "Proposed vs CIMB", "Proposed vs Bessel", "partial η²"):
+        assert needle in md, needle
+    # the plain-language reading follows the numbers: every term significant in this fixture
+    assert "Interaction: significant (F(10, 65)" in md
+    tex = (unbalanced_report / "success_rates.tex").read_text()
+    assert check_tabular(tex) == 5
+
+
+def _write(tmp: Path, text: str) -> Path:
+    p = tmp / "trials.csv"
+    p.write_text(text)
+    return p
+
+
+def test_missing_columns_named(tmp_path: Path) -> None:
+    p = _write(tmp_path, "variant,method,success,extra\na-1,proposed,True,1\n")
+    with pytest.raises(InputError) as exc:
+        build_report(p)
+    msg = str(exc.value)
+    assert str(p) in msg and "error_m" in msg and "runtime_s" in msg and "\n" not in msg
+    assert not (tmp_path / "report").exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "needle"),
+    [
+        ("", "empty"),
+        ("variant,method,success,error_m,runtime_s\n", "no trials"),
+        ("variant,method,success,error_m,runtime_s\na-1,proposed,maybe,1,2\n", "boolean"),
+        ("variant,method,success,error_m,runtime_s\na-1,proposed,True,,2\n", "error_m"),
+        ('variant,method,success,error_m,runtime_s\na-1,proposed,True,1,2\n"a,b\n', "CSV"),
+        ("variant,method,success,error_m,runtime_s\na-1,proposed,True,1,2,3,4\n", "CSV"),
+    ],
+)
+def test_bad_input_is_input_error(tmp_path: Path, text: str, needle: str) -> None:
+    with pytest.raises(InputError, match=needle):
+        build_report(_write(tmp_path, text))
+    assert not (tmp_path / "report").exists()
+
+
+def test_unknown_reference_and_missing_path(tmp_path: Path) -> None:
+    study = _study(tmp_path / "s", "unbalanced")
+    with pytest.raises(InputError, match="reference method 'nope'"):
+        build_report(study, reference="nope")
+    with pytest.raises(InputError, match="trials.csv"):
+        build_report(tmp_path)
+    with pytest.raises(InputError, match="no such file"):
+        build_report(tmp_path / "absent.csv")
+    (study / "study.json").write_text("{not json")
+    with pytest.raises(InputError, match="study.json"):
+        build_report(study)
+
+
+def test_failed_run_keeps_previous_report(
+    unbalanced_report: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = tmp_path / "copy"
+    shutil.copytree(unbalanced_report, out)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def boom(*_a: object, **_k: object) -> None:
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(build.figures, "runtime_figure", boom)
+    with pytest.raises(RuntimeError, match="boom"):
+        build_report(FIXTURES / "empty_cell.csv", out_dir=out)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
