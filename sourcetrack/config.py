@@ -109,6 +109,11 @@ class Vehicle(_Model):
     arming_delay: tuple[NonNegFloat, NonNegFloat] = Field(
         (5.0, 10.0), description="s, uniform range; the boat drifts while arming"
     )
+    launch_plume_age: NonNegFloat = Field(
+        10.0,
+        description="s, plume age when the boat is launched (arming starts): the authors' "
+        "plume clock starts with the simulator, before the boat is armed",
+    )
     arming_drift_fraction: NonNegFloat = Field(
         0.5, description="share of the flow the unpowered boat drifts with while arming"
     )

@@ -77,14 +77,14 @@ def plot_trial(log_path: Path, plume: PlumeField, scenario: Scenario) -> list[Pa
     plt = _pyplot()
     with h5py.File(log_path, "r") as h5:
         ts = {k: h5["timeseries"][k][...] for k in h5["timeseries"]}
-        arming_s = float(h5.attrs["arming_s"])
+        plume_t0 = float(h5.attrs["plume_t0_s"])
     t = ts["t"]
     src = scenario.source.position
     stem = log_path.with_suffix("")
     outputs = []
 
     fig, ax = plt.subplots(figsize=(9, 5), constrained_layout=True)
-    frame = plume.concentration[plume.frame_index(arming_s + float(t[-1]))]
+    frame = plume.concentration[plume.frame_index(plume_t0 + float(t[-1]))]
     im = ax.imshow(frame, origin="lower", extent=_extent(plume), cmap="viridis", aspect="equal")
     ax.plot(ts["x"], ts["y"], color="w", lw=1.0, label="USV trajectory")
     hits = ts["hit"] > 0.5

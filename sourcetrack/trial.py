@@ -68,8 +68,15 @@ def tracker_context(scenario: Scenario, start_xy: tuple[float, float]) -> Tracke
 
 
 def method_params(scenario: Scenario, method: str) -> Any:
-    """The scenario's ``tracker.<method>`` sub-section, or None for methods without one."""
-    return getattr(scenario.tracker, method, None)
+    """The scenario's ``tracker.<method>`` sub-section with nulls resolved, or None.
+
+    Infotaxis needs a diffusivity for its plume model; unless the scenario gives one, it takes
+    the plume's (a survey team's estimate of the site's eddy diffusivity).
+    """
+    params = getattr(scenario.tracker, method, None)
+    if params is not None and getattr(params, "diffusivity", 0.0) is None:
+        params = params.model_copy(update={"diffusivity": scenario.plume.diffusivity})
+    return params
 
 
 class _Log:
@@ -128,11 +135,12 @@ def run_trial(
     vehicle.place(*start_xy)
     sonde = Sonde(scenario.sonde, plume, sonde_rng)
 
-    # Arming: the firmware takes 5-10 s, the boat drifts with the waves meanwhile. The plume
-    # clock starts when the boat is launched (t = 0), so tracking starts at t = arming delay.
+    # The plume clock starts with the simulator; the boat is launched at launch_plume_age and
+    # drifts with the waves while the firmware arms (5-10 s); then tracking starts.
     lo, hi = veh_cfg.arming_delay
     arming_s = float(vehicle_rng.uniform(lo, hi)) if hi > lo else lo
     vehicle.drift(arming_s, veh_cfg.arming_drift_fraction)
+    plume_t0 = veh_cfg.launch_plume_age + arming_s
 
     tracker = make_tracker(
         method, tracker_context(scenario, vehicle.position), method_params(scenario, method)
@@ -157,7 +165,7 @@ def run_trial(
     while True:
         elapsed = updates * dt
         x, y = vehicle.position
-        c = sonde.read(arming_s + elapsed, x, y)
+        c = sonde.read(plume_t0 + elapsed, x, y)
         tracker.update((x, y), c)
         updates += 1
         sci = tracker.sci()
@@ -219,7 +227,7 @@ def run_trial(
     )
     if log is not None and log_path is not None:
         log.snapshot(elapsed, tracker.belief)
-        write_trial_log(Path(log_path), log, scenario, result, arming_s, plume)
+        write_trial_log(Path(log_path), log, scenario, result, arming_s, plume_t0, plume)
     return result
 
 
@@ -229,6 +237,7 @@ def write_trial_log(
     scenario: Scenario,
     result: TrialResult,
     arming_s: float,
+    plume_t0: float,
     plume: PlumeField,
 ) -> None:
     """One HDF5 file per trial, everything needed to replay and plot the search."""
@@ -254,6 +263,7 @@ def write_trial_log(
             h5.attrs["seed"] = result.seed
             h5.attrs["variant"] = result.variant
             h5.attrs["arming_s"] = arming_s
+            h5.attrs["plume_t0_s"] = plume_t0
             h5.attrs["plume_key"] = str(plume.attrs.get("key", ""))
             h5.attrs["sourcetrack_version"] = __version__
-            h5.attrs["time_note"] = "t = s since tracking start; plume time = t + arming_s"
+            h5.attrs["time_note"] = "t = s since tracking start; plume time = t + plume_t0_s"

@@ -1,0 +1,657 @@
+"""The ``bessel`` baseline: Vergassola, Villermaux & Shraiman's infotaxis (Nature 445, 2007).
+
+The searcher's model of the plume is the steady advection-diffusion field of a source with
+effective diffusivity D, particle lifetime τ and flow v (speed V): a sensor of radius ``a`` at r,
+with the source at r0 and d = r − r0, meets particles at the rate (SPEC §6)
+
+    λ = sqrt(D τ / (1 + V² τ / (4 D))),
+    R(r | r0) = R · exp(v·d / (2 D)) K0(|d| / λ) / (exp(V a / (2 D)) K0(a / λ))   for |d| ≥ a,
+    R(r | r0) = R                                                              for |d| < a.
+
+The shape in d is Vergassola's; two deliberate choices fix its scale (``/work/notes/bessel.md``):
+
+* Normalisation. Vergassola's prefactor 1/ln(λ/a) assumes a ≪ λ. The shipped scenarios are
+  strongly advective: λ ≈ 2D/V ≈ 0.6 m < a = 2.5 m, where ln(λ/a) < 0 would make every rate
+  negative. Here the rate is scaled by its own value one sensor radius downstream of the source
+  (the largest value on that circle), so it is positive for every λ and R has a plain meaning:
+  the encounter rate of a sensor at the source. In Vergassola's regime (a ≪ λ, V a ≪ D) the
+  two agree up to K0(a/λ)/ln(λ/a) = 1 + (ln 2 − γ)/ln(λ/a) + ….
+* The source cell. K0 is singular at d = 0; a sensor within one radius of the source gets R,
+  the maximum of the model, instead of infinity.
+
+The sonde is binary per sonde interval Δt: P(hit | r0) = 1 − exp(−R(r | r0) Δt). The belief is
+updated by Bayes' rule; the next waypoint minimises Vergassola's expected entropy change over
+the same candidate window as the other methods. The rate depends only on r − r0, so every
+table is computed once per tracker on a double-size grid of offsets and sliced (views) per
+position and candidate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+from scipy.special import k0e
+
+from sourcetrack.config import BesselParams
+from sourcetrack.errors import InputError
+from sourcetrack.grid import Grid
+from sourcetrack.trackers.base import SCI, TrackerContext, register
+from sourcetrack.trackers.sci import credible_intervals, posterior_mean
+
+# --- calibration -----------------------------------------------------------------------------
+# Emission rate used when ``BesselParams.emission_rate`` is null. It is the result of ONE rule,
+# applied once and then fixed for every scenario (never re-fitted per scenario or per result):
+# the model's expected number of hit cells, Σ_r P(hit | r, r0) over the 100 × 50 tracker grid
+# with r0 the source cell of scenario a, equals the number of cells the sonde reads as hits in
+# the paper's steady plume of scenario a (mean hit indicator over frames 300–599 of the
+# OpenFOAM export, 272.0 cells). Model settings of that fit: D = 0.5 m²/s (the scenarios'
+# eddy diffusivity), τ = 600 s, v = (1.2247, 1.2247) m/s, a = 2.5 m, Δt = 1 s.
+# Reproduce with ``bench/bench_bessel.py --calibrate`` (which calls ``calibrate_emission_rate``).
+CALIBRATED_EMISSION_RATE_PER_S = 255.2
+CALIBRATION_SETTINGS = {
+    "diffusivity_m2_s": 0.5,
+    "lifetime_s": 600.0,
+    "flow_velocity_m_s": (1.2247, 1.2247),
+    "sensor_radius_m": 2.5,
+    "sonde_interval_s": 1.0,
+    "reference": "paper OpenFOAM frames, scenario a, frames 300-599, threshold 0.1",
+}
+
+_TIE_TOL_NATS = 1e-12  # expected entropy changes closer than this count as equal
+TIE_SEED = 2007  # default seed of the tracker's tie-break generator (reset re-seeds it)
+_LOG_TINY = -30.0  # below this log-rate, log(1 − e^−μ) = log μ to double precision
+# Offsets whose expected encounter count μ is below this are left out of the entropy sums: there
+# e^−μ is 1 to double precision and the hit branch gets < 1e-18 per unit of belief, so all left-out
+# terms together change ΔS by < 1e-15 nats (far below the 1e-12 tie tolerance).
+SUPPORT_MU = 1e-18
+
+
+# --- the encounter-rate model ----------------------------------------------------------------
+def correlation_length_m(diffusivity_m2_s: float, lifetime_s: float, speed_m_s: float) -> float:
+    """Vergassola's λ = sqrt(Dτ / (1 + V²τ/(4D))): the plume's crosswind decay length."""
+    d, tau = diffusivity_m2_s, lifetime_s
+    return math.sqrt(d * tau / (1.0 + speed_m_s**2 * tau / (4.0 * d)))
+
+
+@dataclass(frozen=True)
+class BesselModel:
+    """The searcher's plume model (all SI units)."""
+
+    diffusivity_m2_s: float
+    lifetime_s: float
+    flow_velocity_m_s: tuple[float, float]
+    emission_rate_per_s: float
+    sensor_radius_m: float
+
+    def __post_init__(self) -> None:
+        for name in ("diffusivity_m2_s", "lifetime_s", "emission_rate_per_s", "sensor_radius_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise InputError(f"must be a positive finite number, got {value!r}", field=name)
+
+    @property
+    def speed_m_s(self) -> float:
+        return math.hypot(*self.flow_velocity_m_s)
+
+    @property
+    def correlation_length_m(self) -> float:
+        return correlation_length_m(self.diffusivity_m2_s, self.lifetime_s, self.speed_m_s)
+
+    def log_rate(self, dx_m: np.ndarray, dy_m: np.ndarray) -> np.ndarray:
+        """log R(r | r0) for offsets d = r − r0 (searcher minus source), overflow-free.
+
+        exp(v·d/(2D)) · K0(|d|/λ) is evaluated as exp(v·d/(2D) − |d|/λ) · k0e(|d|/λ), relative to
+        the same product one sensor radius downstream (|d| = a, v·d = V a); the exponent
+        (v·d − V a)/(2D) − (|d| − a)/λ is ≤ 0 for |d| ≥ a because V/(2D) < 1/λ, so nothing
+        overflows. Inside the sensor radius (the source cell) the rate is R.
+        """
+        dx = np.asarray(dx_m, dtype=np.float64)
+        dy = np.asarray(dy_m, dtype=np.float64)
+        lam = self.correlation_length_m
+        a = self.sensor_radius_m
+        two_d = 2.0 * self.diffusivity_m2_s
+        vx, vy = self.flow_velocity_m_s
+        dist = np.hypot(dx, dy)
+        rho = np.maximum(dist, a)
+        log_shape = (
+            (vx * dx + vy * dy - self.speed_m_s * a) / two_d
+            - (rho - a) / lam
+            + np.log(k0e(rho / lam))
+            - math.log(float(k0e(a / lam)))
+        )
+        return math.log(self.emission_rate_per_s) + np.where(dist < a, 0.0, log_shape)
+
+    def rate(self, dx_m: np.ndarray, dy_m: np.ndarray) -> np.ndarray:
+        """Encounter rate R(r | r0) (1/s) for offsets d = r − r0; larger downstream."""
+        return np.exp(self.log_rate(dx_m, dy_m))
+
+
+def log_hit_probability(log_mu: np.ndarray) -> np.ndarray:
+    """log(1 − e^−μ) from log μ without underflow (μ = expected encounters per interval)."""
+    log_mu = np.asarray(log_mu, dtype=np.float64)
+    out = log_mu.copy()
+    big = log_mu > _LOG_TINY
+    out[big] = np.log(-np.expm1(-np.exp(log_mu[big])))
+    return out
+
+
+@dataclass(frozen=True)
+class OffsetTables:
+    """Per-interval likelihood tables on the double grid of offsets e = r0 − r.
+
+    Entry ``[j, i]`` is for a source ``(i − (nx − 1), j − (ny − 1))`` cells from the searcher, so
+    ``table[ny−1−sy : 2ny−1−sy, nx−1−sx : 2nx−1−sx]`` is the ``(ny, nx)`` map over source cells for
+    a searcher in cell ``(sy, sx)`` — a view (see :meth:`window`).
+    """
+
+    ny: int
+    nx: int
+    mu: np.ndarray  # expected encounters R(r|r0)·Δt
+    p_miss: np.ndarray  # e^−μ
+    p_hit: np.ndarray  # 1 − e^−μ
+    log_p_miss: np.ndarray  # −μ
+    log_p_hit: np.ndarray  # log(1 − e^−μ), finite
+    miss_log_miss: np.ndarray  # e^−μ · (−μ)
+    hit_log_hit: np.ndarray  # (1 − e^−μ) log(1 − e^−μ), 0 where p_hit underflows
+    support_lo: np.ndarray  # per table row: first column with μ ≥ SUPPORT_MU (int64)
+    support_hi: np.ndarray  # per table row: one past the last such column (lo = hi: none)
+
+    def origin(self, iy: int, ix: int) -> tuple[int, int]:
+        return self.ny - 1 - iy, self.nx - 1 - ix
+
+    def window(self, table: np.ndarray, iy: int, ix: int) -> np.ndarray:
+        """``(ny, nx)`` view of a table for a searcher in cell ``(iy, ix)``."""
+        oy, ox = self.origin(iy, ix)
+        return table[oy : oy + self.ny, ox : ox + self.nx]
+
+    def source_map(self, table: np.ndarray, iy: int, ix: int) -> np.ndarray:
+        """``(ny, nx)`` map over *searcher* cells for a source in cell ``(iy, ix)`` (a view).
+
+        Searcher cell (ry, rx) has offset e = (ix − rx, iy − ry): row ``ny − 1 + iy − ry``.
+        """
+        return table[iy : iy + self.ny, ix : ix + self.nx][::-1, ::-1]
+
+
+def offset_tables(grid: Grid, model: BesselModel, interval_s: float) -> OffsetTables:
+    """All likelihood tables for one grid, model and sonde interval (computed once)."""
+    ny, nx = grid.ny, grid.nx
+    ex = (np.arange(2 * nx - 1) - (nx - 1)) * grid.cell_m
+    ey = (np.arange(2 * ny - 1) - (ny - 1)) * grid.cell_m
+    eyy, exx = np.meshgrid(ey, ex, indexing="ij")
+    # The model's offset is d = r − r0 = −e.
+    log_mu = model.log_rate(-exx, -eyy) + math.log(interval_s)
+    mu = np.exp(log_mu)
+    p_miss = np.exp(-mu)
+    p_hit = -np.expm1(-mu)
+    log_p_hit = log_hit_probability(log_mu)
+    hit_log_hit = np.where(p_hit > 0.0, p_hit * log_p_hit, 0.0)
+    inside = mu >= SUPPORT_MU
+    any_row = inside.any(axis=1)
+    lo = np.where(any_row, np.argmax(inside, axis=1), 0).astype(np.int64)
+    hi = np.where(any_row, inside.shape[1] - np.argmax(inside[:, ::-1], axis=1), 0).astype(np.int64)
+    tables = OffsetTables(
+        ny=ny,
+        nx=nx,
+        mu=mu,
+        p_miss=p_miss,
+        p_hit=p_hit,
+        log_p_miss=-mu,
+        log_p_hit=log_p_hit,
+        miss_log_miss=p_miss * -mu,
+        hit_log_hit=hit_log_hit,
+        support_lo=lo,
+        support_hi=hi,
+    )
+    for arr in (
+        tables.mu,
+        tables.p_miss,
+        tables.p_hit,
+        tables.log_p_miss,
+        tables.log_p_hit,
+        tables.miss_log_miss,
+        tables.hit_log_hit,
+        tables.support_lo,
+        tables.support_hi,
+    ):
+        arr.flags.writeable = False
+    return tables
+
+
+# --- hot loops -------------------------------------------------------------------------------
+_FAST = {"reassoc", "contract", "nsz", "arcp"}  # reassociation lets the reductions vectorise
+
+
+@njit(cache=True, fastmath=_FAST, inline="always")
+def _hit_sums(pr, lr, hr, hlr, mlr, n):
+    """Σ p·L_hit, Σ p log p·L_hit, Σ p·L_hit log L_hit, Σ p·L_miss log L_miss over a segment."""
+    ah = 0.0
+    bh = 0.0
+    ch = 0.0
+    cm = 0.0
+    for i in range(n):
+        pv = pr[i]
+        lh = hr[i]
+        ah += pv * lh
+        bh += lr[i] * lh
+        ch += pv * hlr[i]
+        cm += pv * mlr[i]
+    return ah, bh, ch, cm
+
+
+@njit(cache=True, fastmath=_FAST, inline="always")
+def _dot(a, b, n):
+    s = 0.0
+    for i in range(n):
+        s += a[i] * b[i]
+    return s
+
+
+@njit(cache=True, fastmath=_FAST)
+def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, plogp, out):
+    """Expected entropy change ΔS(c) for every candidate cell c (Vergassola's eq., binary z).
+
+    q = p with the candidate's own cell removed (the source is not there, else it is "found").
+    Per outcome k: A_k = Σ q L_k, S_k = log A_k − (Σ q log q · L_k + Σ q L_k log L_k) / A_k.
+    Exact:   ΔS = −p_c S + A_miss (S_miss − S) + A_hit (S_hit − S)   (ρ_k = A_k / (1 − p_c)).
+    Poisson: ΔS = −p_c S + (1 − p_c) [e^−h̄ (S_miss − S) + (1 − e^−h̄)(S_hit − S)], h̄ = Σ q μ / Σ q.
+    Only the hit sums are accumulated (over the rows' support); the miss ones follow from
+    L_miss = 1 − L_hit: A_miss = Σ q − A_hit, Σ q log q · L_miss = Σ q log q − Σ q log q · L_hit.
+    Returns the current entropy S.
+    """
+    ny, nx = p.shape
+    s_now = 0.0
+    tot_p = 0.0
+    for iy in range(ny):
+        for ix in range(nx):
+            v = p[iy, ix]
+            pl = v * math.log(v) if v > 0.0 else 0.0
+            plogp[iy, ix] = pl
+            s_now -= pl
+            tot_p += v
+    for k in range(cand_y.shape[0]):
+        cy = cand_y[k]
+        cx = cand_x[k]
+        oy = ny - 1 - cy
+        ox = nx - 1 - cx
+        ah = 0.0
+        bh = 0.0
+        ch = 0.0
+        cm = 0.0
+        hm = 0.0
+        for iy in range(ny):
+            ky = oy + iy
+            a = max(lo[ky] - ox, 0)
+            b = min(hi[ky] - ox, nx)
+            if a >= b:
+                continue
+            if iy == cy:  # the candidate's own cell is the "found" branch: leave it out
+                segs = ((a, min(cx, b)), (max(cx + 1, a), b))
+            else:
+                segs = ((a, b), (b, b))
+            for seg in segs:
+                s0 = seg[0]
+                n = seg[1] - s0
+                if n <= 0:
+                    continue
+                k0 = ox + s0
+                t = _hit_sums(
+                    p[iy, s0:], plogp[iy, s0:], ph[ky, k0:], hlh[ky, k0:], mlm[ky, k0:], n
+                )
+                ah += t[0]
+                bh += t[1]
+                ch += t[2]
+                cm += t[3]
+                if poisson_mean:
+                    hm += _dot(p[iy, s0:], mu[ky, k0:], n)
+        p_c = p[cy, cx]
+        q_tot = tot_p - p_c
+        q_logq = -s_now - plogp[cy, cx]
+        am = q_tot - ah
+        bm = q_logq - bh
+        dm = 0.0  # S_miss − S (0 when the outcome is impossible: its weight is 0 too)
+        dh = 0.0  # S_hit − S
+        if am > 0.0:
+            dm = math.log(am) - (bm + cm) / am - s_now
+        else:
+            am = 0.0
+        if ah > 0.0:
+            dh = math.log(ah) - (bh + ch) / ah - s_now
+        if poisson_mean:
+            dsum = 0.0
+            if q_tot > 0.0:
+                h_mean = hm / q_tot
+                dsum = q_tot * (math.exp(-h_mean) * dm - math.expm1(-h_mean) * dh)
+        else:
+            dsum = am * dm + ah * dh
+        out[k] = -p_c * s_now + dsum
+    return s_now
+
+
+@njit(cache=True)
+def _bayes_update(p, log_lik, cy, cx, zero_cell):
+    """p ← p·L / Σ p·L using a max shift of log L over the support (no underflow to all-zero).
+
+    With ``zero_cell`` the cell (cy, cx) is then set to 0 unless it held all the mass.
+    Returns the normaliser (> 0).
+    """
+    ny, nx = p.shape
+    m = -np.inf
+    for iy in range(ny):
+        for ix in range(nx):
+            if p[iy, ix] > 0.0 and log_lik[iy, ix] > m:
+                m = log_lik[iy, ix]
+    total = 0.0
+    for iy in range(ny):
+        for ix in range(nx):
+            v = p[iy, ix]
+            if v > 0.0:
+                v *= math.exp(log_lik[iy, ix] - m)
+                p[iy, ix] = v
+                total += v
+    if zero_cell:
+        own = p[cy, cx]
+        if total - own > 0.0:
+            p[cy, cx] = 0.0
+            total -= own
+    inv = 1.0 / total
+    s = 0.0
+    for iy in range(ny):
+        for ix in range(nx):
+            p[iy, ix] *= inv
+            s += p[iy, ix]
+    # One more pass makes Σ p = 1 to the last bit when round-off drifted.
+    if s != 1.0:
+        inv = 1.0 / s
+        for iy in range(ny):
+            for ix in range(nx):
+                p[iy, ix] *= inv
+    return total
+
+
+# --- public helpers (used by the tracker, the tests and the bench) ---------------------------
+def candidate_cells(grid: Grid, iy: int, ix: int, window: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row-major (south→north, west→east) cells of the window × window block around (iy, ix)."""
+    h = window // 2
+    ys = np.arange(max(iy - h, 0), min(iy + h, grid.ny - 1) + 1)
+    xs = np.arange(max(ix - h, 0), min(ix + h, grid.nx - 1) + 1)
+    cy, cx = np.meshgrid(ys, xs, indexing="ij")
+    return cy.ravel().astype(np.int64), cx.ravel().astype(np.int64)
+
+
+def expected_entropy_change(
+    belief: np.ndarray,
+    tables: OffsetTables,
+    cand_y: np.ndarray,
+    cand_x: np.ndarray,
+    *,
+    outcome_model: str = "exact",
+    work: np.ndarray | None = None,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
+    """ΔS(c) (nats) for each candidate (cand_y[k], cand_x[k]); lower is better."""
+    if outcome_model not in ("exact", "poisson_mean"):
+        raise ValueError(f"unknown outcome_model {outcome_model!r}")
+    p = np.ascontiguousarray(belief, dtype=np.float64)
+    if work is None:
+        work = np.empty_like(p)
+    if out is None:
+        out = np.empty(len(cand_y), dtype=np.float64)
+    _entropy_changes(
+        p,
+        tables.p_hit,
+        tables.hit_log_hit,
+        tables.miss_log_miss,
+        tables.mu,
+        tables.support_lo,
+        tables.support_hi,
+        np.asarray(cand_y, dtype=np.int64),
+        np.asarray(cand_x, dtype=np.int64),
+        outcome_model == "poisson_mean",
+        work,
+        out[: len(cand_y)],
+    )
+    return out[: len(cand_y)]
+
+
+def outcome_probabilities(
+    belief: np.ndarray,
+    tables: OffsetTables,
+    iy: int,
+    ix: int,
+    *,
+    outcome_model: str = "exact",
+    exclude_own_cell: bool = True,
+) -> tuple[float, float]:
+    """Predictive (P(miss), P(hit)) of a probe in cell (iy, ix) under the belief.
+
+    Exact: the mixture Σ q(r0) P(z | r0) / Σ q. Poisson of the mean: P(miss) = exp(−h̄),
+    h̄ = Σ q μ / Σ q. ``q`` is the belief without the probe's own cell (the conditioning of
+    Vergassola's "not found" branch) unless ``exclude_own_cell`` is false.
+    """
+    q = np.array(belief, dtype=np.float64)
+    if exclude_own_cell:
+        q[iy, ix] = 0.0
+    total = float(q.sum())
+    if total <= 0.0:
+        raise ValueError("the belief has no mass outside the probe's cell")
+    if outcome_model == "exact":
+        p_hit = float((q * tables.window(tables.p_hit, iy, ix)).sum()) / total
+        p_miss = float((q * tables.window(tables.p_miss, iy, ix)).sum()) / total
+        return p_miss, p_hit
+    if outcome_model == "poisson_mean":
+        h_mean = float((q * tables.window(tables.mu, iy, ix)).sum()) / total
+        return math.exp(-h_mean), -math.expm1(-h_mean)
+    raise ValueError(f"unknown outcome_model {outcome_model!r}")
+
+
+def choose_candidate(
+    delta_s: np.ndarray,
+    cand_xy_m: np.ndarray,
+    position_xy: tuple[float, float],
+    *,
+    tie_break: str = "nearest",
+    rng: np.random.Generator | None = None,
+) -> int:
+    """Index of the best candidate: the lowest ΔS; candidates within 1e-12 nats of it tie.
+
+    ``"nearest"`` (default): the tie nearest ``position_xy``, then the first in row-major order.
+    ``"random"``: a uniform draw among the ties from ``rng`` (the tracker seeds its own, so a
+    run is still reproducible). Ties occur where the model promises no information at all (all
+    ΔS ≈ 0, e.g. a corner whose upstream wedge is empty): "nearest" then keeps the boat on its
+    cell, "random" lets it wander; on the paper's plumes both gave the same outcomes.
+    """
+    best = float(np.min(delta_s))
+    tied = np.flatnonzero(delta_s <= best + _TIE_TOL_NATS)
+    if len(tied) == 1:
+        return int(tied[0])
+    if tie_break == "random":
+        if rng is None:
+            raise ValueError("tie_break='random' needs an rng")
+        return int(tied[int(rng.integers(len(tied)))])
+    if tie_break != "nearest":
+        raise ValueError(f"unknown tie_break {tie_break!r}")
+    d2 = (cand_xy_m[tied, 0] - position_xy[0]) ** 2 + (cand_xy_m[tied, 1] - position_xy[1]) ** 2
+    return int(tied[int(np.argmin(d2))])  # argmin returns the first of equal distances
+
+
+def expected_hit_cells(
+    grid: Grid, source_xy: tuple[float, float], model: BesselModel, interval_s: float
+) -> float:
+    """Σ_r P(hit | r, r0) over the grid's cells for a source at ``source_xy`` (model footprint)."""
+    sy, sx = grid.cell_of(*source_xy)
+    tables = offset_tables(grid, model, interval_s)
+    return float(tables.source_map(tables.p_hit, sy, sx).sum())
+
+
+def calibrate_emission_rate(
+    hit_cells: float,
+    grid: Grid,
+    source_xy: tuple[float, float],
+    model: BesselModel,
+    interval_s: float,
+) -> float:
+    """The emission rate R (1/s) for which the model's expected number of hit cells equals
+    ``hit_cells`` (the calibration rule; ``model.emission_rate_per_s`` is ignored)."""
+    ncells = grid.nx * grid.ny
+    if not 0.0 < hit_cells < ncells:
+        raise ValueError(f"hit_cells must be in (0, {ncells}), got {hit_cells}")
+
+    def footprint(log_r: float) -> float:
+        m = BesselModel(
+            model.diffusivity_m2_s,
+            model.lifetime_s,
+            model.flow_velocity_m_s,
+            math.exp(log_r),
+            model.sensor_radius_m,
+        )
+        return expected_hit_cells(grid, source_xy, m, interval_s)
+
+    lo, hi = -60.0, 60.0
+    if not footprint(lo) < hit_cells < footprint(hi):
+        raise ValueError("hit_cells is outside what this model can produce on this grid")
+    for _ in range(200):  # bisection in log R; the footprint grows monotonically with R
+        mid = 0.5 * (lo + hi)
+        if footprint(mid) < hit_cells:
+            lo = mid
+        else:
+            hi = mid
+        if hi - lo < 1e-12:
+            break
+    return math.exp(0.5 * (lo + hi))
+
+
+# --- the tracker -----------------------------------------------------------------------------
+@register
+class BesselTracker:
+    """Infotaxis with the K0 plume model, binary sonde, and the shared SCI stop.
+
+    Parameters that the scenario leaves null are resolved once, in a documented way:
+    ``diffusivity`` from ``diffusivity_m2_s`` (the plume's eddy diffusivity, passed by whoever
+    builds the tracker from a scenario) or ``context.diffusivity_m2_s`` if that field exists;
+    ``emission_rate`` from ``CALIBRATED_EMISSION_RATE_PER_S``; ``sensor_radius`` half a cell.
+    """
+
+    name: ClassVar[str] = "bessel"
+
+    def __init__(
+        self,
+        context: TrackerContext,
+        params: BesselParams | None = None,
+        *,
+        diffusivity_m2_s: float | None = None,
+        tie_break: str = "nearest",
+        seed: int = TIE_SEED,
+    ) -> None:
+        params = params if params is not None else BesselParams()
+        self.context = context
+        self.params = params
+        grid = context.grid
+        self.grid = grid
+        diff = params.diffusivity
+        if diff is None:
+            diff = diffusivity_m2_s
+        if diff is None:
+            diff = getattr(context, "diffusivity_m2_s", None)
+        if diff is None:
+            raise InputError(
+                "the bessel model needs an effective diffusivity: set tracker.bessel.diffusivity "
+                "or build the tracker with the plume's diffusivity",
+                field="tracker.bessel.diffusivity",
+            )
+        rate = params.emission_rate
+        if rate is None:
+            rate = CALIBRATED_EMISSION_RATE_PER_S
+        radius = params.sensor_radius if params.sensor_radius is not None else grid.cell_m / 2.0
+        self.model = BesselModel(
+            diffusivity_m2_s=float(diff),
+            lifetime_s=float(params.lifetime),
+            flow_velocity_m_s=(float(context.flow_velocity[0]), float(context.flow_velocity[1])),
+            emission_rate_per_s=float(rate),
+            sensor_radius_m=float(radius),
+        )
+        if tie_break not in ("random", "nearest"):
+            raise InputError(
+                f"unknown tie_break {tie_break!r} (random, nearest)", field="tie_break"
+            )
+        self.tie_break = tie_break
+        self.seed = int(seed)
+        self.outcome_model = params.outcome_model
+        self.zero_visited = params.zero_visited
+        self.tables = offset_tables(grid, self.model, context.sonde_interval_s)
+        self._p = np.empty(grid.shape, dtype=np.float64)
+        self._work = np.empty(grid.shape, dtype=np.float64)
+        w = context.candidate_window
+        self._dS = np.empty(w * w, dtype=np.float64)
+        self._centres_x = grid.x
+        self._centres_y = grid.y
+        self.last_delta_s: np.ndarray | None = None  # ΔS of the last selection (diagnostics)
+        self.reset(context.start_xy)
+
+    # -- protocol --------------------------------------------------------------------------
+    def reset(self, start_xy: tuple[float, float]) -> None:
+        """Uniform prior; the boat is at ``start_xy``; no hit seen yet."""
+        self._p.fill(1.0 / self._p.size)
+        self._rng = np.random.default_rng(self.seed)
+        self._position = (float(start_xy[0]), float(start_xy[1]))
+        self.last_hit_xy = self._position
+        self.n_updates = 0
+        self.n_hits = 0
+        self.last_delta_s = None
+
+    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
+        """Bayes update with the binary likelihood of the cell the probe was taken in.
+
+        With ``zero_visited`` a *miss* also sets the probe's cell to zero (the source would
+        have been found there: the plume reads far above threshold at its source); a hit
+        leaves the cell to the likelihood, since the boat may well be at the source.
+        """
+        x, y = float(position_xy[0]), float(position_xy[1])
+        iy, ix = self.grid.cell_of(x, y)
+        hit = bool(concentration >= self.context.threshold)
+        t = self.tables
+        log_lik = t.window(t.log_p_hit if hit else t.log_p_miss, iy, ix)
+        _bayes_update(self._p, log_lik, iy, ix, self.zero_visited and not hit)
+        self._position = (x, y)
+        self.n_updates += 1
+        if hit:
+            self.n_hits += 1
+            self.last_hit_xy = (x, y)
+
+    def next_waypoint(self) -> tuple[float, float]:
+        """Centre of the candidate cell with the lowest expected entropy change."""
+        iy, ix = self.grid.cell_of(*self._position)
+        cy, cx = candidate_cells(self.grid, iy, ix, self.context.candidate_window)
+        ds = expected_entropy_change(
+            self._p,
+            self.tables,
+            cy,
+            cx,
+            outcome_model=self.outcome_model,
+            work=self._work,
+            out=self._dS,
+        )
+        xy = np.column_stack((self._centres_x[cx], self._centres_y[cy]))
+        k = choose_candidate(ds, xy, self._position, tie_break=self.tie_break, rng=self._rng)
+        self.last_delta_s = ds.copy()
+        return float(xy[k, 0]), float(xy[k, 1])
+
+    def estimate(self) -> tuple[float, float]:
+        return posterior_mean(self._p, self.grid)
+
+    def sci(self) -> SCI:
+        return credible_intervals(self._p, self.grid, self.context.sci_mass)
+
+    @property
+    def belief(self) -> np.ndarray:
+        view = self._p.view()
+        view.flags.writeable = False
+        return view
+
+    def entropy(self) -> float:
+        """Shannon entropy of the belief (nats)."""
+        p = self._p[self._p > 0]
+        return float(-(p * np.log(p)).sum())
