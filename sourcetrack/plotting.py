@@ -109,25 +109,22 @@ def plot_trial(log_path: Path, plume: PlumeField, scenario: Scenario) -> list[Pa
     plt.close(fig)
 
     tau = scenario.tracker.sci_threshold
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True)
-    for ax, axis, true in zip(axes, "xy", src, strict=True):
-        est = ts[f"estimate_{axis}"]
-        ax.fill_between(
-            t,
-            ts[f"sci_{axis}_lo"],
-            ts[f"sci_{axis}_hi"],
-            alpha=0.3,
-            label=f"{scenario.tracker.sci_mass:.0%}-SCI",
-        )
-        ax.plot(t, est, label="estimate")
+    fig, axes = plt.subplots(3, 1, figsize=(8, 8), sharex=True, constrained_layout=True)
+    for ax, axis, true in zip(axes, "xy", src, strict=False):
+        ax.fill_between(t, ts[f"sci_{axis}_lo"], ts[f"sci_{axis}_hi"], alpha=0.3,
+                        label=f"{scenario.tracker.sci_mass:.0%}-SCI")
+        ax.plot(t, ts[f"estimate_{axis}"], label="estimate")
         ax.axhline(true, color="r", ls="--", lw=1, label="true source")
         ax.set_ylabel(f"{axis} (m)")
-        ax2 = ax.twinx()
-        ax2.plot(t, ts[f"sci_width_{axis}"], color="k", lw=0.8, alpha=0.6)
-        ax2.axhline(tau, color="k", ls=":", lw=1)
-        ax2.set_ylabel("SCI width (m)")
-        ax2.set_yscale("symlog", linthresh=tau)
         ax.legend(loc="upper right", fontsize=8)
+    ax = axes[2]
+    floor = scenario.workspace.cell / 2  # a one-bin interval has width 0: draw it at half a cell
+    for axis in "xy":
+        ax.plot(t, np.maximum(ts[f"sci_width_{axis}"], floor), label=f"SCI width {axis}")
+    ax.axhline(tau, color="k", ls=":", lw=1, label=f"τ = {tau:g} m")
+    ax.set_yscale("log")
+    ax.set_ylabel("SCI width (m)")
+    ax.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel("time since tracking start (s)")
     outputs.append(_save(fig, Path(f"{stem}_sci.png")))
     plt.close(fig)
