@@ -1,0 +1,186 @@
+"""Speed, memory and accuracy of the plume solver on the paper's workspace (scenario a).
+
+Run with one thread:  OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 .venv/bin/python bench/bench_plume.py
+
+Each resolution runs in its own process so the peak-memory figure (ru_maxrss) is its own.
+"JIT compile" is a first call in a process with an empty numba cache; "first call" is the
+first call in a fresh process with the cache already filled (what a user sees on a re-run).
+Wall and CPU time are both shown: on a shared machine CPU time is the steadier figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+SIZE_M = (500.0, 250.0)
+SOURCE = (2.5, 2.5)
+FLOW = (1.2247, 1.2247)
+RATE_KG_S = 2.5
+DEPTH_M = 1.0
+
+
+def _kw(resolution_m: float, diffusivity: float, duration_s: float) -> dict:
+    return dict(
+        size_m=SIZE_M,
+        resolution_m=resolution_m,
+        source_xy=SOURCE,
+        rate_kg_s=RATE_KG_S,
+        depth_m=DEPTH_M,
+        diffusivity_m2_s=diffusivity,
+        velocity_m_s=FLOW,
+        duration_s=duration_s,
+        output_interval_s=1.0,
+    )
+
+
+def _timed(fn):
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
+def child_compile() -> dict:
+    """First call with an empty cache (the parent points NUMBA_CACHE_DIR at a fresh dir)."""
+    from sourcetrack.sim.solver import solve_plume
+
+    _, wall, cpu = _timed(lambda: solve_plume(**_kw(2.5, 0.5, 2.0)))
+    return {"wall_s": wall, "cpu_s": cpu}
+
+
+def child_resolution(resolution_m: float, repeats: int, errors: bool) -> dict:
+    import numpy as np
+
+    from sourcetrack.sim.oracles import steady_point_source, transient_point_source
+    from sourcetrack.sim.solver import solve_plume
+
+    out: dict = {"resolution_m": resolution_m}
+    field, wall, cpu = _timed(lambda: solve_plume(**_kw(resolution_m, 0.5, 600.0)))
+    out["first_call"] = {"wall_s": wall, "cpu_s": cpu}
+    out["frames_mb"] = field.concentration.nbytes / 1e6
+    out["substeps_per_s"] = field.attrs["substeps_per_output"]
+    del field
+    walls, cpus = [], []
+    for _ in range(repeats):
+        field, wall, cpu = _timed(lambda: solve_plume(**_kw(resolution_m, 0.5, 600.0)))
+        walls.append(wall)
+        cpus.append(cpu)
+        del field
+    out["warm"] = {"wall_s": min(walls), "cpu_s": min(cpus), "all_wall_s": walls}
+    out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    if errors:
+        rows = []
+        for diffusivity in (0.5, 1.0):
+            field = solve_plume(**_kw(resolution_m, diffusivity, 600.0))
+            xx, yy = np.meshgrid(field.x, field.y)
+            r = np.hypot(xx - SOURCE[0], yy - SOURCE[1])
+            # inflow faces are west and south for this flow: leave out two cells there
+            keep = np.ones_like(r, dtype=bool)
+            keep[:, :2] = False
+            keep[:2, :] = False
+            okw = dict(
+                source_xy=SOURCE,
+                rate_kg_s=RATE_KG_S,
+                depth_m=DEPTH_M,
+                diffusivity_m2_s=diffusivity,
+                velocity_m_s=FLOW,
+            )
+            refs = {"steady": (600, steady_point_source(xx, yy, **okw))}
+            for t in (60, 120):
+                refs[f"transient {t} s"] = (t, transient_point_source(xx, yy, float(t), **okw))
+            for name, (k, ref) in refs.items():
+                c = field.concentration[k].astype(float)
+                for label, mask in (
+                    ("r > 2 cells", keep & (r > 2 * resolution_m)),
+                    ("r > 5 m", keep & (r > 5.0)),
+                ):
+                    err = float(
+                        np.sqrt(np.sum((c[mask] - ref[mask]) ** 2) / np.sum(ref[mask] ** 2))
+                    )
+                    rows.append([diffusivity, name, label, err])
+            del field
+        out["l2"] = rows
+    return out
+
+
+def _run_child(args: list[str], env: dict) -> dict:
+    proc = subprocess.run(
+        [sys.executable, __file__, *args], env=env, capture_output=True, text=True, check=False
+    )
+    if proc.returncode != 0:
+        sys.stderr.write(proc.stderr)
+        raise SystemExit(f"child {args} failed")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--resolutions", type=float, nargs="+", default=[2.5, 1.0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--no-errors", action="store_true")
+    ap.add_argument("--child", choices=["compile", "resolution"])
+    ap.add_argument("--resolution", type=float)
+    a = ap.parse_args()
+    if a.child == "compile":
+        print(json.dumps(child_compile()))
+        return
+    if a.child == "resolution":
+        print(json.dumps(child_resolution(a.resolution, a.repeats, not a.no_errors)))
+        return
+
+    env = dict(os.environ)
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.setdefault("NUMBA_NUM_THREADS", "1")
+    print(
+        f"threads: OMP_NUM_THREADS={env['OMP_NUM_THREADS']} "
+        f"NUMBA_NUM_THREADS={env['NUMBA_NUM_THREADS']}; load average {os.getloadavg()[0]:.2f}"
+    )
+    with tempfile.TemporaryDirectory() as cache_dir:
+        cold = _run_child(["--child", "compile"], {**env, "NUMBA_CACHE_DIR": cache_dir})
+    print(
+        f"JIT compile (empty cache, 2 s run): wall {cold['wall_s']:.2f} s, "
+        f"cpu {cold['cpu_s']:.2f} s"
+    )
+    for res in a.resolutions:
+        extra = ["--no-errors"] if a.no_errors else []
+        r = _run_child(
+            [
+                "--child",
+                "resolution",
+                "--resolution",
+                str(res),
+                "--repeats",
+                str(a.repeats),
+                *extra,
+            ],
+            env,
+        )
+        print(
+            f"\n{res:g} m ({int(SIZE_M[0] / res)} x {int(SIZE_M[1] / res)} cells, 600 s, "
+            f"1 s frames, {r['substeps_per_s']} substep(s)/s, D = 0.5):"
+        )
+        print(
+            f"  first call (cached JIT): wall {r['first_call']['wall_s']:.3f} s, "
+            f"cpu {r['first_call']['cpu_s']:.3f} s"
+        )
+        print(
+            f"  warm, best of {a.repeats}:      wall {r['warm']['wall_s']:.3f} s, "
+            f"cpu {r['warm']['cpu_s']:.3f} s  (all wall: "
+            + ", ".join(f"{w:.3f}" for w in r["warm"]["all_wall_s"])
+            + ")"
+        )
+        print(f"  frames {r['frames_mb']:.0f} MB, peak RSS {r['maxrss_mb']:.0f} MB")
+        if "l2" in r:
+            print("  relative L2 error vs oracles (scenario a source and flow):")
+            for d, name, label, err in r["l2"]:
+                print(f"    D={d:<4g} {name:<16s} {label:<12s} {100 * err:6.2f} %")
+
+
+if __name__ == "__main__":
+    main()
