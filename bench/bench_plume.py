@@ -6,6 +6,9 @@ Each resolution runs in its own process so the peak-memory figure (ru_maxrss) is
 "JIT compile" is a first call in a process with an empty numba cache; "first call" is the
 first call in a fresh process with the cache already filled (what a user sees on a re-run).
 Wall and CPU time are both shown: on a shared machine CPU time is the steadier figure.
+Schemes: "alternating" (the default: superbee, XY/YX alternating sweeps, internal cells of
+1.25 m, i.e. 2 × 2 per 2.5 m output cell and none at 1 m) and "strang" (the original).
+The L2 table also shows the source moved to a cell centre (+1.25 m in x and y).
 """
 
 from __future__ import annotations
@@ -26,11 +29,18 @@ RATE_KG_S = 2.5
 DEPTH_M = 1.0
 
 
-def _kw(resolution_m: float, diffusivity: float, duration_s: float) -> dict:
+def _kw(
+    resolution_m: float,
+    diffusivity: float,
+    duration_s: float,
+    scheme: str = "alternating",
+    source: tuple[float, float] = SOURCE,
+) -> dict:
     return dict(
         size_m=SIZE_M,
         resolution_m=resolution_m,
-        source_xy=SOURCE,
+        scheme=scheme,
+        source_xy=source,
         rate_kg_s=RATE_KG_S,
         depth_m=DEPTH_M,
         diffusivity_m2_s=diffusivity,
@@ -54,21 +64,23 @@ def child_compile() -> dict:
     return {"wall_s": wall, "cpu_s": cpu}
 
 
-def child_resolution(resolution_m: float, repeats: int, errors: bool) -> dict:
+def child_resolution(resolution_m: float, repeats: int, errors: bool, scheme: str) -> dict:
     import numpy as np
 
     from sourcetrack.sim.oracles import steady_point_source, transient_point_source
     from sourcetrack.sim.solver import solve_plume
 
-    out: dict = {"resolution_m": resolution_m}
-    field, wall, cpu = _timed(lambda: solve_plume(**_kw(resolution_m, 0.5, 600.0)))
+    out: dict = {"resolution_m": resolution_m, "scheme": scheme}
+    field, wall, cpu = _timed(lambda: solve_plume(**_kw(resolution_m, 0.5, 600.0, scheme)))
     out["first_call"] = {"wall_s": wall, "cpu_s": cpu}
     out["frames_mb"] = field.concentration.nbytes / 1e6
     out["substeps_per_s"] = field.attrs["substeps_per_output"]
+    out["refinement"] = field.attrs["refinement"]
+    out["limiter"] = field.attrs["limiter"]
     del field
     walls, cpus = [], []
     for _ in range(repeats):
-        field, wall, cpu = _timed(lambda: solve_plume(**_kw(resolution_m, 0.5, 600.0)))
+        field, wall, cpu = _timed(lambda: solve_plume(**_kw(resolution_m, 0.5, 600.0, scheme)))
         walls.append(wall)
         cpus.append(cpu)
         del field
@@ -76,35 +88,34 @@ def child_resolution(resolution_m: float, repeats: int, errors: bool) -> dict:
     out["maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if errors:
         rows = []
-        for diffusivity in (0.5, 1.0):
-            field = solve_plume(**_kw(resolution_m, diffusivity, 600.0))
-            xx, yy = np.meshgrid(field.x, field.y)
-            r = np.hypot(xx - SOURCE[0], yy - SOURCE[1])
-            # inflow faces are west and south for this flow: leave out two cells there
-            keep = np.ones_like(r, dtype=bool)
-            keep[:, :2] = False
-            keep[:2, :] = False
-            okw = dict(
-                source_xy=SOURCE,
-                rate_kg_s=RATE_KG_S,
-                depth_m=DEPTH_M,
-                diffusivity_m2_s=diffusivity,
-                velocity_m_s=FLOW,
-            )
-            refs = {"steady": (600, steady_point_source(xx, yy, **okw))}
-            for t in (60, 120):
-                refs[f"transient {t} s"] = (t, transient_point_source(xx, yy, float(t), **okw))
-            for name, (k, ref) in refs.items():
-                c = field.concentration[k].astype(float)
-                for label, mask in (
-                    ("r > 2 cells", keep & (r > 2 * resolution_m)),
-                    ("r > 5 m", keep & (r > 5.0)),
-                ):
+        centre = (SOURCE[0] + 1.25, SOURCE[1] + 1.25)
+        for src_name, src in (("corner", SOURCE), ("centre", centre)):
+            for diffusivity in (0.5, 1.0):
+                field = solve_plume(**_kw(resolution_m, diffusivity, 600.0, scheme, src))
+                xx, yy = np.meshgrid(field.x, field.y)
+                r = np.hypot(xx - src[0], yy - src[1])
+                # inflow faces are west and south for this flow: leave out two cells there
+                keep = np.ones_like(r, dtype=bool)
+                keep[:, :2] = False
+                keep[:2, :] = False
+                okw = dict(
+                    source_xy=src,
+                    rate_kg_s=RATE_KG_S,
+                    depth_m=DEPTH_M,
+                    diffusivity_m2_s=diffusivity,
+                    velocity_m_s=FLOW,
+                )
+                refs = {"steady": (600, steady_point_source(xx, yy, **okw))}
+                for t in (60, 120):
+                    refs[f"transient {t} s"] = (t, transient_point_source(xx, yy, float(t), **okw))
+                for name, (k, ref) in refs.items():
+                    c = field.concentration[k].astype(float)
+                    mask = keep & (r > 2 * resolution_m)
                     err = float(
                         np.sqrt(np.sum((c[mask] - ref[mask]) ** 2) / np.sum(ref[mask] ** 2))
                     )
-                    rows.append([diffusivity, name, label, err])
-            del field
+                    rows.append([src_name, diffusivity, name, err])
+                del field
         out["l2"] = rows
     return out
 
@@ -126,12 +137,14 @@ def main() -> None:
     ap.add_argument("--no-errors", action="store_true")
     ap.add_argument("--child", choices=["compile", "resolution"])
     ap.add_argument("--resolution", type=float)
+    ap.add_argument("--schemes", nargs="+", default=["alternating", "strang"])
+    ap.add_argument("--scheme", default="alternating")
     a = ap.parse_args()
     if a.child == "compile":
         print(json.dumps(child_compile()))
         return
     if a.child == "resolution":
-        print(json.dumps(child_resolution(a.resolution, a.repeats, not a.no_errors)))
+        print(json.dumps(child_resolution(a.resolution, a.repeats, not a.no_errors, a.scheme)))
         return
 
     env = dict(os.environ)
@@ -147,39 +160,46 @@ def main() -> None:
         f"JIT compile (empty cache, 2 s run): wall {cold['wall_s']:.2f} s, "
         f"cpu {cold['cpu_s']:.2f} s"
     )
-    for res in a.resolutions:
-        extra = ["--no-errors"] if a.no_errors else []
-        r = _run_child(
-            [
-                "--child",
-                "resolution",
-                "--resolution",
-                str(res),
-                "--repeats",
-                str(a.repeats),
-                *extra,
-            ],
-            env,
-        )
-        print(
-            f"\n{res:g} m ({int(SIZE_M[0] / res)} x {int(SIZE_M[1] / res)} cells, 600 s, "
-            f"1 s frames, {r['substeps_per_s']} substep(s)/s, D = 0.5):"
-        )
-        print(
-            f"  first call (cached JIT): wall {r['first_call']['wall_s']:.3f} s, "
-            f"cpu {r['first_call']['cpu_s']:.3f} s"
-        )
-        print(
-            f"  warm, best of {a.repeats}:      wall {r['warm']['wall_s']:.3f} s, "
-            f"cpu {r['warm']['cpu_s']:.3f} s  (all wall: "
-            + ", ".join(f"{w:.3f}" for w in r["warm"]["all_wall_s"])
-            + ")"
-        )
-        print(f"  frames {r['frames_mb']:.0f} MB, peak RSS {r['maxrss_mb']:.0f} MB")
-        if "l2" in r:
-            print("  relative L2 error vs oracles (scenario a source and flow):")
-            for d, name, label, err in r["l2"]:
-                print(f"    D={d:<4g} {name:<16s} {label:<12s} {100 * err:6.2f} %")
+    for scheme in a.schemes:
+        for res in a.resolutions:
+            extra = ["--no-errors"] if a.no_errors else []
+            r = _run_child(
+                [
+                    "--child",
+                    "resolution",
+                    "--resolution",
+                    str(res),
+                    "--repeats",
+                    str(a.repeats),
+                    "--scheme",
+                    scheme,
+                    *extra,
+                ],
+                env,
+            )
+            print(
+                f"\n{scheme} ({r['limiter']}, internal cell {res / r['refinement']:g} m), "
+                f"{res:g} m output ({int(SIZE_M[0] / res)} x {int(SIZE_M[1] / res)} cells, "
+                f"600 s, 1 s frames, {r['substeps_per_s']} substep(s)/s, D = 0.5):"
+            )
+            print(
+                f"  first call (cached JIT): wall {r['first_call']['wall_s']:.3f} s, "
+                f"cpu {r['first_call']['cpu_s']:.3f} s"
+            )
+            print(
+                f"  warm, best of {a.repeats}:      wall {r['warm']['wall_s']:.3f} s, "
+                f"cpu {r['warm']['cpu_s']:.3f} s  (all wall: "
+                + ", ".join(f"{w:.3f}" for w in r["warm"]["all_wall_s"])
+                + ")"
+            )
+            print(f"  frames {r['frames_mb']:.0f} MB, peak RSS {r['maxrss_mb']:.0f} MB")
+            if "l2" in r:
+                print(
+                    "  relative L2 error vs oracles (scenario a flow; cells > 2 output cells "
+                    "from the source, 2 inflow rows/columns left out):"
+                )
+                for src_name, d, name, err in r["l2"]:
+                    print(f"    source {src_name:<6s} D={d:<4g} {name:<16s} {100 * err:6.2f} %")
 
 
 if __name__ == "__main__":

@@ -87,8 +87,16 @@ class Plume(_Model):
     resolution: PositiveFloat = Field(2.5, description="m, solver cell")
     duration: PositiveFloat = Field(600.0, description="s, simulated time")
     output_interval: PositiveFloat = Field(1.0, description="s, between stored frames")
-    limiter: Literal["van_leer", "upwind"] = Field(
-        "van_leer", description="flux limiter of the advection scheme"
+    scheme: Literal["alternating", "strang"] = Field(
+        "alternating",
+        description="alternating = sweep order alternates, solved on cells <= 1.25 m and "
+        "block-averaged; strang = classic Strang split on the output grid",
+    )
+    limiter: Literal["superbee", "mc", "van_leer", "upwind"] | None = Field(
+        None, description="flux limiter; null: superbee (alternating) or van_leer (strang)"
+    )
+    refinement: Annotated[int, Field(ge=1, le=16)] | None = Field(
+        None, description="internal cells per output cell and axis; null: automatic"
     )
     frames: str | None = Field(None, description="ParaView CSV frames (dir or .tar[.xz])")
 
@@ -225,6 +233,8 @@ class Scenario(_Model):
                 )
         if p.resolution > ws.cell + 1e-9:
             raise _FieldError("plume.resolution", "must not be coarser than workspace.cell")
+        if p.scheme == "strang" and p.limiter not in (None, "van_leer", "upwind"):
+            raise _FieldError("plume.limiter", "the strang scheme takes van_leer or upwind")
         if p.output_interval > p.duration:
             raise _FieldError("plume.output_interval", "is longer than plume.duration")
         if p.solver == "frames":

@@ -2,35 +2,51 @@
 
 Solves ∂c/∂t − D∇²c + ∇·(v c) = f on the workspace (cell-centred grid, centred on the origin)
 for a point source of ``rate_kg_s`` mixed over a layer of ``depth_m`` metres, switched on at
-t = 0, in a spatially uniform flow that may vary in time.
+t = 0, in a spatially uniform flow that may vary in time. Output values are cell means at
+``resolution_m``.
 
-Scheme (why: second order where the field is smooth, no new extrema, exact mass bookkeeping):
+Default scheme, "alternating" (why: the original Strang scheme below is 8–16 % off the oracles
+in the paper's diagonal flows at 2.5 m; this one is 2–4 %, bench/bench_plume.py):
 
-- Dimension split, Strang: each step is X(h/2) · S(h/2) · Y(h) · S(h/2) · X(h/2); consecutive
-  X half steps inside one output interval are merged into one X(h) sweep, so a step costs two
-  sweeps and every output time closes a full Strang step.
-- Each 1-D sweep is one conservative flux pass that does advection and diffusion together:
-  flux-limited Lax–Wendroff advection (Sweby form, van Leer limiter; ``limiter="upwind"`` drops
-  the correction and gives first-order upwind) plus a centred explicit diffusive flux.
-- Time step: per direction, with Courant number C = |u|h/dx and d = D h/dx², a step keeps
-  C + 2d ≤ ``_SAFETY`` (0.9), and the van Leer slope is additionally capped at α·(upwind
-  difference), α = min(2, 2(1 − 2d − C)/(C(1 − C))). Then every 1-D update is a convex
-  combination of old values (Sweby's coefficient argument with the diffusive terms added):
-  no negative values, no new extrema. The cap only binds when C(2 − C) + 2d > 1. Each output
-  interval is split into a whole number of equal substeps, so output times are hit exactly;
-  a time-varying flow is sampled at each substep's midpoint.
+- Internal refinement: the solver runs on cells of resolution/r (r = ``refinement``, default
+  the fewest making them ≤ 1.25 m: r = 2 at 2.5 m, 1 at 1 m) and every output frame is the
+  r × r block mean, accumulated in the kernel. At 2.5 m the plume near the source is narrower
+  than two cells, and no limiter or higher-order reconstruction fixes that (measured: van
+  Leer 13–16 %, MC 12 %, superbee 10 %, unlimited Lax–Wendroff 11 %, ULTIMATE 12 %).
+- Dimension split with alternating order: step k is X then Y for even k, Y then X for odd k,
+  so two steps form a symmetric, second-order composition, with every sweep at its full
+  Courant number (the Strang X half steps ran at C/2: more numerical diffusion, and a 3–5 %
+  off-axis asymmetry). Source: half its release before and half after each step.
+- Each sweep is advection then diffusion (diffusion then advection in odd steps), as
+  separate conservative flux passes: flux-limited Lax–Wendroff advection (Sweby form;
+  ``limiter`` superbee (default), MC, van Leer, or "upwind" for first order) at C ≤ 1, then
+  ``nd`` centred explicit diffusion passes with d = D h/(nd dx²) ≤ 0.45. Each pass is a
+  convex combination of old values (TVD region φ ≤ min(2r, 2); 1 − 2d ≥ 0): no negatives, no
+  new extrema. Keeping diffusion out of the advective update is what lets C reach 1 (the
+  combined update needs C(2 − C) + 2d ≤ 1, or a limiter cap, which costs accuracy).
+- Superbee because it stays under 5 % at every Courant number tried (3.6 % at C = 0.49,
+  4.1 % at 0.24, D = 0.5), where MC (5.0 %, 5.7 %) and van Leer (5.7 %, 6.7 %) do not; at the
+  paper's C = 0.98 all three agree (3.8–3.9 %).
+- Time step: the fewest equal substeps of an output interval with C = |u|h/dx ≤ 1 in both
+  directions, so output times are hit exactly; a time-varying flow is sampled at each
+  substep's midpoint.
+
+Original scheme, "strang" (``scheme="strang"``, van Leer or upwind, refinement 1 by default,
+bit-for-bit the first solver): X(h/2) · S(h/2) · Y(h) · S(h/2) · X(h/2), consecutive X half
+steps merged; advection and diffusion share one flux pass with C + 2d ≤ 0.9 and the van Leer
+slope capped at α·(upwind difference), α = min(2, 2(1 − 2d − C)/(C(1 − C))).
+
+Both schemes:
+
 - Boundaries per sweep: a face whose normal velocity points into the domain is inflow (ghost
   c = 0, so diffusion can carry mass out there); otherwise outflow (zero gradient: only the
   advective flux of the edge cell leaves). The mass that leaves is accumulated.
 - Source: the point source is spread by bilinear (cloud-in-cell) weights over the four nearest
-  cell centres (clamped at the edges); the weights sum to one, so the rate is conserved exactly.
+  internal cell centres (clamped at the edges); the weights sum to one, so the rate is
+  conserved exactly.
 - Values below 1e-30 of the source's per-step concentration increment are flushed to zero:
   keeps subnormal floats (very slow on x86) out of the far field, and clips rounding-level
   negatives; the mass so removed is < 1e-20 of the release.
-
-Accuracy (bench/bench_plume.py): a few per cent against the K0 and Hantush oracles at 1 m.
-In diagonal flow at 2.5 m the plume is under-resolved near the source (crosswind σ < 2 cells
-within ~50 m): the limiter clips the crest in both sweeps and the error is 8–16 %.
 """
 
 from __future__ import annotations
@@ -47,7 +63,16 @@ from sourcetrack.sim.plume import PlumeField
 
 Velocity = tuple[float, float] | Callable[[float], tuple[float, float]]
 
-LIMITERS = ("van_leer", "upwind")
+SCHEMES = ("alternating", "strang")
+LIMITERS = ("superbee", "mc", "van_leer", "upwind")
+STRANG_LIMITERS = ("van_leer", "upwind")  # the old scheme's positivity cap is van Leer's
+_LIM_VAN_LEER = 0
+_LIM_MC = 1
+_LIM_SUPERBEE = 2
+_LIM_CODE = {"van_leer": _LIM_VAN_LEER, "mc": _LIM_MC, "superbee": _LIM_SUPERBEE, "upwind": 0}
+_CMAX = 1.0  # alternating scheme: Courant number per sweep (TVD limiters need ≤ 1)
+_DMAX = 0.45  # alternating scheme: d per diffusion pass (positivity needs ≤ 0.5)
+_TARGET_CELL_M = 1.25  # default internal cell: largest divisor of the resolution ≤ this
 _NG = 2  # ghost cells per side (the limiter reads two cells upwind of a face)
 _SAFETY = 0.9  # a step keeps C + 2d ≤ _SAFETY in each direction (positivity needs < 1)
 _FLUSH = 1e-30  # relative floor, see module docstring
@@ -266,6 +291,218 @@ def _run(
         mass_conc[m + 1] = total
 
 
+# ------------------------------------------------- alternating scheme (split advection/diffusion)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _slope(a: float, b: float, lim: int) -> float:
+    """φ(r)·b for r = a/b: ``a`` the upwind difference, ``b`` the difference across the face.
+
+    Every option satisfies 0 ≤ φ ≤ min(2r, 2) (Sweby's TVD region), so one advective update
+    at Courant number ≤ 1 is a convex combination of old values.
+    """
+    if lim == _LIM_VAN_LEER:
+        return (a * abs(b) + abs(a) * b) / (abs(a) + abs(b) + 1e-300)
+    if a * b <= 0.0:
+        return 0.0
+    aa = abs(a)
+    bb = abs(b)
+    if lim == _LIM_MC:
+        m = min(2.0 * aa, 0.5 * (aa + bb), 2.0 * bb)
+    else:  # superbee
+        m = max(min(2.0 * aa, bb), min(aa, 2.0 * bb))
+    return m if b > 0.0 else -m
+
+
+@njit(cache=True, error_model="numpy")
+def _adv_pos(g, rm, r0, r1, cour, hc, lim):  # pragma: no cover - compiled
+    """Advective face fluxes (× h/dx) for u ≥ 0 (cells as in ``_flux_pos``)."""
+    for i in range(g.shape[0]):
+        g[i] = cour * r0[i] + hc * _slope(r0[i] - rm[i], r1[i] - r0[i], lim)
+
+
+@njit(cache=True, error_model="numpy")
+def _adv_neg(g, r0, r1, r2, cour, hc, lim):  # pragma: no cover - compiled
+    """Advective face fluxes (× h/dx) for u < 0 (cells as in ``_flux_neg``)."""
+    for i in range(g.shape[0]):
+        g[i] = cour * r1[i] + hc * _slope(r2[i] - r1[i], r1[i] - r0[i], lim)
+
+
+@njit(cache=True, error_model="numpy")
+def _diff_flux(g, r0, r1, dnum):  # pragma: no cover - compiled
+    """Centred diffusive face fluxes (× h/dx) between r0 (left/below) and r1."""
+    for i in range(g.shape[0]):
+        g[i] = dnum * (r0[i] - r1[i])
+
+
+@njit(cache=True, error_model="numpy")
+def _sweep2_x(c, g, cour, dnum, nd, lim, corr, diff_first, tiny):  # pragma: no cover
+    """x advection then ``nd`` x diffusion passes (reversed if ``diff_first``), row by row."""
+    ny = c.shape[0] - 2 * _NG
+    nx = c.shape[1] - 2 * _NG
+    lo = _NG
+    hi = _NG + nx - 1
+    hc = 0.5 * abs(cour) * (1.0 - abs(cour)) * corr
+    gb = g[:nx]
+    ga = g[1:]
+    out = 0.0
+    for j in range(_NG, _NG + ny):
+        row = c[j]
+        for p in range(2):
+            if (p == 0) != diff_first:
+                if cour == 0.0:
+                    continue
+                _ghosts(row, lo, hi, cour)
+                if cour > 0.0:
+                    _adv_pos(g, row[lo - 2 :], row[lo - 1 :], row[lo:], cour, hc, lim)
+                else:
+                    _adv_neg(g, row[lo - 1 :], row[lo:], row[lo + 1 :], cour, hc, lim)
+                _apply(row[lo:], gb, ga, tiny)
+                out += g[nx] - g[0]
+            else:
+                for _ in range(nd):
+                    _ghosts(row, lo, hi, cour)
+                    _diff_flux(g, row[lo - 1 :], row[lo:], dnum)
+                    _apply(row[lo:], gb, ga, tiny)
+                    out += g[nx] - g[0]
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _pass_y(c, g3, advect, cour, hc, lim, dnum, tiny):  # pragma: no cover - compiled
+    """One y pass (advection if ``advect`` else diffusion), rows updated in place via a ring.
+
+    Face k lies between interior rows k-1 and k; once face k is known, row k-2 is read by no
+    later face, so it is updated at once and three flux rows suffice.
+    """
+    ny = c.shape[0] - 2 * _NG
+    nx = c.shape[1] - 2 * _NG
+    lo = _NG
+    hi = _NG + ny - 1
+    c0 = _NG
+    for i in range(c0, c0 + nx):
+        if cour > 0.0:
+            c[lo - 1, i] = 0.0
+            c[lo - 2, i] = 0.0
+        else:
+            c[lo - 1, i] = c[lo, i]
+            c[lo - 2, i] = c[lo, i]
+        if cour < 0.0:
+            c[hi + 1, i] = 0.0
+            c[hi + 2, i] = 0.0
+        else:
+            c[hi + 1, i] = c[hi, i]
+            c[hi + 2, i] = c[hi, i]
+    out = 0.0
+    for k in range(ny + 1):
+        gk = g3[k % 3]
+        if not advect:
+            _diff_flux(gk, c[lo + k - 1, c0:], c[lo + k, c0:], dnum)
+        elif cour >= 0.0:
+            _adv_pos(gk, c[lo + k - 2, c0:], c[lo + k - 1, c0:], c[lo + k, c0:], cour, hc, lim)
+        else:
+            _adv_neg(gk, c[lo + k - 1, c0:], c[lo + k, c0:], c[lo + k + 1, c0:], cour, hc, lim)
+        if k == 0:
+            out -= gk.sum()
+        elif k == ny:
+            out += gk.sum()
+        if k >= 2:
+            _apply(c[lo + k - 2, c0:], g3[(k - 2) % 3], g3[(k - 1) % 3], tiny)
+    _apply(c[lo + ny - 1, c0:], g3[(ny - 1) % 3], g3[ny % 3], tiny)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _sweep2_y(c, g3, cour, dnum, nd, lim, corr, diff_first, tiny):  # pragma: no cover
+    """y advection then ``nd`` y diffusion passes (reversed if ``diff_first``)."""
+    hc = 0.5 * abs(cour) * (1.0 - abs(cour)) * corr
+    out = 0.0
+    for p in range(2):
+        if (p == 0) != diff_first:
+            if cour != 0.0:
+                out += _pass_y(c, g3, True, cour, hc, lim, 0.0, tiny)
+        else:
+            for _ in range(nd):
+                out += _pass_y(c, g3, False, cour, 0.0, lim, dnum, tiny)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _run_alternating(
+    c,
+    frames,
+    out_conc,
+    mass_conc,
+    nsub,
+    hstep,
+    ndiff,
+    vx,
+    vy,
+    dx,
+    diff,
+    lim,
+    corr,
+    src_iy,
+    src_ix,
+    src_w,
+    src_conc_rate,
+    tiny,
+    fac,
+    gx,
+    g3,
+    rowbuf,
+):  # pragma: no cover - compiled
+    """March all output intervals on the internal grid; frames get fac × fac block means.
+
+    Step k is S(h/2) [X Y] S(h/2) for even k and S(h/2) [Y X] S(h/2) for odd k, each sweep
+    advection then diffusion (reversed in odd steps), so two steps form a symmetric
+    (second-order) composition and every sweep runs at its full Courant number.
+    """
+    nyc = frames.shape[1]
+    nxc = frames.shape[2]
+    inv = 1.0 / (fac * fac)
+    step = 0
+    outflow = 0.0
+    for m in range(nsub.shape[0]):
+        n = nsub[m]
+        h = hstep[m]
+        nd = ndiff[m]
+        dnum = diff * h / (dx * dx) / nd if nd > 0 else 0.0
+        for _k in range(n):
+            cx = vx[step] * h / dx
+            cy = vy[step] * h / dx
+            for s in range(src_w.shape[0]):
+                c[src_iy[s], src_ix[s]] += src_w[s] * src_conc_rate * 0.5 * h
+            if step % 2 == 0:
+                outflow += _sweep2_x(c, gx, cx, dnum, nd, lim, corr, False, tiny)
+                outflow += _sweep2_y(c, g3, cy, dnum, nd, lim, corr, False, tiny)
+            else:
+                outflow += _sweep2_y(c, g3, cy, dnum, nd, lim, corr, True, tiny)
+                outflow += _sweep2_x(c, gx, cx, dnum, nd, lim, corr, True, tiny)
+            for s in range(src_w.shape[0]):
+                c[src_iy[s], src_ix[s]] += src_w[s] * src_conc_rate * 0.5 * h
+            step += 1
+        fr = frames[m + 1]
+        total = 0.0
+        for jc in range(nyc):
+            for i in range(nxc):
+                rowbuf[i] = 0.0
+            for a in range(fac):
+                crow = c[_NG + jc * fac + a]
+                for i in range(nxc):
+                    base = _NG + i * fac
+                    acc = 0.0
+                    for b in range(fac):
+                        acc += crow[base + b]
+                    rowbuf[i] += acc
+            frow = fr[jc]
+            for i in range(nxc):
+                frow[i] = rowbuf[i] * inv
+                total += rowbuf[i]
+        out_conc[m + 1] = outflow
+        mass_conc[m + 1] = total
+
+
 # --------------------------------------------------------------------------- python side
 
 
@@ -301,21 +538,35 @@ def max_stable_step_s(speed_m_s: float, diffusivity_m2_s: float, cell_m: float) 
     return _SAFETY / rate if rate > 0 else math.inf
 
 
-def _steps_for(ux: float, uy: float, interval_s: float, diffusivity: float, cell_m: float) -> int:
-    """Fewest equal substeps of an output interval that respect the step rule for (ux, uy)."""
-    hmax = min(
-        max_stable_step_s(ux, diffusivity, cell_m), max_stable_step_s(uy, diffusivity, cell_m)
-    )
-    return max(1, math.ceil(interval_s / hmax - 1e-9))
+def _steps_for(
+    ux: float, uy: float, interval_s: float, diffusivity: float, cell_m: float, scheme: str
+) -> int:
+    """Fewest equal substeps of an output interval that respect the step rule for (ux, uy).
+
+    "strang": C + 2d ≤ _SAFETY per direction (advection and diffusion share one update);
+    "alternating": C ≤ _CMAX per direction (diffusion is sub-cycled separately).
+    """
+    if scheme == "strang":
+        hmax = min(
+            max_stable_step_s(ux, diffusivity, cell_m), max_stable_step_s(uy, diffusivity, cell_m)
+        )
+        return max(1, math.ceil(interval_s / hmax - 1e-9))
+    courant_per_interval = max(abs(ux), abs(uy)) * interval_s / cell_m
+    return max(1, math.ceil(courant_per_interval / _CMAX))
 
 
 def _schedule(
-    velocity_m_s: Velocity, n_out: int, interval_s: float, diffusivity: float, cell_m: float
+    velocity_m_s: Velocity,
+    n_out: int,
+    interval_s: float,
+    diffusivity: float,
+    cell_m: float,
+    scheme: str = "strang",
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Substeps per output interval, their length, and the velocity at each substep's middle."""
     if not callable(velocity_m_s):
         ux, uy = (float(velocity_m_s[0]), float(velocity_m_s[1]))
-        n = _steps_for(ux, uy, interval_s, diffusivity, cell_m)
+        n = _steps_for(ux, uy, interval_s, diffusivity, cell_m, scheme)
         nsub = np.full(n_out, n, dtype=np.int64)
         vx = np.full(n * n_out, ux)
         vy = np.full(n * n_out, uy)
@@ -331,12 +582,14 @@ def _schedule(
             ).reshape(-1, 2)
             if not np.all(np.isfinite(probe)):
                 raise ValueError(f"velocity must be finite (got {probe[0]} near t={t0} s)")
-            n = _steps_for(*np.abs(probe).max(axis=0), interval_s, diffusivity, cell_m)
+            n = _steps_for(*np.abs(probe).max(axis=0), interval_s, diffusivity, cell_m, scheme)
             while True:  # the midpoint velocities actually used must satisfy the rule too
                 mids = np.array(
                     [velocity_m_s(t0 + (k + 0.5) * interval_s / n) for k in range(n)], dtype=float
                 ).reshape(-1, 2)
-                need = _steps_for(*np.abs(mids).max(axis=0), interval_s, diffusivity, cell_m)
+                need = _steps_for(
+                    *np.abs(mids).max(axis=0), interval_s, diffusivity, cell_m, scheme
+                )
                 if need <= n:
                     break
                 n = need
@@ -350,6 +603,16 @@ def _schedule(
     return nsub, interval_s / nsub, vx, vy
 
 
+def default_refinement(resolution_m: float) -> int:
+    """Internal cells per output cell (each way): the fewest that make them ≤ 1.25 m.
+
+    Why: at 2.5 m a diagonal plume is under-resolved near the source (crosswind σ < 2 cells
+    within ~20 m), and no limiter fixes that (bench/bench_plume.py); 1.25 m internal cells
+    meet the 5 % oracle criterion for D ≥ 0.5 m²/s. Output stays cell means at the resolution.
+    """
+    return max(1, math.ceil(resolution_m / _TARGET_CELL_M - 1e-9))
+
+
 def solve_plume_with_budget(
     *,
     size_m: tuple[float, float],
@@ -361,11 +624,18 @@ def solve_plume_with_budget(
     velocity_m_s: Velocity,
     duration_s: float,
     output_interval_s: float,
-    limiter: str = "van_leer",
+    limiter: str | None = None,
+    scheme: str = "alternating",
+    refinement: int | None = None,
 ) -> tuple[PlumeField, MassBudget]:
     """``solve_plume`` plus the per-frame mass budget (for tests and diagnostics)."""
-    if limiter not in LIMITERS:
-        raise ValueError(f"limiter must be one of {LIMITERS}, not {limiter!r}")
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {SCHEMES}, not {scheme!r}")
+    allowed = LIMITERS if scheme == "alternating" else STRANG_LIMITERS
+    if limiter is None:
+        limiter = "superbee" if scheme == "alternating" else "van_leer"
+    if limiter not in allowed:
+        raise ValueError(f"limiter must be one of {allowed} for scheme {scheme!r}, not {limiter!r}")
     for name, val in (
         ("resolution_m", resolution_m),
         ("depth_m", depth_m),
@@ -378,6 +648,13 @@ def solve_plume_with_budget(
         raise ValueError(f"diffusivity_m2_s must be >= 0 and finite, got {diffusivity_m2_s}")
     if not (math.isfinite(rate_kg_s) and rate_kg_s >= 0):
         raise ValueError(f"rate_kg_s must be non-negative and finite, got {rate_kg_s}")
+    if refinement is None:  # "strang" alone keeps the original behaviour: no refinement
+        fac = default_refinement(resolution_m) if scheme == "alternating" else 1
+    else:
+        fac = refinement
+    if isinstance(fac, bool) or not isinstance(fac, int | np.integer) or fac < 1:
+        raise ValueError(f"refinement must be a positive integer, got {refinement!r}")
+    fac = int(fac)
     grid = Grid.for_workspace(size_m, resolution_m)
     for axis, (length, n) in enumerate(zip(size_m, (grid.nx, grid.ny), strict=True)):
         if abs(n * resolution_m - length) > 1e-9 * max(length, 1.0) or n < 3:
@@ -392,60 +669,94 @@ def solve_plume_with_budget(
     if n_out < 1 or abs(n_out - n_out_f) > 1e-9 * max(n_out_f, 1.0):
         raise ValueError("duration_s must be a whole number of output intervals")
 
+    cell_m = resolution_m / fac  # internal (solver) cell
+    fine = Grid(grid.nx * fac, grid.ny * fac, cell_m)
     nsub, hstep, vx, vy = _schedule(
-        velocity_m_s, n_out, output_interval_s, diffusivity_m2_s, resolution_m
+        velocity_m_s, n_out, output_interval_s, diffusivity_m2_s, cell_m, scheme
     )
-    iys, ixs, w = source_weights(grid, source_xy)
-    cell_volume_m3 = resolution_m * resolution_m * depth_m
+    iys, ixs, w = source_weights(fine, source_xy)
+    cell_volume_m3 = cell_m * cell_m * depth_m
     src_conc_rate = rate_kg_s / cell_volume_m3  # kg/m³/s into a cell of weight 1
     tiny = _FLUSH * src_conc_rate * float(hstep.min()) if rate_kg_s > 0 else 0.0
 
-    c = np.zeros((grid.ny + 2 * _NG, grid.nx + 2 * _NG))
+    c = np.zeros((fine.ny + 2 * _NG, fine.nx + 2 * _NG))
     frames = np.empty((n_out + 1, grid.ny, grid.nx), dtype=np.float32)
     frames[0] = 0.0
     out_conc = np.zeros(n_out + 1)
     mass_conc = np.zeros(n_out + 1)
-    gx = np.empty(grid.nx + 1)
-    g3 = np.empty((3, grid.nx))
-    _run(
-        c,
-        frames,
-        out_conc,
-        mass_conc,
-        nsub,
-        hstep,
-        vx,
-        vy,
-        float(resolution_m),
-        float(resolution_m),
-        float(diffusivity_m2_s),
-        1.0 if limiter == "van_leer" else 0.0,
-        iys + _NG,
-        ixs + _NG,
-        w,
-        src_conc_rate,
-        tiny,
-        gx,
-        g3,
-    )
+    gx = np.empty(fine.nx + 1)
+    g3 = np.empty((3, fine.nx))
+    corr = 0.0 if limiter == "upwind" else 1.0
+    attrs: dict = {"solver": "fv", "scheme": scheme, "limiter": limiter, "refinement": fac}
+    if scheme == "alternating":
+        ndiff = np.ceil(diffusivity_m2_s * hstep / (cell_m * cell_m) / _DMAX - 1e-12)
+        ndiff = np.maximum(ndiff, 1 if diffusivity_m2_s > 0 else 0).astype(np.int64)
+        _run_alternating(
+            c,
+            frames,
+            out_conc,
+            mass_conc,
+            nsub,
+            hstep,
+            ndiff,
+            vx,
+            vy,
+            float(cell_m),
+            float(diffusivity_m2_s),
+            _LIM_CODE[limiter],
+            corr,
+            iys + _NG,
+            ixs + _NG,
+            w,
+            src_conc_rate,
+            tiny,
+            fac,
+            gx,
+            g3,
+            np.empty(grid.nx),
+        )
+        attrs["diffusion_passes_per_step"] = int(ndiff.max())
+    else:
+        if fac == 1:
+            frames_run = frames
+        else:  # the old scheme has no block-mean output: run on the fine grid, average after
+            frames_run = np.empty((n_out + 1, fine.ny, fine.nx), dtype=np.float32)
+            frames_run[0] = 0.0
+        _run(
+            c,
+            frames_run,
+            out_conc,
+            mass_conc,
+            nsub,
+            hstep,
+            vx,
+            vy,
+            float(cell_m),
+            float(cell_m),
+            float(diffusivity_m2_s),
+            corr,
+            iys + _NG,
+            ixs + _NG,
+            w,
+            src_conc_rate,
+            tiny,
+            gx,
+            g3,
+        )
+        if fac > 1:
+            frames[:] = frames_run.reshape(n_out + 1, grid.ny, fac, grid.nx, fac).mean(
+                axis=(2, 4), dtype=np.float64
+            )
+            del frames_run
     t = np.arange(n_out + 1) * float(output_interval_s)
     budget = MassBudget(
         released_kg=rate_kg_s * t,
         in_domain_kg=mass_conc * cell_volume_m3,
         outflow_kg=out_conc * cell_volume_m3,
     )
-    field = PlumeField(
-        concentration=frames,
-        t=t,
-        x=grid.x,
-        y=grid.y,
-        attrs={
-            "solver": "fv",
-            "limiter": limiter,
-            "substeps_per_output": int(nsub.max()),
-            "max_step_s": float(hstep.max()),
-        },
-    )
+    attrs["substeps_per_output"] = int(nsub.max())
+    attrs["max_step_s"] = float(hstep.max())
+    field = PlumeField(concentration=frames, t=t, x=grid.x, y=grid.y, attrs=attrs)
     return field, budget
 
 
@@ -460,12 +771,21 @@ def solve_plume(
     velocity_m_s: Velocity,
     duration_s: float,
     output_interval_s: float,
-    limiter: str = "van_leer",
+    limiter: str | None = None,
+    scheme: str = "alternating",
+    refinement: int | None = None,
 ) -> PlumeField:
     """Concentration (kg/m³) of a point source switched on at t = 0, frames every interval.
 
     ``velocity_m_s`` is a uniform flow (where the water goes to), constant or a function of
-    time t (s). Frame 0 is the zero field at t = 0; x, y are the workspace's cell centres.
+    time t (s). Frame 0 is the zero field at t = 0; x, y are the workspace's cell centres at
+    ``resolution_m``, and each value is the mean over its cell.
+
+    ``scheme``: "alternating" (default) or "strang" (the original combined-step scheme).
+    ``limiter``: "superbee" (default for alternating), "mc", "van_leer" or "upwind"; strang
+    takes "van_leer" (its default) or "upwind". ``refinement``: internal cells per output
+    cell each way (default ``default_refinement(resolution_m)`` for alternating, 1 for strang,
+    which then reproduces the original solver exactly).
     """
     field, _ = solve_plume_with_budget(
         size_m=size_m,
@@ -478,5 +798,7 @@ def solve_plume(
         duration_s=duration_s,
         output_interval_s=output_interval_s,
         limiter=limiter,
+        scheme=scheme,
+        refinement=refinement,
     )
     return field

@@ -27,7 +27,7 @@ from sourcetrack.errors import InputError
 from sourcetrack.sim.plume import PlumeField
 
 # Bump when a change of the solver or importer changes the fields it produces.
-SOLVER_REVISION = 1
+SOLVER_REVISION = 2
 FRAMES_REVISION = 1
 
 
@@ -62,7 +62,8 @@ def plume_config(scenario: Scenario) -> dict[str, Any]:
         frames = scenario.frames_path()
         assert frames is not None
         # The import grid is the paper's 5 m tracker grid; solver settings do not apply.
-        for k in ("eddy_diffusivity", "molecular_diffusivity", "resolution", "limiter"):
+        for k in ("eddy_diffusivity", "molecular_diffusivity", "resolution", "limiter", "scheme",
+                  "refinement"):
             plume.pop(k, None)
         plume["frames"] = str(frames)
         cfg["workspace"]["cell"] = data["workspace"]["cell"]
@@ -109,6 +110,8 @@ def compute_plume(scenario: Scenario) -> PlumeField:
         duration_s=p.duration,
         output_interval_s=p.output_interval,
         limiter=p.limiter,
+        scheme=p.scheme,
+        refinement=p.refinement,
     )
 
 

@@ -1,8 +1,9 @@
 """The finite-volume plume solver against closed-form oracles, its mass budget and invariants.
 
-Errors are relative L2 norms over cells more than two solver cells from the source (the
+Errors are relative L2 norms over cells more than two output cells from the source (the
 issue's criterion) and not within two cells of a face the flow enters through (there the
-solver's c = 0 boundary and the oracle's unbounded plane differ).
+solver's c = 0 boundary and the oracle's unbounded plane differ). The default scheme is
+"alternating" (superbee, internal cells of 1.25 m); "strang" is the original scheme.
 """
 
 from __future__ import annotations
@@ -61,10 +62,12 @@ def oracle_errors(
     source_xy: tuple[float, float],
     velocity: tuple[float, float],
     diffusivity: float,
-    limiter: str,
+    limiter: str | None,
     steady_at_s: float,
     transient_at_s: float,
     min_r_m: float,
+    scheme: str = "alternating",
+    refinement: int | None = None,
 ) -> tuple[float, float]:
     """(steady, transient) relative L2 errors of one solver run."""
     kw = dict(
@@ -80,6 +83,8 @@ def oracle_errors(
         duration_s=steady_at_s,
         output_interval_s=1.0,
         limiter=limiter,
+        scheme=scheme,
+        refinement=refinement,
         **kw,
     )
     xx, yy = np.meshgrid(field.x, field.y)
@@ -162,30 +167,75 @@ def test_a_source_released_in_one_cell_stays_there_without_transport() -> None:
 # ------------------------------------------------------------------ oracles
 
 
+@pytest.mark.parametrize("scheme", ["alternating", "strang"])
 @pytest.mark.parametrize("diffusivity", [0.5, 1.0])
 @pytest.mark.parametrize("flow", ["E", "N"])
-def test_axis_aligned_flow_matches_oracles_at_2p5m(flow: str, diffusivity: float) -> None:
+def test_axis_aligned_flow_matches_oracles_at_2p5m(
+    flow: str, diffusivity: float, scheme: str
+) -> None:
     source, velocity = FLOWS[flow]
     steady, transient = oracle_errors(
-        WORKSPACE_M, 2.5, source, velocity, diffusivity, "van_leer", 600.0, 120.0, 5.0
+        WORKSPACE_M, 2.5, source, velocity, diffusivity, None, 600.0, 120.0, 5.0, scheme
     )
     assert steady < 0.05
     assert transient < 0.05
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="diagonal flow at 2.5 m is under-resolved near the source (crosswind sigma < 2 "
-    "cells within ~50 m): 7-16% here, < 5% at 1 m (next test)",
-)
+@pytest.mark.parametrize("corner", [True, False], ids=["corner-source", "centre-source"])
 @pytest.mark.parametrize("diffusivity", [0.5, 1.0])
 @pytest.mark.parametrize("flow", ["NE", "NW"])
-def test_diagonal_flow_matches_oracles_at_2p5m(flow: str, diffusivity: float) -> None:
-    source, velocity = FLOWS[flow]
+def test_diagonal_flow_matches_oracles_at_2p5m(flow: str, diffusivity: float, corner: bool) -> None:
+    # the paper's sources sit on 2.5 m cell corners; shift by half a cell for a cell centre
+    (sx, sy), velocity = FLOWS[flow]
+    source = (sx, sy) if corner else (sx + 1.25, sy + 1.25)
     steady, transient = oracle_errors(
-        WORKSPACE_M, 2.5, source, velocity, diffusivity, "van_leer", 600.0, 120.0, 5.0
+        WORKSPACE_M, 2.5, source, velocity, diffusivity, None, 600.0, 120.0, 5.0
     )
-    assert steady < 0.05 and transient < 0.05
+    assert steady < 0.05
+    assert transient < 0.05
+
+
+@cache
+def _half_courant_error(limiter: str) -> float:
+    source, velocity = FLOWS["NE"]
+    kw = dict(
+        source_xy=source,
+        rate_kg_s=RATE_KG_S,
+        depth_m=DEPTH_M,
+        diffusivity_m2_s=0.5,
+        velocity_m_s=velocity,
+    )
+    field = solve_plume(
+        size_m=WORKSPACE_M,
+        resolution_m=2.5,
+        duration_s=300.0,
+        output_interval_s=0.5,
+        limiter=limiter,
+        **kw,
+    )
+    assert field.attrs["substeps_per_output"] == 1  # C = 1.2247 · 0.5 / 1.25 = 0.49
+    xx, yy = np.meshgrid(field.x, field.y)
+    mask = compare_mask(field.x, field.y, source, velocity, 2.5, 5.0)
+    return rel_l2(field.concentration[-1], steady_point_source(xx, yy, **kw), mask)
+
+
+def test_diagonal_flow_at_2p5m_at_half_the_courant_number() -> None:
+    # with 1 s frames the paper's flows run at C = 0.98, where every TVD limiter is nearly an
+    # exact shift; 0.5 s frames halve it. Superbee still meets the bar (3.6 %), MC (5.0 %)
+    # and van Leer (5.7 %) do not: why superbee is the default
+    sb = _half_courant_error("superbee")
+    assert sb < 0.05
+    assert _half_courant_error("mc") > sb
+    assert _half_courant_error("van_leer") > _half_courant_error("mc")
+
+
+def test_old_strang_scheme_stays_selectable_and_misses_in_diagonal_flow() -> None:
+    # the reason the default changed: the original scheme at 2.5 m is 15.7 % off here
+    source, velocity = FLOWS["NE"]
+    old = oracle_errors(WORKSPACE_M, 2.5, source, velocity, 0.5, None, 600.0, 120.0, 5.0, "strang")
+    new = oracle_errors(WORKSPACE_M, 2.5, source, velocity, 0.5, None, 600.0, 120.0, 5.0)
+    assert old[0] > 0.1
+    assert new[0] < 0.5 * old[0]
 
 
 @pytest.mark.parametrize("diffusivity", [0.5, 1.0])
@@ -194,7 +244,7 @@ def test_diagonal_flow_matches_oracles_at_1m(flow: str, diffusivity: float) -> N
     # same region as the 2.5 m criterion: more than 5 m (two 2.5 m cells) from the source
     source, velocity = SMALL_FLOWS[flow]
     steady, transient = oracle_errors(
-        SMALL_M, 1.0, source, velocity, diffusivity, "van_leer", 240.0, 60.0, 5.0
+        SMALL_M, 1.0, source, velocity, diffusivity, None, 240.0, 60.0, 5.0
     )
     assert steady < 0.05
     assert transient < 0.05
@@ -202,18 +252,25 @@ def test_diagonal_flow_matches_oracles_at_1m(flow: str, diffusivity: float) -> N
 
 def test_error_falls_with_resolution() -> None:
     source, velocity = SMALL_FLOWS["NE"]
-    coarse, _ = oracle_errors(SMALL_M, 2.5, source, velocity, 0.5, "van_leer", 240.0, 60.0, 5.0)
-    fine, _ = oracle_errors(SMALL_M, 1.25, source, velocity, 0.5, "van_leer", 240.0, 60.0, 5.0)
+    # internal refinement off, so the two runs differ in their solver cell
+    kw = dict(scheme="alternating", refinement=1)
+    coarse, _ = oracle_errors(SMALL_M, 2.5, source, velocity, 0.5, None, 240.0, 60.0, 5.0, **kw)
+    fine, _ = oracle_errors(SMALL_M, 1.25, source, velocity, 0.5, None, 240.0, 60.0, 5.0, **kw)
     assert fine < 0.5 * coarse
 
 
-@pytest.mark.parametrize("flow", ["E", "NE"])
-def test_upwind_is_worse_than_van_leer(flow: str) -> None:
+@pytest.mark.parametrize(
+    ("flow", "scheme", "limiter"),
+    [("E", "strang", "van_leer"), ("NE", "strang", "van_leer"), ("E", "alternating", "superbee")],
+)
+def test_upwind_is_worse_than_limited(flow: str, scheme: str, limiter: str) -> None:
+    # (in the paper's diagonal flow C ≈ 0.98 at 1.25 m, where upwind too is nearly exact)
     source, velocity = FLOWS[flow]
-    vl = oracle_errors(WORKSPACE_M, 2.5, source, velocity, 0.5, "van_leer", 600.0, 120.0, 5.0)
-    up = oracle_errors(WORKSPACE_M, 2.5, source, velocity, 0.5, "upwind", 600.0, 120.0, 5.0)
-    assert up[0] > vl[0]
-    assert up[1] > vl[1]
+    args = (WORKSPACE_M, 2.5, source, velocity, 0.5)
+    lim = oracle_errors(*args, limiter, 600.0, 120.0, 5.0, scheme)
+    up = oracle_errors(*args, "upwind", 600.0, 120.0, 5.0, scheme)
+    assert up[0] > lim[0]
+    assert up[1] > lim[1]
 
 
 def _rotating(t: float) -> tuple[float, float]:
@@ -271,8 +328,18 @@ def test_pure_diffusion_matches_exponential_integral() -> None:
 # ------------------------------------------------------------------ mass and sign
 
 
-@pytest.mark.parametrize("limiter", ["van_leer", "upwind"])
-def test_mass_equals_release_while_nothing_has_left(limiter: str) -> None:
+@pytest.mark.parametrize(
+    ("scheme", "limiter"),
+    [
+        ("alternating", "superbee"),
+        ("alternating", "mc"),
+        ("alternating", "van_leer"),
+        ("alternating", "upwind"),
+        ("strang", "van_leer"),
+        ("strang", "upwind"),
+    ],
+)
+def test_mass_equals_release_while_nothing_has_left(scheme: str, limiter: str) -> None:
     field, budget = solve_plume_with_budget(
         size_m=WORKSPACE_M,
         resolution_m=2.5,
@@ -284,6 +351,7 @@ def test_mass_equals_release_while_nothing_has_left(limiter: str) -> None:
         duration_s=60.0,
         output_interval_s=1.0,
         limiter=limiter,
+        scheme=scheme,
     )
     released = RATE_KG_S * field.t
     np.testing.assert_allclose(budget.in_domain_kg[1:], released[1:], rtol=1e-6)
@@ -292,8 +360,9 @@ def test_mass_equals_release_while_nothing_has_left(limiter: str) -> None:
     assert budget.outflow_kg[-1] < 1e-6 * released[-1]
 
 
+@pytest.mark.parametrize("scheme", ["alternating", "strang"])
 @pytest.mark.parametrize("flow", ["NE", "NW", "E"])
-def test_budget_closes_when_the_plume_leaves(flow: str) -> None:
+def test_budget_closes_when_the_plume_leaves(flow: str, scheme: str) -> None:
     source, velocity = FLOWS[flow]
     field, budget = solve_plume_with_budget(
         size_m=WORKSPACE_M,
@@ -305,6 +374,7 @@ def test_budget_closes_when_the_plume_leaves(flow: str) -> None:
         velocity_m_s=velocity,
         duration_s=600.0,
         output_interval_s=5.0,
+        scheme=scheme,
     )
     assert budget.outflow_kg[-1] > 0.5 * budget.released_kg[-1]  # most of it has left
     assert budget.imbalance_rel < 1e-9
@@ -358,6 +428,88 @@ def test_2d_sweeps_keep_values_in_range_and_account_for_outflow() -> None:
         assert inner.sum() + out == pytest.approx(mass, rel=1e-12)
 
 
+def _reference_advect(line: np.ndarray, cour: float, limiter: str) -> np.ndarray:
+    """Plain Sweby-form flux-limited Lax–Wendroff step of one line; c = 0 beyond the inflow
+    end (west for cour > 0), zero gradient beyond the outflow end."""
+    phis = {
+        "superbee": lambda r: max(0.0, min(2 * r, 1.0), min(r, 2.0)),
+        "mc": lambda r: max(0.0, min(2 * r, (1 + r) / 2, 2.0)),
+        "van_leer": lambda r: (r + abs(r)) / (1 + abs(r)),
+    }
+    c = line if cour > 0 else line[::-1]
+    ca = abs(cour)
+    padded = np.concatenate(([0.0, 0.0], c, [c[-1], c[-1]]))
+    flux = np.zeros(c.size + 1)
+    for k in range(c.size + 1):  # face k between padded cells k+1 and k+2
+        up, upm, dn = padded[k + 1], padded[k], padded[k + 2]
+        jump = dn - up
+        phi = phis[limiter]((up - upm) / jump) if jump != 0 else 0.0
+        flux[k] = ca * up + 0.5 * ca * (1 - ca) * phi * jump
+    new = c - np.diff(flux)
+    return new if cour > 0 else new[::-1]
+
+
+@pytest.mark.parametrize("limiter", ["superbee", "mc", "van_leer"])
+@pytest.mark.parametrize("cour", [0.98, 0.5, -0.3, -1.0])
+def test_alternating_advection_matches_plain_reference(limiter: str, cour: float) -> None:
+    rng = np.random.default_rng(11)
+    line = np.where(rng.random(40) < 0.5, rng.random(40), 0.0)
+    line[10:16] = [0.1, 0.4, 0.9, 1.0, 0.7, 0.2]  # a smooth bump among spikes
+    c = np.zeros((1 + 2 * solver._NG, line.size + 2 * solver._NG))
+    c[solver._NG, solver._NG : -solver._NG] = line
+    code = solver._LIM_CODE[limiter]
+    solver._sweep2_x(c, np.empty(line.size + 1), cour, 0.0, 0, code, 1.0, False, -np.inf)
+    np.testing.assert_allclose(
+        c[solver._NG, solver._NG : -solver._NG], _reference_advect(line, cour, limiter), atol=1e-14
+    )
+
+
+@pytest.mark.parametrize("limiter", ["superbee", "mc", "van_leer"])
+@pytest.mark.parametrize(("cour", "dnum", "nd"), [(1.0, 0.45, 1), (-0.7, 0.3, 2), (0.2, 0.0, 0)])
+def test_alternating_sweeps_keep_values_in_range(
+    limiter: str, cour: float, dnum: float, nd: int
+) -> None:
+    # Courant number and d at the step rule's limits; spikes, steps and zero runs
+    rng = np.random.default_rng(5)
+    code = solver._LIM_CODE[limiter]
+    ny, nx = 24, 32
+    for diff_first in (False, True):
+        c = np.zeros((ny + 2 * solver._NG, nx + 2 * solver._NG))
+        inner = c[solver._NG : -solver._NG, solver._NG : -solver._NG]
+        scale = 10.0 ** rng.uniform(-6, 3, (ny, nx))
+        inner[:] = np.where(rng.random((ny, nx)) < 0.3, rng.random((ny, nx)) * scale, 0.0)
+        top, mass = inner.max(), inner.sum()
+        out = solver._sweep2_x(c, np.empty(nx + 1), cour, dnum, nd, code, 1.0, diff_first, -np.inf)
+        out += solver._sweep2_y(
+            c, np.empty((3, nx)), -0.5 * cour, dnum, nd, code, 1.0, diff_first, -np.inf
+        )
+        assert inner.min() >= -1e-15 * top
+        assert inner.max() <= top * (1 + 1e-12)
+        assert inner.sum() + out == pytest.approx(mass, rel=1e-12)
+
+
+def test_refined_output_is_the_block_mean_of_the_fine_run() -> None:
+    kw = dict(
+        size_m=(100.0, 50.0),
+        source_xy=(-20.0, -10.0),
+        rate_kg_s=RATE_KG_S,
+        depth_m=DEPTH_M,
+        diffusivity_m2_s=0.5,
+        velocity_m_s=(1.2247, 0.6),
+        duration_s=30.0,
+        output_interval_s=1.0,
+    )
+    coarse = solve_plume(resolution_m=2.5, refinement=2, **kw)
+    fine = solve_plume(resolution_m=1.25, refinement=1, **kw)
+    assert coarse.attrs["refinement"] == 2 and coarse.concentration.shape == (31, 20, 40)
+    blocks = fine.concentration.reshape(31, 20, 2, 40, 2).mean(axis=(2, 4), dtype=np.float64)
+    scale = float(fine.concentration.max())
+    np.testing.assert_allclose(coarse.concentration, blocks, rtol=0, atol=1e-6 * scale)
+    assert solver.default_refinement(2.5) == 2
+    assert solver.default_refinement(1.0) == 1
+    assert solver.default_refinement(5.0) == 4
+
+
 # ------------------------------------------------------------------ symmetry
 
 
@@ -384,7 +536,7 @@ def test_mirrored_flow_gives_the_mirrored_field() -> None:
 
 
 def test_diagonal_plume_is_nearly_symmetric_about_its_axis_at_1m() -> None:
-    # exact symmetry would need X and Y treated alike; Strang X(h/2) Y(h) X(h/2) is not
+    # X and Y are treated alike only over step pairs (XY, then YX): nearly, not exactly
     field = solve_plume(
         size_m=(150.0, 150.0),
         resolution_m=1.0,
@@ -408,7 +560,11 @@ def test_diagonal_plume_is_nearly_symmetric_about_its_axis_at_1m() -> None:
 @pytest.mark.parametrize(
     ("change", "match"),
     [
-        ({"limiter": "superbee"}, "limiter"),
+        ({"limiter": "minmod"}, "limiter"),
+        ({"scheme": "strang", "limiter": "superbee"}, "limiter"),
+        ({"scheme": "ctu"}, "scheme"),
+        ({"refinement": 0}, "refinement"),
+        ({"refinement": 1.5}, "refinement"),
         ({"duration_s": 10.5}, "whole number of output intervals"),
         ({"source_xy": (300.0, 0.0)}, "outside"),
         ({"resolution_m": 3.0}, "whole number"),

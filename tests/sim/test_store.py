@@ -72,6 +72,7 @@ def test_cache_reused_and_invalidated(tmp_path):
         {"plume__resolution": 1.25},
         {"plume__duration": 21.0},
         {"plume__limiter": "upwind"},
+        {"plume__scheme": "strang"},
     ]:
         assert not store.is_cached(_sc(**change), tmp_path), change
     # Fields that do not determine the plume keep the cache.
