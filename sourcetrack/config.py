@@ -157,6 +157,11 @@ class KernelParams(_Model):
 
     sigma_hit: PositiveFloat = Field(1.0, description="rad")
     sigma_miss: PositiveFloat = Field(2.0, description="rad")
+    edge_rule: Literal["authors", "symmetric"] = Field(
+        "authors",
+        description="3x3 window and candidates at a map edge: authors = their grid_map clip "
+        "(shifts inward at the east and north edges), symmetric = clipped on every side",
+    )
 
 
 class BesselParams(_Model):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -29,15 +30,15 @@ class Grid:
         """South edge (m)."""
         return -self.ny * self.cell_m / 2.0
 
-    @property
+    @cached_property
     def x(self) -> np.ndarray:
-        """Cell-centre x coordinates (m), west to east."""
-        return self.x0 + (np.arange(self.nx) + 0.5) * self.cell_m
+        """Cell-centre x coordinates (m), west to east (read-only, computed once)."""
+        return _frozen(self.x0 + (np.arange(self.nx) + 0.5) * self.cell_m)
 
-    @property
+    @cached_property
     def y(self) -> np.ndarray:
-        """Cell-centre y coordinates (m), south to north."""
-        return self.y0 + (np.arange(self.ny) + 0.5) * self.cell_m
+        """Cell-centre y coordinates (m), south to north (read-only, computed once)."""
+        return _frozen(self.y0 + (np.arange(self.ny) + 0.5) * self.cell_m)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -51,3 +52,8 @@ class Grid:
 
     def centre(self, iy: int, ix: int) -> tuple[float, float]:
         return (self.x0 + (ix + 0.5) * self.cell_m, self.y0 + (iy + 0.5) * self.cell_m)
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a

@@ -1,0 +1,656 @@
+"""Shared machinery of the kernel-update methods (``proposed``, ``cimb``): SPEC §4, §5, §7.
+
+Belief: one probability per tracker cell, uniform at reset. Each probe multiplies it by the
+propagated angular kernel (``kernel.py``) and renormalises. The next waypoint is the candidate
+cell (the 11 × 11 cells around the vehicle's cell) that maximises
+
+    IG(c) = p(c) · D(post_hit(c) ‖ prior) + (1 − p(c)) · D(post_miss(c) ‖ prior),
+
+where post_hit/miss(c) is the belief after a predicted hit/miss with the vehicle at c's centre
+and p(c) is the current belief mass of cell c used as the hit probability — an approximation
+inherited from the CIMB authors (who call it a hack), kept for fidelity. The methods differ only
+in the divergence D, supplied by a ``Divergence`` object (the one overridable piece).
+
+Speed. A posterior after a kernel K is q·K/Z, and K is constant on 25 regions (9 window cells, 4
+cones, 12 diagonal rays; see ``kernel.py``). With M_R the prior mass of region R and s_R = v_R/Z,
+Z = Σ_R v_R·M_R, the categorical KL is Σ_R s_R·M_R·log s_R, and every M_R is O(1) from one
+binned rotated prefix table built once per call: 121 candidates × 2 outcomes never touch the
+5000 cells. Candidates in the authors' edge band (see ``kernel.is_regular``) have no closed form;
+their exact flood fill is computed once per band cell and cached as a map of ≤ 25 region labels,
+after which their region masses cost one pass over the cells (no logarithms) and the same
+divergence code serves them.
+
+Tie-break: IG values within a relative 1e-12 of the maximum are ties (so that rounding between
+equivalent evaluations cannot decide); among them the candidate nearest the vehicle's cell
+(squared cell distance) wins, then the first in row-major order (south to north, west to east).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+
+from sourcetrack.config import KernelParams
+from sourcetrack.trackers import kernel as K
+from sourcetrack.trackers.base import SCI, TrackerContext
+from sourcetrack.trackers.sci import credible_intervals, posterior_mean
+
+EDGE_RULES = ("authors", "symmetric")
+DEFAULT_EDGE_RULE = "authors"
+TIE_RTOL = 1e-12
+HIT, MISS = 0, 1
+
+
+@dataclass
+class RegionJob:
+    """Per-call data handed to a ``Divergence``.
+
+    ``M[k, R]``: prior mass of region R for candidate k; ``S[k, o, R]`` = v_R/Z: posterior/prior
+    ratio on region R after outcome o (0 hit, 1 miss); ``LS`` = log S. For ``regular[k]`` the
+    regions are the closed form's 25 (``kernel.region_label``); otherwise (edge band) they are the
+    labels ``band_labels[band_slot[k]]`` of the cached flood fill.
+    """
+
+    q: np.ndarray
+    cand_iy: np.ndarray
+    cand_ix: np.ndarray
+    n: int
+    regular: np.ndarray
+    M: np.ndarray
+    S: np.ndarray
+    LS: np.ndarray
+    band_slot: np.ndarray
+    band_labels: np.ndarray
+    defect: float = 0.0  # 1 − Σq, from the compensated mass table
+    a_lo: int = 0  # binned-table origin in rotated coordinates (kernel.rotated_span)
+    b_lo: int = 0
+
+
+class Divergence:
+    """D(posterior ‖ prior) for the information gain; subclasses define the method."""
+
+    name: ClassVar[str] = "abstract"
+
+    def setup(self, grid_shape: tuple[int, int], n_candidates: int, half: int = 5) -> None:
+        """Allocate work arrays once per tracker (``half``: candidate window half-width)."""
+
+    def regions(self, job: RegionJob, out: np.ndarray) -> None:
+        """Fill out[k, o] = D(post ‖ prior) for every candidate from the region data."""
+        raise NotImplementedError
+
+
+# ------------------------------------------------------------------------- numba kernels
+
+
+@njit(cache=True)
+def fill_candidates(
+    iy0: int,
+    ix0: int,
+    ny: int,
+    nx: int,
+    half: int,
+    authors: bool,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+) -> int:
+    """Candidate cells around (iy0, ix0), row-major; the window follows the edge rule."""
+    r_lo, r_hi = K.axis_range(iy0, ny, half, authors)
+    c_lo, c_hi = K.axis_range(ix0, nx, half, authors)
+    n = 0
+    for r in range(r_lo, r_hi + 1):
+        for c in range(c_lo, c_hi + 1):
+            cand_iy[n] = r
+            cand_ix[n] = c
+            n += 1
+    return n
+
+
+@njit(cache=True)
+def _wrap_half_turn(d: float) -> float:
+    # d is a difference of two atan2 outputs, so one correction suffices.
+    if d > math.pi:
+        return d - 2.0 * math.pi
+    if d < -math.pi:
+        return d + 2.0 * math.pi
+    return d
+
+
+@njit(cache=True)
+def prepare_regions(
+    q: np.ndarray,
+    p_hi: np.ndarray,
+    p_lo: np.ndarray,
+    a_lo: int,
+    b_lo: int,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+    n: int,
+    x0: float,
+    y0: float,
+    cell: float,
+    last_hit_x: float,
+    last_hit_y: float,
+    bearing: np.ndarray,
+    w_hit: np.ndarray,
+    lw_hit: np.ndarray,
+    sigma_miss: float,
+    authors: bool,
+    regular: np.ndarray,
+    M: np.ndarray,
+    S: np.ndarray,
+    LS: np.ndarray,
+    pc: np.ndarray,
+    w: np.ndarray,
+    lw: np.ndarray,
+    vals: np.ndarray,
+    lvals: np.ndarray,
+) -> None:
+    """Region masses and posterior ratios of every candidate (vehicle at the cell centre).
+
+    At a cell centre the neighbour bearings are the fixed ``bearing[a, b]``, so the hit
+    window is the same for every candidate (``lw_hit``, log-densities) up to off-grid cells;
+    the miss window needs one bearing to the last hit. Logs of the kernel values come from
+    the Gaussian's exponent (log is monotone, so the region maxima carry over).
+    """
+    ny, nx = q.shape
+    log_norm_miss = math.log(sigma_miss * math.sqrt(2.0 * math.pi))
+    lw_own_miss = -0.5 * (math.pi / sigma_miss) ** 2 - log_norm_miss
+    for k in range(n):
+        iy = cand_iy[k]
+        ix = cand_ix[k]
+        pc[k] = q[iy, ix]
+        reg = K.is_regular(iy, ix, ny, nx, authors)
+        regular[k] = reg
+        if not reg:
+            continue
+        m = M[k]
+        K.outer_region_sums(p_hi, p_lo, a_lo, b_lo, iy, ix, nx, m)
+        K.window_sums(q, iy, ix, m)
+        cx = x0 + (ix + 0.5) * cell
+        cy = y0 + (iy + 0.5) * cell
+        ideal_miss = math.atan2(last_hit_y - cy, last_hit_x - cx)
+        for o in range(2):
+            for a in range(3):
+                r = iy + a - 1
+                for b in range(3):
+                    c = ix + b - 1
+                    if r < 0 or r >= ny or c < 0 or c >= nx:
+                        lw[a, b] = -np.inf
+                        w[a, b] = 0.0
+                        continue
+                    if o == HIT:
+                        lw[a, b] = lw_hit[a, b]
+                        w[a, b] = w_hit[a, b]
+                        continue
+                    if a == 1 and b == 1:
+                        x = lw_own_miss
+                    else:
+                        d = _wrap_half_turn(ideal_miss - bearing[a, b]) / sigma_miss
+                        x = -0.5 * d * d - log_norm_miss
+                    lw[a, b] = x
+                    w[a, b] = math.exp(x)
+            K.region_values(w, vals)
+            K.region_values(lw, lvals)
+            z = 0.0
+            for r in range(K.N_REGIONS):
+                if vals[r] == 0.0 or m[r] < 0.0:
+                    # Value 0: the region lies off the grid (its mass is double-double noise);
+                    # negative: round-off on an empty region.
+                    m[r] = 0.0
+                z += vals[r] * m[r]
+            lz = math.log(z)
+            inv = 1.0 / z
+            for r in range(K.N_REGIONS):
+                S[k, o, r] = vals[r] * inv
+                LS[k, o, r] = lvals[r] - lz
+
+
+# φ(u) = (1 − u)·log(1 − u) + u = Σ_{n≥2} uⁿ/(n(n − 1)) ≥ 0, the building block of both
+# divergences in cancellation-free form; Horner series of φ(u)/u² = Σ_k u^k/((k + 2)(k + 1))
+# for |u| < 0.1 with K terms, truncation ≤ 2|u|^K/((K + 2)(K + 1)(1 − |u|)) relative:
+# K = 6 for |u| < 1e-3 (4e-20), 10 for |u| < 0.02 (2e-19), 15 for |u| < 0.1 (8e-18).
+_PHI_K = 15
+PHI_COEF = np.array([1.0 / ((k + 2) * (k + 1)) for k in range(_PHI_K)])
+
+
+@njit(cache=True)
+def phi(u: float) -> float:
+    """(1 − u)·log(1 − u) + u for u ≤ 1, accurate to a few ulps also for tiny |u|."""
+    a = abs(u)
+    if a < 0.1:
+        n_terms = 6 if a < 1e-3 else (10 if a < 0.02 else _PHI_K)
+        acc = 0.0
+        for k in range(n_terms - 1, -1, -1):
+            acc = acc * u + PHI_COEF[k]
+        return u * u * acc
+    if u >= 1.0:
+        return 1.0  # limit: 0·log 0 = 0
+    return (1.0 - u) * math.log1p(-u) + u
+
+
+@njit(cache=True)
+def mass_defect(q: np.ndarray) -> float:
+    """1 − Σq with a compensated sum (a float64 belief sums to 1 ± 1e-13)."""
+    s = 0.0
+    comp = 0.0
+    for v in q.ravel():
+        t = s + v
+        if abs(s) >= abs(v):
+            comp += (s - t) + v
+        else:
+            comp += (v - t) + s
+        s = t
+    return (1.0 - s) - comp
+
+
+@njit(cache=True)
+def categorical_kl_regions(
+    regular: np.ndarray,
+    M: np.ndarray,
+    S: np.ndarray,
+    LS: np.ndarray,
+    n: int,
+    offset: float,
+    out: np.ndarray,
+) -> None:
+    """KL(post ‖ prior) for every candidate and outcome, from region data.
+
+    KL = Σ_R M_R·s_R·log s_R = Σ_R M_R·φ(1 − s_R) + (Σp − Σq), with Σp = 1 exactly, so
+    ``offset`` = 1 − Σq. Every φ term is ≥ 0: no cancellation even when KL → 0.
+    """
+    for k in range(n):
+        for o in range(2):
+            acc = offset
+            for r in range(K.N_REGIONS):
+                m = M[k, r]
+                if m > 0.0:
+                    s = S[k, o, r]
+                    u = 1.0 - s
+                    if -0.1 < u < 0.1:
+                        acc += m * phi(u)
+                    else:
+                        acc += m * (s * LS[k, o, r] - s + 1.0)
+            out[k, o] = acc
+
+
+@njit(cache=True)
+def direct_parts(q: np.ndarray, kernel: np.ndarray) -> tuple[float, float]:
+    """(Σ q·φ(1 − s), 1 − Σq) for the posterior q·K/Z, s = K/Z, cell by cell."""
+    ny, nx = q.shape
+    z = 0.0
+    for r in range(ny):
+        for c in range(nx):
+            z += q[r, c] * kernel[r, c]
+    acc = 0.0
+    for r in range(ny):
+        for c in range(nx):
+            if q[r, c] > 0.0:
+                acc += q[r, c] * phi(1.0 - kernel[r, c] / z)
+    return acc, mass_defect(q)
+
+
+@njit(cache=True)
+def categorical_kl_direct(q: np.ndarray, kernel: np.ndarray) -> float:
+    """Σ p·log(p/q), p = q·K/Z, with 0·log 0 = 0 (cells where q = 0 contribute nothing)."""
+    a, defect = direct_parts(q, kernel)
+    return a + defect
+
+
+@njit(cache=True)
+def prepare_band(
+    q: np.ndarray,
+    band_k: np.ndarray,
+    n_band: int,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+    band_labels: np.ndarray,
+    band_masks: np.ndarray,
+    band_nreg: np.ndarray,
+    cell: float,
+    x0: float,
+    y0: float,
+    last_hit_x: float,
+    last_hit_y: float,
+    ideal_hit: float,
+    sigma_hit: float,
+    sigma_miss: float,
+    authors: bool,
+    M: np.ndarray,
+    S: np.ndarray,
+    LS: np.ndarray,
+    w: np.ndarray,
+    lw: np.ndarray,
+) -> None:
+    """Region masses and posterior ratios of the edge-band candidates (cached flood fills)."""
+    ny, nx = q.shape
+    for j in range(n_band):
+        k = band_k[j]
+        iy = cand_iy[k]
+        ix = cand_ix[k]
+        labels = band_labels[j]
+        n_reg = band_nreg[j]
+        m = M[k]
+        m[:] = 0.0
+        for r in range(ny):
+            for c in range(nx):
+                m[labels[r, c]] += q[r, c]
+        r_lo, r_hi = K.axis_range(iy, ny, 1, authors)
+        c_lo, c_hi = K.axis_range(ix, nx, 1, authors)
+        cx = x0 + (ix + 0.5) * cell
+        cy = y0 + (iy + 0.5) * cell
+        for o in range(2):
+            hit = o == HIT
+            sigma = sigma_hit if hit else sigma_miss
+            ideal = ideal_hit if hit else math.atan2(last_hit_y - cy, last_hit_x - cx)
+            log_norm = math.log(sigma * math.sqrt(2.0 * math.pi))
+            for a in range(3):
+                for b in range(3):
+                    r = r_lo + a
+                    c = c_lo + b
+                    if r > r_hi or c > c_hi:
+                        lw[a, b] = -np.inf
+                        w[a, b] = 0.0
+                        continue
+                    if r == iy and c == ix:
+                        d = (0.0 if hit else math.pi) / sigma
+                    else:
+                        bearing = math.atan2((r - iy) * cell, (c - ix) * cell)
+                        d = K.wrap_angle(ideal - bearing) / sigma
+                    lw[a, b] = -0.5 * d * d - log_norm
+                    w[a, b] = math.exp(lw[a, b])
+            z = 0.0
+            for rg in range(K.N_REGIONS):
+                if rg >= n_reg:
+                    S[k, o, rg] = 1.0
+                    LS[k, o, rg] = 0.0
+                    continue
+                mask = band_masks[j, rg]
+                v = 0.0
+                lv = -np.inf
+                for bit in range(9):
+                    if mask & (1 << bit):
+                        if w[bit // 3, bit % 3] > v:
+                            v = w[bit // 3, bit % 3]
+                        if lw[bit // 3, bit % 3] > lv:
+                            lv = lw[bit // 3, bit % 3]
+                S[k, o, rg] = v
+                LS[k, o, rg] = lv
+                z += v * m[rg]
+            lz = math.log(z)
+            for rg in range(n_reg):
+                S[k, o, rg] = S[k, o, rg] / z
+                LS[k, o, rg] = LS[k, o, rg] - lz
+
+
+@njit(cache=True)
+def combine_and_select(
+    pc: np.ndarray,
+    kl: np.ndarray,
+    n: int,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+    iy0: int,
+    ix0: int,
+    ig: np.ndarray,
+) -> int:
+    """ig = p·KL_hit + (1 − p)·KL_miss; index of the winner under the documented tie-break."""
+    best = -np.inf
+    for k in range(n):
+        v = pc[k] * kl[k, HIT] + (1.0 - pc[k]) * kl[k, MISS]
+        ig[k] = v
+        if v > best:
+            best = v
+    tol = TIE_RTOL * max(abs(best), 1e-300)
+    win = -1
+    win_d2 = 0
+    for k in range(n):  # row-major, so a strict < keeps the first among equal distances
+        if ig[k] >= best - tol:
+            d2 = (cand_iy[k] - iy0) ** 2 + (cand_ix[k] - ix0) ** 2
+            if win < 0 or d2 < win_d2:
+                win = k
+                win_d2 = d2
+    return win
+
+
+class CategoricalKL(Divergence):
+    """KL divergence of the categorical belief (the proposed method)."""
+
+    name = "categorical"
+
+    def regions(self, job: RegionJob, out: np.ndarray) -> None:
+        categorical_kl_regions(job.regular, job.M, job.S, job.LS, job.n, job.defect, out)
+
+
+# ------------------------------------------------------------------------------ tracker
+
+
+@dataclass(frozen=True)
+class CandidateScores:
+    """Information gain of every candidate cell (row-major: south to north, west to east)."""
+
+    iy: np.ndarray
+    ix: np.ndarray
+    ig: np.ndarray
+    kl_hit: np.ndarray
+    kl_miss: np.ndarray
+    p_hit: np.ndarray  # belief mass of the cell: the CIMB authors' hit-probability approximation
+
+
+def select_candidate(
+    ig: np.ndarray, cand_iy: np.ndarray, cand_ix: np.ndarray, iy0: int, ix0: int
+) -> int:
+    """Index of the largest ``ig`` under the documented tie-break (see module doc)."""
+    n = len(ig)
+    kl = np.zeros((n, 2))
+    kl[:, HIT] = ig
+    k = combine_and_select(
+        np.ones(n), kl, n, np.asarray(cand_iy, np.int64), np.asarray(cand_ix, np.int64),
+        int(iy0), int(ix0), np.empty(n),
+    )  # fmt: skip
+    return int(k)
+
+
+class KernelTracker:
+    """Tracker protocol for the kernel-update methods; subclasses pick the ``divergence``.
+
+    Built from public information only (``TrackerContext``): never the true source. Usable step
+    by step: ``reset`` → (``update`` → ``sci``/``estimate`` → ``next_waypoint``)*.
+    """
+
+    name: ClassVar[str] = "kernel"
+    divergence_cls: ClassVar[type[Divergence]] = CategoricalKL
+
+    def __init__(self, context: TrackerContext, params: KernelParams | None = None) -> None:
+        self.context = context
+        self.params = params if params is not None else KernelParams()
+        rule = getattr(self.params, "edge_rule", DEFAULT_EDGE_RULE)
+        if rule not in EDGE_RULES:
+            raise ValueError(f"edge_rule must be one of {EDGE_RULES}, got {rule!r}")
+        self.edge_rule = rule
+        self._authors = rule == "authors"
+        g = context.grid
+        self.grid = g
+        vx, vy = context.flow_velocity
+        self.flow_direction_rad = math.atan2(vy, vx)  # only the direction is used
+        self.ideal_hit_rad = self.flow_direction_rad + math.pi  # upstream
+        self.sigma_hit = float(self.params.sigma_hit)
+        self.sigma_miss = float(self.params.sigma_miss)
+        self.threshold = float(context.threshold)
+        self.half = int(context.candidate_window) // 2
+        nc = (2 * self.half + 1) ** 2
+        # Work arrays, allocated once.
+        self._work = K.KernelWork(g, self._authors)
+        self._belief = np.empty(g.shape)
+        shape = K.table_shape(self.half)
+        self._p_hi = np.empty(shape)
+        self._p_lo = np.empty(shape)
+        self._cand_iy = np.empty(nc, dtype=np.int64)
+        self._cand_ix = np.empty(nc, dtype=np.int64)
+        self._regular = np.empty(nc, dtype=np.bool_)
+        self._M = np.zeros((nc, K.N_REGIONS))
+        self._S = np.ones((nc, 2, K.N_REGIONS))
+        self._LS = np.zeros((nc, 2, K.N_REGIONS))
+        self._pc = np.empty(nc)
+        self._kl = np.zeros((nc, 2))
+        self._ig = np.zeros(nc)
+        self._w = np.empty((3, 3))
+        self._lw = np.empty((3, 3))
+        self._vals = np.empty(K.N_REGIONS)
+        self._lvals = np.empty(K.N_REGIONS)
+        # At a cell centre the bearings to the 8 neighbours are fixed, so the hit window of
+        # every candidate is the same (as log-densities; off-grid cells are masked per call).
+        self._bearing = np.zeros((3, 3))
+        self._lw_hit = np.zeros((3, 3))
+        log_norm = math.log(self.sigma_hit * math.sqrt(2.0 * math.pi))
+        for a in range(3):
+            for b in range(3):
+                if a == 1 and b == 1:
+                    self._lw_hit[a, b] = -log_norm  # N(0; σ_hit)
+                    continue
+                self._bearing[a, b] = math.atan2((a - 1) * g.cell_m, (b - 1) * g.cell_m)
+                d = K.wrap_angle(self.ideal_hit_rad - self._bearing[a, b]) / self.sigma_hit
+                self._lw_hit[a, b] = -0.5 * d * d - log_norm
+        self._w_hit = np.exp(self._lw_hit)
+        self._band_slot = np.full(nc, -1, dtype=np.int64)
+        self._band_labels = np.zeros((nc, g.ny, g.nx), dtype=np.int8)
+        self._band_masks = np.zeros((nc, K.N_REGIONS), dtype=np.int32)
+        self._band_nreg = np.zeros(nc, dtype=np.int64)
+        self._job = RegionJob(
+            self._belief, self._cand_iy, self._cand_ix, 0, self._regular, self._M, self._S,
+            self._LS, self._band_slot, self._band_labels,
+        )  # fmt: skip
+        self.divergence = self.divergence_cls()
+        self.divergence.setup(g.shape, nc, self.half)
+        self.reset(context.start_xy)
+
+    # -- protocol ---------------------------------------------------------------------------
+
+    def reset(self, start_xy: tuple[float, float]) -> None:
+        """Uniform belief; last hit and vehicle position at ``start_xy``."""
+        self._belief.fill(1.0 / self._belief.size)
+        self.last_hit_xy = (float(start_xy[0]), float(start_xy[1]))
+        self.position_xy = self.last_hit_xy
+        self.updates = 0
+        self.hits = 0
+
+    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
+        """Fold in one probe: hit when concentration ≥ threshold (SPEC §4)."""
+        x, y = float(position_xy[0]), float(position_xy[1])
+        self.position_xy = (x, y)
+        hit = bool(concentration >= self.threshold)
+        if hit:
+            self.last_hit_xy = (x, y)
+            ideal, sigma = self.ideal_hit_rad, self.sigma_hit
+            self.hits += 1
+        else:
+            ideal = math.atan2(self.last_hit_xy[1] - y, self.last_hit_xy[0] - x)
+            sigma = self.sigma_miss
+        iy, ix = self.grid.cell_of(x, y)
+        self._work.update(self._belief, x, y, iy, ix, hit, ideal, sigma)
+        self.updates += 1
+
+    def next_waypoint(self) -> tuple[float, float]:
+        """Centre (x, y) in metres of the candidate cell with the largest information gain."""
+        k = self._evaluate()
+        if k < 0:
+            raise RuntimeError("information gain is not finite for any candidate")
+        return self.grid.centre(int(self._cand_iy[k]), int(self._cand_ix[k]))
+
+    def estimate(self) -> tuple[float, float]:
+        return posterior_mean(self._belief, self.grid)
+
+    def sci(self) -> SCI:
+        return credible_intervals(self._belief, self.grid, self.context.sci_mass)
+
+    @property
+    def belief(self) -> np.ndarray:
+        v = self._belief.view()
+        v.flags.writeable = False
+        return v
+
+    def set_state(
+        self,
+        belief: np.ndarray,
+        last_hit_xy: tuple[float, float],
+        position_xy: tuple[float, float],
+    ) -> None:
+        """Restore a belief (normalised here), last-hit and vehicle position, e.g. after a
+        restart on the boat, or to score a chosen situation in tests."""
+        b = np.asarray(belief, dtype=np.float64)
+        if b.shape != self._belief.shape or not np.all(np.isfinite(b)) or (b < 0).any():
+            raise ValueError(f"belief must be finite, non-negative, shape {self._belief.shape}")
+        total = float(b.sum())
+        if total <= 0.0:
+            raise ValueError("belief must have positive mass")
+        self._belief[:] = b / total
+        self.last_hit_xy = (float(last_hit_xy[0]), float(last_hit_xy[1]))
+        self.position_xy = (float(position_xy[0]), float(position_xy[1]))
+
+    # -- information gain -------------------------------------------------------------------
+
+    def candidates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Candidate cells (iy, ix), row-major, around the vehicle's current cell."""
+        n = self._fill_candidates()
+        return self._cand_iy[:n].copy(), self._cand_ix[:n].copy()
+
+    def information_gain(self) -> CandidateScores:
+        """IG of every candidate, with its two divergences and hit probability (copies)."""
+        self._evaluate()
+        n = self._job.n
+        return CandidateScores(
+            self._cand_iy[:n].copy(), self._cand_ix[:n].copy(), self._ig[:n].copy(),
+            self._kl[:n, HIT].copy(), self._kl[:n, MISS].copy(), self._pc[:n].copy(),
+        )  # fmt: skip
+
+    def _fill_candidates(self) -> int:
+        g = self.grid
+        iy0, ix0 = g.cell_of(*self.position_xy)
+        return fill_candidates(
+            iy0, ix0, g.ny, g.nx, self.half, self._authors, self._cand_iy, self._cand_ix
+        )
+
+    def _evaluate(self) -> int:
+        """Score every candidate into the work arrays; return the winner's index."""
+        g = self.grid
+        iy0, ix0 = g.cell_of(*self.position_xy)
+        n = fill_candidates(
+            iy0, ix0, g.ny, g.nx, self.half, self._authors, self._cand_iy, self._cand_ix
+        )
+        q = self._belief
+        a_lo, b_lo = K.rotated_span(self._cand_iy, self._cand_ix, n, g.nx)
+        K.binned_prefix_dd(q, a_lo, b_lo, self._p_hi, self._p_lo)
+        job = self._job
+        job.n, job.a_lo, job.b_lo = n, a_lo, b_lo
+        job.defect = (1.0 - self._p_hi[-1, -1]) - self._p_lo[-1, -1]
+        lx, ly = self.last_hit_xy
+        prepare_regions(
+            q, self._p_hi, self._p_lo, a_lo, b_lo, self._cand_iy, self._cand_ix, n, g.x0,
+            g.y0, g.cell_m, lx, ly, self._bearing, self._w_hit, self._lw_hit, self.sigma_miss,
+            self._authors, self._regular, self._M, self._S, self._LS, self._pc, self._w,
+            self._lw, self._vals, self._lvals,
+        )  # fmt: skip
+        self._band_slot[:n] = -1
+        if not self._regular[:n].all():
+            # Authors' edge band: cached exact flood fills as region labels.
+            band_k = np.flatnonzero(~self._regular[:n])
+            for j, k in enumerate(band_k):
+                labels, masks, n_reg = self._work.band_map(
+                    int(self._cand_iy[k]), int(self._cand_ix[k])
+                )
+                self._band_labels[j] = labels
+                self._band_masks[j] = masks
+                self._band_nreg[j] = n_reg
+                self._band_slot[k] = j
+            prepare_band(
+                q, band_k, len(band_k), self._cand_iy, self._cand_ix, self._band_labels,
+                self._band_masks, self._band_nreg, g.cell_m, g.x0, g.y0, lx, ly,
+                self.ideal_hit_rad, self.sigma_hit, self.sigma_miss, self._authors, self._M,
+                self._S, self._LS, self._w, self._lw,
+            )  # fmt: skip
+        kl = self._kl
+        self.divergence.regions(job, kl)
+        return combine_and_select(self._pc, kl, n, self._cand_iy, self._cand_ix, iy0, ix0, self._ig)

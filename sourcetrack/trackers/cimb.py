@@ -1,0 +1,341 @@
+"""CIMB (Ojeda et al. 2021) as its authors implement it (SPEC §5): the same kernel update as the
+proposed method, information gain from the sum of per-cell Bernoulli KL divergences
+
+    D(p ‖ q) = Σ_i [p_i log(p_i/q_i) + (1 − p_i) log((1 − p_i)/(1 − q_i))]
+
+on the same normalised belief.
+
+Cheapest exact form. With p_i = s·q_i on a region of constant kernel value (s = v/Z), the first
+sum is the categorical KL Σ_R s_R M_R log s_R. Writing u = q(s − 1)/(1 − q), the second term of
+one cell is (1 − q)(1 − u)log(1 − u) = (1 − q)φ(u) − (p − q), φ(u) = (1 − u)log(1 − u) + u =
+Σ_{n≥2} uⁿ/(n(n − 1)) ≥ 0. The first sum is likewise Σ_R M_R φ(1 − s_R) + (Σp − Σq), and the
+two (Σp − Σq) terms cancel exactly, leaving a sum of non-negative terms (no cancellation):
+
+    D = Σ_R M_R φ(1 − s_R) + Σ_i (1 − q_i) φ(u_i).
+
+For the many "light" cells the second sum is a short power series in (s_R − 1) whose
+coefficients are region sums T_n(R) = Σ q^n/(1 − q)^{n−1}, each O(1) from a binned rotated
+prefix table (``kernel``). With σ = max |s_R − 1| over all candidates, outcomes and regions,
+|u| ≤ q·σ/(1 − q) for every cell, so each cell knows the order it needs for a truncation error
+below 1e-15 of its leading term (a bound, not an estimate; ``U_MAX``). Per call the order N is
+the one minimising (N − 1 power tables) + (cells needing more than N, done exactly per candidate,
+"heavy") by a simple cost model; the 9 window cells are always exact. Edge-band candidates
+(authors' rule) sum their powers over their cached flood-fill labels instead of the tables.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from sourcetrack.trackers import kernel as K
+from sourcetrack.trackers.base import register
+from sourcetrack.trackers.categorical import (
+    CategoricalKL,
+    KernelTracker,
+    RegionJob,
+    categorical_kl_regions,
+    direct_parts,
+    phi,
+)
+
+N_MAX = 12  # highest power of the series
+TOL = 1e-15  # relative truncation bound of the series
+
+
+def _u_max_table() -> np.ndarray:
+    """u_max[N]: largest |u| with 2|u|^(N−1) / (N(N+1)(1 − |u|)) ≤ TOL (bisection)."""
+    out = np.zeros(N_MAX + 1)
+    for n in range(2, N_MAX + 1):
+        lo, hi = 0.0, 0.5
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            bound = 2.0 * mid ** (n - 1) / (n * (n + 1) * (1.0 - mid))
+            lo, hi = (mid, hi) if bound <= TOL else (lo, mid)
+        out[n] = lo
+    return out
+
+
+U_MAX = _u_max_table()
+COEF = np.array([0.0, 0.0] + [1.0 / (n * (n - 1)) for n in range(2, N_MAX + 1)])
+
+
+@njit(cache=True)
+def cell_term(q: float, s: float) -> float:
+    """(1 − q)·φ(u), u = q(s − 1)/(1 − q): one cell's (1 − p)log((1 − p)/(1 − q)) + (p − q)."""
+    if q <= 0.0 or q >= 1.0:
+        return 0.0  # q = 1: all mass in this cell, the posterior equals the prior
+    return (1.0 - q) * phi(q * (s - 1.0) / (1.0 - q))
+
+
+@njit(cache=True)
+def bernoulli_direct(q: np.ndarray, kernel: np.ndarray) -> float:
+    """Σ_i [p log(p/q) + (1 − p) log((1 − p)/(1 − q))], p = q·K/Z, cell by cell.
+
+    = Σ q·φ(1 − s) + Σ (1 − q)·φ(u): the (Σp − Σq) terms of the two halves cancel exactly.
+    """
+    ny, nx = q.shape
+    z = 0.0
+    for r in range(ny):
+        for c in range(nx):
+            z += q[r, c] * kernel[r, c]
+    acc, _ = direct_parts(q, kernel)
+    for r in range(ny):
+        for c in range(nx):
+            acc += cell_term(q[r, c], kernel[r, c] / z)
+    return acc
+
+
+@njit(cache=True)
+def binned_powers(
+    q: np.ndarray,
+    need: np.ndarray,
+    ratio: np.ndarray,
+    order: int,
+    a_lo: int,
+    b_lo: int,
+    T: np.ndarray,
+) -> None:
+    """T[:, :, n − 2] = binned rotated prefix sums of q^n/(1 − q)^(n−1) over light cells.
+
+    ``need[r, c]`` is the series order a cell needs (0: nothing to add; > ``order``: heavy,
+    done exactly elsewhere) and ``ratio`` = q/(1 − q), so the many tiny cells of a concentrated
+    belief cost one or two terms. Powers are the last axis so that one region query reads all
+    of them contiguously.
+    """
+    ny, nx = q.shape
+    nb = T.shape[0] - 1
+    m = order - 1
+    T[:, :, :m] = 0.0
+    for r in range(ny):
+        for c in range(nx):
+            nd = need[r, c]
+            if nd == 0 or nd > order:
+                continue
+            ia = K._bin(r - c + nx - 1, a_lo, nb) + 1
+            ib = K._bin(r + c, b_lo, nb) + 1
+            rt = ratio[r, c]
+            t = q[r, c] * rt
+            row = T[ia, ib]
+            for p in range(nd - 1):
+                row[p] += t
+                t *= rt
+    for a in range(1, nb + 1):
+        for b in range(2, nb + 1):
+            for p in range(m):
+                T[a, b, p] += T[a, b - 1, p]
+    for a in range(2, nb + 1):
+        for b in range(1, nb + 1):
+            for p in range(m):
+                T[a, b, p] += T[a - 1, b, p]
+
+
+@njit(cache=True, inline="always")
+def _query_powers(
+    T: np.ndarray, m: int, ia0: int, ia1: int, ib0: int, ib1: int, tsum: np.ndarray, r: int
+) -> None:
+    if ia0 > ia1 or ib0 > ib1:
+        for p in range(m):
+            tsum[r, p] = 0.0
+        return
+    for p in range(m):
+        tsum[r, p] = (T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p]) - (
+            T[ia1 + 1, ib0, p] - T[ia0, ib0, p]
+        )
+
+
+@njit(cache=True)
+def outer_power_sums(
+    T: np.ndarray, m: int, a_lo: int, b_lo: int, iy: int, ix: int, nx: int, tsum: np.ndarray
+) -> None:
+    """tsum[R, :m] = the light cells' power sums over the 16 outer regions (cf. kernel)."""
+    last = T.shape[0] - 2
+    ia = iy - ix + nx - 1 - a_lo + 1
+    ib = iy + ix - b_lo + 1
+    _query_powers(T, m, ia + 2, last, ib + 2, last, tsum, K.CONE_N)
+    _query_powers(T, m, 0, ia - 2, 0, ib - 2, tsum, K.CONE_S)
+    _query_powers(T, m, 0, ia - 2, ib + 2, last, tsum, K.CONE_E)
+    _query_powers(T, m, ia + 2, last, 0, ib - 2, tsum, K.CONE_W)
+    for k in range(-1, 2):
+        _query_powers(T, m, ia + k, ia + k, ib + 3, last, tsum, K.RAYS_NE + k)
+        _query_powers(T, m, ia + k, ia + k, 0, ib - 3, tsum, K.RAYS_SW + k)
+        _query_powers(T, m, ia + 3, last, ib + k, ib + k, tsum, K.RAYS_NW + k)
+        _query_powers(T, m, 0, ia - 3, ib + k, ib + k, tsum, K.RAYS_SE + k)
+
+
+@njit(cache=True)
+def bernoulli_second_term(
+    q: np.ndarray,
+    a_lo: int,
+    b_lo: int,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+    n: int,
+    regular: np.ndarray,
+    M: np.ndarray,
+    S: np.ndarray,
+    band_slot: np.ndarray,
+    band_labels: np.ndarray,
+    T: np.ndarray,
+    need: np.ndarray,
+    ratio: np.ndarray,
+    heavy: np.ndarray,
+    tsum: np.ndarray,
+    out: np.ndarray,
+) -> tuple[int, int]:
+    """out[k, o] += Σ_i (1 − q_i)φ(u_i) for every candidate (closed-form and edge-band).
+
+    Returns (series order N, number of heavy cells) for diagnostics.
+    """
+    ny, nx = q.shape
+    n_reg = 0
+    sigma = 0.0  # max |s_R − 1| over the regions the series serves: bounds every cell's |u|
+    for k in range(n):
+        n_reg += 1
+        first = K.N_WINDOW if regular[k] else 0  # band: every region goes through the series
+        for o in range(2):
+            for r in range(first, K.N_REGIONS):
+                if M[k, r] > 0.0:
+                    d = abs(S[k, o, r] - 1.0)
+                    if d > sigma:
+                        sigma = d
+    if n_reg == 0:
+        return 0, 0
+    # Series order each cell needs: the smallest N with |u| ≤ q·σ/(1 − q) ≤ u_max(N).
+    hist = np.zeros(N_MAX + 2, dtype=np.int64)
+    for r in range(ny):
+        for c in range(nx):
+            v = q[r, c]
+            if v <= 0.0 or v >= 1.0:  # empty, or all the mass (term 0)
+                need[r, c] = 0
+                continue
+            ratio[r, c] = v / (1.0 - v)
+            u = ratio[r, c] * sigma
+            nd = 2
+            while nd <= N_MAX and u > U_MAX[nd]:
+                nd += 1
+            need[r, c] = nd
+            hist[nd] += 1
+    # Order N minimising (N − 1) power tables + heavy cells (need > N) × candidates × 2.
+    nb = T.shape[0] - 1
+    table_cost = ny * nx + nb * nb + n_reg * 16.0 * 6.0
+    heavy_cost = n_reg * 2.0 * 40.0
+    order = 2
+    best = np.inf
+    for m in range(2, N_MAX + 1):
+        h = 0
+        for j in range(m + 1, N_MAX + 2):
+            h += hist[j]
+        cost = (m - 1) * table_cost + h * heavy_cost
+        if cost < best:
+            best = cost
+            order = m
+    nh = 0
+    for r in range(ny):
+        for c in range(nx):
+            if need[r, c] > order:
+                heavy[nh] = r * nx + c
+                nh += 1
+    binned_powers(q, need, ratio, order, a_lo, b_lo, T)
+    for k in range(n):
+        if not regular[k]:
+            continue
+        iy = cand_iy[k]
+        ix = cand_ix[k]
+        outer_power_sums(T, order - 1, a_lo, b_lo, iy, ix, nx, tsum)
+        for o in range(2):
+            acc = 0.0
+            for r in range(K.N_WINDOW, K.N_REGIONS):
+                d = S[k, o, r] - 1.0
+                dn = d * d
+                part = 0.0
+                for p in range(order - 1):
+                    part += COEF[p + 2] * dn * tsum[r, p]
+                    dn *= d
+                acc += part
+            for dr in range(-1, 2):
+                rr = iy + dr
+                if rr < 0 or rr >= ny:
+                    continue
+                for dc in range(-1, 2):
+                    cc = ix + dc
+                    if cc < 0 or cc >= nx:
+                        continue
+                    acc += cell_term(q[rr, cc], S[k, o, (dr + 1) * 3 + (dc + 1)])
+            for h in range(nh):
+                hr = heavy[h] // nx
+                hc = heavy[h] % nx
+                dr = hr - iy
+                dc = hc - ix
+                if -1 <= dr <= 1 and -1 <= dc <= 1:
+                    continue  # window cells are done above
+                acc += cell_term(q[hr, hc], S[k, o, K.region_label(dr, dc)])
+            out[k, o] += acc
+    m = order - 1
+    for k in range(n):  # edge-band candidates: cached flood-fill labels instead of tables
+        j = band_slot[k]
+        if j < 0:
+            continue
+        labels = band_labels[j]
+        tsum[:, :m] = 0.0
+        for r in range(ny):
+            for c in range(nx):
+                nd = need[r, c]
+                if nd == 0 or nd > order:
+                    continue
+                rt = ratio[r, c]
+                t = q[r, c] * rt
+                lab = labels[r, c]
+                for p in range(nd - 1):
+                    tsum[lab, p] += t
+                    t *= rt
+        for o in range(2):
+            acc = 0.0
+            for r in range(K.N_REGIONS):
+                d = S[k, o, r] - 1.0
+                dn = d * d
+                part = 0.0
+                for p in range(m):
+                    part += COEF[p + 2] * dn * tsum[r, p]
+                    dn *= d
+                acc += part
+            for h in range(nh):
+                hr = heavy[h] // nx
+                hc = heavy[h] % nx
+                acc += cell_term(q[hr, hc], S[k, o, labels[hr, hc]])
+            out[k, o] += acc
+    return order, nh
+
+
+class BernoulliKL(CategoricalKL):
+    """Sum of per-cell Bernoulli KL divergences (the CIMB information gain)."""
+
+    name = "bernoulli"
+
+    def setup(self, grid_shape: tuple[int, int], n_candidates: int, half: int = 5) -> None:
+        ny, nx = grid_shape
+        shape = K.table_shape(half)
+        self._T = np.zeros((*shape, N_MAX - 1))
+        self._heavy = np.zeros(ny * nx, dtype=np.int64)
+        self._need = np.zeros(grid_shape, dtype=np.int8)
+        self._ratio = np.zeros(grid_shape)
+        self._tsum = np.zeros((K.N_REGIONS, N_MAX - 1))
+        self.last_order = 0  # series order and heavy-cell count of the last call
+        self.last_heavy = 0
+
+    def regions(self, job: RegionJob, out: np.ndarray) -> None:
+        # Σ_R M φ(1 − s) without the (Σp − Σq) offset: it cancels against the second term's.
+        categorical_kl_regions(job.regular, job.M, job.S, job.LS, job.n, 0.0, out)
+        self.last_order, self.last_heavy = bernoulli_second_term(
+            job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n, job.regular, job.M,
+            job.S, job.band_slot, job.band_labels, self._T, self._need, self._ratio,
+            self._heavy, self._tsum, out,
+        )  # fmt: skip
+
+
+@register
+class CIMB(KernelTracker):
+    """Kernel update as the proposed method; IG from the summed per-cell Bernoulli KL."""
+
+    name = "cimb"
+    divergence_cls = BernoulliKL

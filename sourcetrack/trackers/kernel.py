@@ -1,0 +1,675 @@
+"""Local angular kernel of the categorical belief update (SPEC §4), its exact closed-form
+propagation to the whole grid, and O(1) region sums for the information gain.
+
+The kernel
+----------
+On the 3 × 3 window around the vehicle's cell every neighbour gets the Gaussian density
+N(wrap(ideal − bearing); σ) of the angle between the ideal direction and the bearing from the
+vehicle to the neighbour's centre; the vehicle's own cell gets N(0; σ_hit) on a hit and
+N(π; σ_miss) on a miss. The authors then flood-fill the rest of the grid breadth first, ring by
+ring, a cell reached from several cells of the previous ring taking the maximum.
+
+Closed form of the flood fill (what this module computes, proved here)
+----------------------------------------------------------------------
+Let W be the window clipped to the grid (the in-grid 3 × 3 neighbourhood of the vehicle cell),
+d(P) the Chebyshev distance from cell P to W, and ‖·‖ the Chebyshev norm. The BFS puts P in ring
+d(P) (the window's non-centre cells are ring 0; the centre is closed from the start and never
+spreads, and no cell outside W touches it because all its in-grid neighbours are in W).
+Claim: for P outside W,
+
+    value(P) = max{ w(Q) : Q ∈ W, ‖P − Q‖ = d(P) }.
+
+Induction on d: ring 1 takes the max over its 8-neighbours in W, which is the claim. For d ≥ 2,
+value(P) = max over 8-neighbours N of P with d(N) = d − 1 of value(N), i.e. the max over the Q ∈ W
+reachable from P by a path of d unit steps that lowers the ring by exactly one each step. Such a
+path forces ‖P − Q‖ ≤ d; conversely for any Q ∈ W with ‖P − Q‖ = d a Chebyshev geodesic from P to
+Q has ring d − k after k steps (it is ≤ d − k by its distance to Q and ≥ d − k because rings
+change by at most one per step), and clamping it to the grid keeps it valid, so the grid edge
+removes no path. ∎
+
+Consequences. (1) Place a *virtual* full 3 × 3 window on the vehicle cell with off-grid cells of
+value 0: the rings and the sets above are unchanged for every in-grid cell, so clipped windows at
+edges and corners need no special case. (2) With Δr, Δc the offsets from the vehicle cell and the
+rotated offsets δa = Δr − Δc, δb = Δr + Δc, the grid splits into 25 regions of constant value:
+the 9 window cells; four quadrant cones (|δa| ≥ 2 and |δb| ≥ 2: N, S, E, W, each the max of one
+window edge); and twelve one-cell-wide diagonal rays (|δa| ≤ 1 with |δb| ≥ 3, or |δb| ≤ 1 with
+|δa| ≥ 3: the two diagonals' corners and, beside each, the max of a corner and its edge
+neighbour). (3) Every region is a rectangle in (δa, δb), so its sum of any per-cell quantity is
+O(1) from one prefix table in rotated coordinates (``binned_prefix_dd`` / ``outer_region_sums``).
+
+Edge rules
+----------
+The authors clip every 3 × 3 neighbourhood with ``start = max(k − 1, 0), size = min(n − start,
+3)`` in grid_map's index order, and grid_map's index 0 is the *east* column / *north* row. Taken
+literally that is not a symmetric clip: at the east and north edges the window is shifted
+inward (it keeps 3 cells: the probe's cell and two inward), and in the flood fill a cell of the
+east column / north row also reaches the cells two columns / rows inward. ``authors=True``
+reproduces this exactly; ``authors=False`` clips symmetrically (the in-grid neighbourhood). The
+closed form above is exact for the symmetric rule everywhere and for the authors' rule wherever
+the probe is at least two cells from the north and east edges (``is_regular``): there the
+window is unshifted, and an edge cell's extra reach (P to Q two cells inward, Q one ring further
+out) only offers Q window cells it already sees, as W ∩ Ball(P, d) ⊂ Ball(Q, d + 1) for d ≥ 1.
+An exhaustive sweep in the tests checks this cell for cell. In the 2-cell band the exact flood
+fill (``bfs_masks``) is used.
+
+Array convention: grids are indexed [iy, ix] (rows south → north, columns west → east); the
+3 × 3 window array is w[Δr + 1, Δc + 1].
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from sourcetrack.grid import Grid
+
+N_REGIONS = 25  # 9 window cells, 4 cones, 12 rays
+N_WINDOW = 9
+CENTRE = 4  # label of the vehicle's own cell
+_SQRT_2PI = math.sqrt(2.0 * math.pi)
+
+# Region labels beyond the window (labels 0..8 are (Δr + 1) * 3 + (Δc + 1)).
+CONE_N, CONE_S, CONE_E, CONE_W = 9, 10, 11, 12
+RAYS_NE, RAYS_SW, RAYS_NW, RAYS_SE = 14, 17, 20, 23  # centre ray of each band (±1 beside it)
+
+
+@njit(cache=True)
+def gaussian_density(d: float, sigma: float) -> float:
+    """N(d; σ) = exp(−d²/2σ²)/(σ√2π): the authors use a density, not a normalised weight."""
+    z = d / sigma
+    return math.exp(-0.5 * z * z) / (sigma * _SQRT_2PI)
+
+
+@njit(cache=True)
+def wrap_angle(a: float) -> float:
+    """Angle folded into [−π, π] (atan2 of its sine and cosine, as the authors do)."""
+    return math.atan2(math.sin(a), math.cos(a))
+
+
+@njit(cache=True)
+def axis_range(i: int, n: int, half: int, authors: bool) -> tuple[int, int]:
+    """Inclusive index range [lo, hi] of the window of half-width ``half`` around ``i``.
+
+    ``authors``: the authors' rule ``start = max(k − half, 0), size = min(n − start, 2·half + 1)``
+    applied in grid_map's index order k = n − 1 − i (grid_map counts from the east / north
+    edge), so at the east and north edges the window is *shifted* inward (it keeps its full
+    size), at the west and south edges it is clipped. Otherwise: symmetric clipping.
+    """
+    if authors:
+        k = n - 1 - i
+        start = k - half if k - half > 0 else 0
+        size = n - start if n - start < 2 * half + 1 else 2 * half + 1
+        return n - start - size, n - 1 - start
+    lo = i - half if i - half > 0 else 0
+    hi = i + half if i + half < n - 1 else n - 1
+    return lo, hi
+
+
+@njit(cache=True)
+def is_regular(iy: int, ix: int, ny: int, nx: int, authors: bool) -> bool:
+    """True where the closed form (25 regions) is exact; False in the authors' edge band.
+
+    Under the authors' rule a probe in the two rows / columns next to the north or east edge
+    has a shifted window and edge cells that reach two cells inward, so the closed form does
+    not hold there; those probes use the exact flood fill (``bfs_masks``).
+    """
+    if not authors:
+        return True
+    return iy <= ny - 3 and ix <= nx - 3
+
+
+@njit(cache=True)
+def window_values(
+    x: float,
+    y: float,
+    iy: int,
+    ix: int,
+    r_lo: int,
+    r_hi: int,
+    c_lo: int,
+    c_hi: int,
+    ny: int,
+    nx: int,
+    x0: float,
+    y0: float,
+    cell: float,
+    hit: bool,
+    ideal: float,
+    sigma: float,
+    out: np.ndarray,
+) -> None:
+    """Fill ``out`` (3, 3) with the local kernel of a probe at (x, y) in cell (iy, ix).
+
+    out[a, b] belongs to cell (r_lo + a, c_lo + b). Neighbours: N(wrap(ideal − bearing to
+    their centre); σ); own cell N(0; σ) on a hit and N(π; σ) on a miss (pass σ_hit or σ_miss);
+    cells beyond (r_hi, c_hi) or off the grid get 0 (ignored by the maxima).
+    """
+    for a in range(3):
+        r = r_lo + a
+        for b in range(3):
+            c = c_lo + b
+            if r > r_hi or c > c_hi or r < 0 or r >= ny or c < 0 or c >= nx:
+                out[a, b] = 0.0
+            elif r == iy and c == ix:
+                out[a, b] = gaussian_density(0.0 if hit else math.pi, sigma)
+            else:
+                cx = x0 + (c + 0.5) * cell
+                cy = y0 + (r + 0.5) * cell
+                bearing = math.atan2(cy - y, cx - x)
+                out[a, b] = gaussian_density(wrap_angle(ideal - bearing), sigma)
+
+
+@njit(cache=True)
+def _max2(a: float, b: float) -> float:
+    return a if a >= b else b
+
+
+@njit(cache=True)
+def _max3(a: float, b: float, c: float) -> float:
+    return _max2(_max2(a, b), c)
+
+
+@njit(cache=True)
+def region_values(w: np.ndarray, out: np.ndarray) -> None:
+    """Kernel value of each of the 25 regions from the 3 × 3 window ``w`` (see module doc)."""
+    for k in range(3):
+        for m in range(3):
+            out[k * 3 + m] = w[k, m]
+    out[CONE_N] = _max3(w[2, 0], w[2, 1], w[2, 2])
+    out[CONE_S] = _max3(w[0, 0], w[0, 1], w[0, 2])
+    out[CONE_E] = _max3(w[0, 2], w[1, 2], w[2, 2])
+    out[CONE_W] = _max3(w[0, 0], w[1, 0], w[2, 0])
+    # NE band (δa = −1, 0, +1): east-sector upper ray, NE corner, north-sector right ray.
+    out[RAYS_NE - 1] = _max2(w[1, 2], w[2, 2])
+    out[RAYS_NE] = w[2, 2]
+    out[RAYS_NE + 1] = _max2(w[2, 1], w[2, 2])
+    # SW band (δa = −1, 0, +1): south-sector left ray, SW corner, west-sector lower ray.
+    out[RAYS_SW - 1] = _max2(w[0, 0], w[0, 1])
+    out[RAYS_SW] = w[0, 0]
+    out[RAYS_SW + 1] = _max2(w[0, 0], w[1, 0])
+    # NW band (δb = −1, 0, +1): west-sector upper ray, NW corner, north-sector left ray.
+    out[RAYS_NW - 1] = _max2(w[1, 0], w[2, 0])
+    out[RAYS_NW] = w[2, 0]
+    out[RAYS_NW + 1] = _max2(w[2, 0], w[2, 1])
+    # SE band (δb = −1, 0, +1): south-sector right ray, SE corner, east-sector lower ray.
+    out[RAYS_SE - 1] = _max2(w[0, 1], w[0, 2])
+    out[RAYS_SE] = w[0, 2]
+    out[RAYS_SE + 1] = _max2(w[0, 2], w[1, 2])
+
+
+@njit(cache=True)
+def region_label(dr: int, dc: int) -> int:
+    """Region (0..24) of the cell at offset (Δr, Δc) from the vehicle cell."""
+    if -1 <= dr <= 1 and -1 <= dc <= 1:
+        return (dr + 1) * 3 + (dc + 1)
+    da = dr - dc
+    db = dr + dc
+    if (da >= 2 or da <= -2) and (db >= 2 or db <= -2):
+        if da >= 2:
+            return CONE_N if db >= 2 else CONE_W
+        return CONE_E if db >= 2 else CONE_S
+    if -1 <= da <= 1:
+        return RAYS_NE + da if db > 0 else RAYS_SW + da
+    return RAYS_NW + db if da > 0 else RAYS_SE + db
+
+
+@njit(cache=True)
+def propagate(w: np.ndarray, iy: int, ix: int, vals: np.ndarray, out: np.ndarray) -> None:
+    """Whole-grid kernel (unnormalised) from the window ``w`` centred on cell (iy, ix)."""
+    region_values(w, vals)
+    ny, nx = out.shape
+    for r in range(ny):
+        for c in range(nx):
+            out[r, c] = vals[region_label(r - iy, c - ix)]
+
+
+@njit(cache=True)
+def multiply_normalise(
+    belief: np.ndarray, w: np.ndarray, iy: int, ix: int, vals: np.ndarray
+) -> float:
+    """belief ← belief · K / Σ(belief · K) in place, K the propagated kernel of ``w``.
+
+    The kernel's own normalisation (SPEC: "normalise the kernel, multiply, normalise") cancels
+    exactly in the posterior, so it is skipped. Returns the evidence Σ belief · K (unnormalised K).
+    """
+    region_values(w, vals)
+    ny, nx = belief.shape
+    total = 0.0
+    for r in range(ny):
+        for c in range(nx):
+            v = belief[r, c] * vals[region_label(r - iy, c - ix)]
+            belief[r, c] = v
+            total += v
+    inv = 1.0 / total
+    for r in range(ny):
+        for c in range(nx):
+            belief[r, c] *= inv
+    return total
+
+
+# ------------------------------------------------------------ exact flood fill (edge band)
+
+
+@njit(cache=True)
+def bfs_masks(
+    iy: int,
+    ix: int,
+    authors: bool,
+    masks: np.ndarray,
+    state: np.ndarray,
+    cur: np.ndarray,
+    nxt: np.ndarray,
+) -> tuple[int, int]:
+    """The authors' ring-by-ring flood fill, recording sets instead of values.
+
+    masks[r, c] gets the 9-bit set of window slots (a·3 + b, slot (a, b) = cell
+    (r_lo + a, c_lo + b)) whose maximum the cell takes, so one pass serves every kernel with
+    the same geometry (hit and miss). Neighbourhoods use ``axis_range`` (the authors' edge rule
+    or symmetric clipping). Returns the window anchor (r_lo, c_lo). O(cells), no allocation.
+    """
+    ny, nx = masks.shape
+    r_lo, r_hi = axis_range(iy, ny, 1, authors)
+    c_lo, c_hi = axis_range(ix, nx, 1, authors)
+    masks[:, :] = 0
+    state[:, :] = 0  # 0 unseen, 1 open (next ring), 2 closed
+    n = 0
+    for r in range(r_lo, r_hi + 1):
+        for c in range(c_lo, c_hi + 1):
+            masks[r, c] = 1 << ((r - r_lo) * 3 + (c - c_lo))
+            if r == iy and c == ix:
+                state[r, c] = 2  # the vehicle's own cell never spreads
+            else:
+                state[r, c] = 1
+                cur[n] = r * nx + c
+                n += 1
+    a, b = cur, nxt
+    while n > 0:
+        for k in range(n):
+            state[a[k] // nx, a[k] % nx] = 2
+        m = 0
+        for k in range(n):
+            r = a[k] // nx
+            c = a[k] % nx
+            src = masks[r, c]
+            rl, rh = axis_range(r, ny, 1, authors)
+            cl, ch = axis_range(c, nx, 1, authors)
+            for rr in range(rl, rh + 1):
+                for cc in range(cl, ch + 1):
+                    s = state[rr, cc]
+                    if s == 2:
+                        continue
+                    if s == 0:
+                        masks[rr, cc] = src
+                        state[rr, cc] = 1
+                        b[m] = rr * nx + cc
+                        m += 1
+                    else:
+                        masks[rr, cc] |= src
+        a, b = b, a
+        n = m
+    return r_lo, c_lo
+
+
+@njit(cache=True)
+def mask_max_table(w: np.ndarray, table: np.ndarray) -> None:
+    """table[m] = max of the window slots in the 9-bit set m (0 for the empty set)."""
+    table[0] = 0.0
+    for m in range(1, 512):
+        best = 0.0
+        for bit in range(9):
+            if m & (1 << bit):
+                v = w[bit // 3, bit % 3]
+                if v > best:
+                    best = v
+        table[m] = best
+
+
+@njit(cache=True)
+def fill_from_masks(masks: np.ndarray, table: np.ndarray, out: np.ndarray) -> None:
+    ny, nx = masks.shape
+    for r in range(ny):
+        for c in range(nx):
+            out[r, c] = table[masks[r, c]]
+
+
+@njit(cache=True)
+def band_label_map(
+    iy: int,
+    ix: int,
+    authors: bool,
+    masks: np.ndarray,
+    state: np.ndarray,
+    cur: np.ndarray,
+    nxt: np.ndarray,
+    labels: np.ndarray,
+    region_mask: np.ndarray,
+) -> int:
+    """Exact flood fill of a probe at (iy, ix), compressed to region labels 0..R−1.
+
+    labels[r, c] is the region of each cell, region_mask[R] its 9-bit set of window slots
+    (see ``bfs_masks``). Returns R (≤ 25: at most 16 occur in the authors' edge band).
+    """
+    bfs_masks(iy, ix, authors, masks, state, cur, nxt)
+    ids = np.full(512, -1, dtype=np.int64)
+    n_reg = 0
+    ny, nx = masks.shape
+    for r in range(ny):
+        for c in range(nx):
+            m = masks[r, c]
+            if ids[m] < 0:
+                if n_reg == N_REGIONS:
+                    raise ValueError("more than 25 kernel regions")
+                ids[m] = n_reg
+                region_mask[n_reg] = m
+                n_reg += 1
+            labels[r, c] = ids[m]
+    return n_reg
+
+
+@njit(cache=True)
+def mask_region_values(w: np.ndarray, region_mask: np.ndarray, n_reg: int, out: np.ndarray):
+    """out[R] = max of the window slots of region R (``band_label_map``), R < n_reg."""
+    for rg in range(n_reg):
+        m = region_mask[rg]
+        best = 0.0
+        for bit in range(9):
+            if m & (1 << bit):
+                v = w[bit // 3, bit % 3]
+                if v > best:
+                    best = v
+        out[rg] = best
+
+
+@njit(cache=True)
+def multiply_normalise_labels(belief: np.ndarray, labels: np.ndarray, vals: np.ndarray) -> None:
+    """belief ← belief · vals[labels] / Σ(...) in place."""
+    ny, nx = belief.shape
+    total = 0.0
+    for r in range(ny):
+        for c in range(nx):
+            v = belief[r, c] * vals[labels[r, c]]
+            belief[r, c] = v
+            total += v
+    inv = 1.0 / total
+    for r in range(ny):
+        for c in range(nx):
+            belief[r, c] *= inv
+
+
+# Flood fills of edge-band probes depend only on the grid shape, the rule and the cell: computed
+# once per process and shared by every tracker (≤ 2·(nx + ny) cells × ny·nx bytes).
+_BAND_CACHE: dict[tuple[int, int, bool, int, int], tuple[np.ndarray, np.ndarray, int]] = {}
+
+
+class KernelWork:
+    """Preallocated buffers for kernels on one grid (the hot paths allocate nothing)."""
+
+    def __init__(self, grid: Grid, authors: bool) -> None:
+        self.grid = grid
+        self.authors = bool(authors)
+        ny, nx = grid.shape
+        self.w = np.zeros((3, 3))
+        self.vals = np.zeros(N_REGIONS)
+        self.kernel = np.zeros((ny, nx))
+        self.masks = np.zeros((ny, nx), dtype=np.int32)
+        self.state = np.zeros((ny, nx), dtype=np.int8)
+        self.cur = np.zeros(ny * nx, dtype=np.int64)
+        self.nxt = np.zeros(ny * nx, dtype=np.int64)
+
+    def band_map(self, iy: int, ix: int) -> tuple[np.ndarray, np.ndarray, int]:
+        """(labels, region masks, region count) of the exact flood fill of cell (iy, ix)."""
+        g = self.grid
+        key = (g.ny, g.nx, self.authors, iy, ix)
+        hit = _BAND_CACHE.get(key)
+        if hit is None:
+            labels = np.empty(g.shape, dtype=np.int8)
+            region_mask = np.zeros(N_REGIONS, dtype=np.int32)
+            n_reg = band_label_map(
+                iy, ix, self.authors, self.masks, self.state, self.cur, self.nxt, labels,
+                region_mask,
+            )  # fmt: skip
+            labels.flags.writeable = False
+            hit = _BAND_CACHE[key] = (labels, region_mask, n_reg)
+        return hit
+
+    def window(
+        self, x: float, y: float, iy: int, ix: int, hit: bool, ideal: float, sigma: float
+    ) -> bool:
+        """Fill ``self.w`` for a probe at (x, y) in cell (iy, ix); return ``regular``.
+
+        Regular: the window is the virtual 3 × 3 block centred on the cell (w[Δr + 1, Δc + 1]);
+        otherwise (edge band) it is anchored at the rule's window start (``axis_range``).
+        """
+        g = self.grid
+        regular = is_regular(iy, ix, g.ny, g.nx, self.authors)
+        if regular:
+            r_lo, r_hi, c_lo, c_hi = iy - 1, iy + 1, ix - 1, ix + 1
+        else:
+            r_lo, r_hi = axis_range(iy, g.ny, 1, self.authors)
+            c_lo, c_hi = axis_range(ix, g.nx, 1, self.authors)
+        window_values(
+            x, y, iy, ix, r_lo, r_hi, c_lo, c_hi, g.ny, g.nx, g.x0, g.y0, g.cell_m,
+            hit, ideal, sigma, self.w,
+        )  # fmt: skip
+        return regular
+
+    def full_kernel(
+        self, x: float, y: float, iy: int, ix: int, hit: bool, ideal: float, sigma: float
+    ) -> np.ndarray:
+        """Whole-grid kernel (unnormalised) into ``self.kernel``; returns it (a view)."""
+        if self.window(x, y, iy, ix, hit, ideal, sigma):
+            propagate(self.w, iy, ix, self.vals, self.kernel)
+        else:
+            labels, region_mask, n_reg = self.band_map(iy, ix)
+            mask_region_values(self.w, region_mask, n_reg, self.vals)
+            self.kernel[:] = self.vals[labels]
+        return self.kernel
+
+    def update(
+        self,
+        belief: np.ndarray,
+        x: float,
+        y: float,
+        iy: int,
+        ix: int,
+        hit: bool,
+        ideal: float,
+        sigma: float,
+    ) -> None:
+        """belief ← belief · K / Σ belief · K in place for the probe's kernel K."""
+        if self.window(x, y, iy, ix, hit, ideal, sigma):
+            multiply_normalise(belief, self.w, iy, ix, self.vals)
+        else:
+            labels, region_mask, n_reg = self.band_map(iy, ix)
+            mask_region_values(self.w, region_mask, n_reg, self.vals)
+            multiply_normalise_labels(belief, labels, self.vals)
+
+
+# ----------------------------------------------------------------------------- region sums
+#
+# Every outer region is a rectangle in rotated coordinates (a, b) = (r − c + nx − 1, r + c)
+# whose finite bounds lie within 3 of the candidate's own (a0, b0). So for a set of candidates
+# only the a-values in [min a0 − 3, max a0 + 3] need their own bin (likewise b); everything
+# below/above goes to one open bin each side. One pass over the cells fills this small binned
+# table (≈ 29 × 29 for 11 × 11 candidates), prefix sums over it answer every region in O(1).
+
+PAD = 3  # region bounds reach 3 beyond the candidate in rotated coordinates
+
+
+def table_shape(half: int) -> tuple[int, int]:
+    """Shape of the binned tables for candidate windows of half-width ``half``."""
+    n = 4 * half + 1 + 2 * PAD + 2 + 1  # span of a0 + padding + two open bins + leading zero
+    return (n, n)
+
+
+@njit(cache=True)
+def rotated_span(cand_iy: np.ndarray, cand_ix: np.ndarray, n: int, nx: int) -> tuple[int, int]:
+    """Lowest exactly-binned rotated coordinates (a_lo, b_lo) for these candidates."""
+    a_min = b_min = 1 << 30
+    for k in range(n):
+        a = cand_iy[k] - cand_ix[k] + nx - 1
+        b = cand_iy[k] + cand_ix[k]
+        if a < a_min:
+            a_min = a
+        if b < b_min:
+            b_min = b
+    return a_min - PAD, b_min - PAD
+
+
+@njit(cache=True)
+def two_sum(a: float, b: float) -> tuple[float, float]:
+    """s + e = a + b exactly (Knuth's TwoSum)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@njit(cache=True)
+def _bin(v: int, lo: int, nbins: int) -> int:
+    i = v - lo + 1
+    if i < 0:
+        return 0
+    if i > nbins - 1:
+        return nbins - 1
+    return i
+
+
+@njit(cache=True)
+def binned_prefix_dd(
+    values: np.ndarray, a_lo: int, b_lo: int, hi: np.ndarray, lo: np.ndarray
+) -> None:
+    """Binned rotated prefix sums of ``values`` in double-double (hi + lo).
+
+    Region sums are differences of prefix sums of order 1; in plain floating point they would
+    carry ~n·ε of the *total*, a small region would lose its digits, and the masses would not
+    add up to Σq to the last bit (the divergences use 1 − Σ_R M_R, see ``categorical``). So the
+    bins and the prefix are compensated: every region sum is exact to rounding of its own size.
+    """
+    ny, nx = values.shape
+    nb = hi.shape[0] - 1  # bins per axis; row/col 0 of the table is the leading zero
+    hi[:, :] = 0.0
+    lo[:, :] = 0.0
+    for r in range(ny):
+        for c in range(nx):
+            v = values[r, c]
+            if v == 0.0:
+                continue
+            ia = _bin(r - c + nx - 1, a_lo, nb) + 1
+            ib = _bin(r + c, b_lo, nb) + 1
+            t, e = two_sum(hi[ia, ib], v)
+            hi[ia, ib] = t
+            lo[ia, ib] += e
+    for a in range(1, nb + 1):
+        s = 0.0
+        comp = 0.0
+        for b in range(1, nb + 1):
+            s, e = two_sum(s, hi[a, b])
+            comp += e + lo[a, b]
+            hi[a, b] = s
+            lo[a, b] = comp
+    for a in range(1, nb + 1):
+        for b in range(1, nb + 1):
+            t, e = two_sum(hi[a, b], hi[a - 1, b])
+            hi[a, b] = t
+            lo[a, b] += lo[a - 1, b] + e
+
+
+@njit(cache=True)
+def _query(hi: np.ndarray, lo: np.ndarray, ia0: int, ia1: int, ib0: int, ib1: int) -> float:
+    """Sum over bins [ia0, ia1] × [ib0, ib1] (inclusive; empty if reversed)."""
+    if ia0 > ia1 or ib0 > ib1:
+        return 0.0
+    s, e1 = two_sum(hi[ia1 + 1, ib1 + 1], -hi[ia0, ib1 + 1])
+    s, e2 = two_sum(s, -hi[ia1 + 1, ib0])
+    s, e3 = two_sum(s, hi[ia0, ib0])
+    tail = lo[ia1 + 1, ib1 + 1] - lo[ia0, ib1 + 1] - lo[ia1 + 1, ib0] + lo[ia0, ib0]
+    return s + (e1 + e2 + e3 + tail)
+
+
+@njit(cache=True)
+def outer_region_sums(
+    hi: np.ndarray,
+    lo: np.ndarray,
+    a_lo: int,
+    b_lo: int,
+    iy: int,
+    ix: int,
+    nx: int,
+    out: np.ndarray,
+) -> None:
+    """Sums over the 16 regions outside the window (labels 9..24) for a vehicle at (iy, ix).
+
+    ``hi``/``lo`` from ``binned_prefix_dd`` (or a plain table with ``lo`` = 0) built for a
+    span that includes this candidate; out[9..24] is written.
+    """
+    last = hi.shape[0] - 2  # the upper open bin
+    ia = iy - ix + nx - 1 - a_lo + 1  # bin of the candidate's own a (exact bins near it)
+    ib = iy + ix - b_lo + 1
+    out[CONE_N] = _query(hi, lo, ia + 2, last, ib + 2, last)
+    out[CONE_S] = _query(hi, lo, 0, ia - 2, 0, ib - 2)
+    out[CONE_E] = _query(hi, lo, 0, ia - 2, ib + 2, last)
+    out[CONE_W] = _query(hi, lo, ia + 2, last, 0, ib - 2)
+    for k in range(-1, 2):
+        out[RAYS_NE + k] = _query(hi, lo, ia + k, ia + k, ib + 3, last)
+        out[RAYS_SW + k] = _query(hi, lo, ia + k, ia + k, 0, ib - 3)
+        out[RAYS_NW + k] = _query(hi, lo, ia + 3, last, ib + k, ib + k)
+        out[RAYS_SE + k] = _query(hi, lo, 0, ia - 3, ib + k, ib + k)
+
+
+@njit(cache=True)
+def window_sums(values: np.ndarray, iy: int, ix: int, out: np.ndarray) -> None:
+    """out[0..8] = the quantity on the 9 window cells (0 off the grid)."""
+    ny, nx = values.shape
+    for dr in range(-1, 2):
+        r = iy + dr
+        for dc in range(-1, 2):
+            c = ix + dc
+            k = (dr + 1) * 3 + (dc + 1)
+            out[k] = values[r, c] if (0 <= r < ny and 0 <= c < nx) else 0.0
+
+
+# ----------------------------------------------------------------------- Python conveniences
+
+
+def local_kernel(
+    grid: Grid,
+    position_xy: tuple[float, float],
+    hit: bool,
+    ideal_rad: float,
+    sigma_rad: float,
+) -> np.ndarray:
+    """The (3, 3) kernel w[Δr + 1, Δc + 1] of the virtual window centred on the probe's cell."""
+    iy, ix = grid.cell_of(*position_xy)
+    w = np.empty((3, 3))
+    window_values(
+        float(position_xy[0]), float(position_xy[1]), iy, ix, iy - 1, iy + 1, ix - 1, ix + 1,
+        grid.ny, grid.nx, grid.x0, grid.y0, grid.cell_m, bool(hit), float(ideal_rad),
+        float(sigma_rad), w,
+    )  # fmt: skip
+    return w
+
+
+def propagated_kernel(w: np.ndarray, iy: int, ix: int, shape: tuple[int, int]) -> np.ndarray:
+    """Closed-form whole-grid kernel (unnormalised) of the virtual window ``w`` on (iy, ix)."""
+    out = np.empty(shape)
+    propagate(np.ascontiguousarray(w, dtype=np.float64), int(iy), int(ix), np.empty(25), out)
+    return out
+
+
+def flood_fill_kernel(
+    w: np.ndarray, iy: int, ix: int, shape: tuple[int, int], authors: bool
+) -> np.ndarray:
+    """Whole-grid kernel by the exact flood fill; ``w`` is anchored at the rule's window."""
+    ny, nx = shape
+    masks = np.empty(shape, dtype=np.int32)
+    state = np.empty(shape, dtype=np.int8)
+    cur = np.empty(ny * nx, dtype=np.int64)
+    nxt = np.empty(ny * nx, dtype=np.int64)
+    bfs_masks(int(iy), int(ix), bool(authors), masks, state, cur, nxt)
+    table = np.empty(512)
+    mask_max_table(np.ascontiguousarray(w, dtype=np.float64), table)
+    out = np.empty(shape)
+    fill_from_masks(masks, table, out)
+    return out

@@ -1,0 +1,14 @@
+"""The proposed method (SPEC §4–5): kernel update, categorical-KL information gain."""
+
+from __future__ import annotations
+
+from sourcetrack.trackers.base import register
+from sourcetrack.trackers.categorical import CategoricalKL, KernelTracker
+
+
+@register
+class Proposed(KernelTracker):
+    """Categorical belief; IG = p(c)·KL(post_hit ‖ prior) + (1 − p(c))·KL(post_miss ‖ prior)."""
+
+    name = "proposed"
+    divergence_cls = CategoricalKL

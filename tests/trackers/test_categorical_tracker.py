@@ -1,0 +1,240 @@
+"""The kernel trackers (proposed, cimb) used step by step, as a boat's node would use them."""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from sourcetrack.config import KernelParams
+from sourcetrack.grid import Grid
+from sourcetrack.trackers import kernel as K
+from sourcetrack.trackers.base import SCI, Tracker, TrackerContext, available_methods, make_tracker
+from sourcetrack.trackers.categorical import KernelTracker, select_candidate
+from sourcetrack.trackers.cimb import CIMB
+from sourcetrack.trackers.proposed import Proposed
+from tests.trackers.test_kernel import axis_window, bfs_reference
+
+GRID = Grid(100, 50, 5.0)
+METHODS = ["proposed", "cimb"]
+
+
+def ctx(start=(60.0, 60.0), flow=(1.2247, 1.2247), window=11) -> TrackerContext:
+    return TrackerContext(
+        grid=GRID, flow_velocity=flow, start_xy=start, threshold=0.1, sonde_interval_s=1.0,
+        candidate_window=window,
+    )  # fmt: skip
+
+
+def run(tracker: KernelTracker, steps: int, seed: int) -> list[tuple[float, float]]:
+    """A synthetic search: noisy moves towards each waypoint, random hits."""
+    rng = np.random.default_rng(seed)
+    pos = np.array(tracker.position_xy)
+    path = []
+    for _ in range(steps):
+        tracker.update(tuple(pos), float(rng.random() < 0.3) * 0.5)
+        wp = np.array(tracker.next_waypoint())
+        path.append(tuple(wp))
+        pos = pos + 0.5 * (wp - pos) + rng.normal(0, 1.0, 2)
+    return path
+
+
+def test_registry_and_protocol() -> None:
+    assert {"proposed", "cimb"} <= set(available_methods())
+    for method, cls in (("proposed", Proposed), ("cimb", CIMB)):
+        tr = make_tracker(method, ctx(), KernelParams())
+        assert type(tr) is cls and tr.name == method
+        assert isinstance(tr, Tracker)
+        assert make_tracker(method, ctx(), None).sigma_miss == 2.0  # defaults: 1 and 2 rad
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_step_by_step_smoke(method: str) -> None:
+    tr = make_tracker(method, ctx())
+    tr.reset((60.0, 60.0))
+    b = tr.belief
+    assert b.shape == GRID.shape and b.sum() == pytest.approx(1.0)
+    assert np.allclose(b, 1.0 / b.size)
+    assert tr.estimate() == pytest.approx((0.0, 0.0), abs=1e-9)
+    with pytest.raises(ValueError):
+        b[0, 0] = 1.0  # read-only view
+    for step in range(30):
+        tr.update((60.0 - step, 60.0 - step), 1.0 if step % 4 == 0 else 0.0)
+        assert tr.belief.sum() == pytest.approx(1.0, abs=1e-12)
+        assert np.all(tr.belief >= 0)
+        sci = tr.sci()
+        assert isinstance(sci, SCI) and sci.width_m >= 0
+        x, y = tr.next_waypoint()
+        iy0, ix0 = GRID.cell_of(*tr.position_xy)
+        iy, ix = GRID.cell_of(x, y)
+        assert (x, y) == GRID.centre(iy, ix)  # a cell centre, in metres
+        assert abs(iy - iy0) <= 5 and abs(ix - ix0) <= 5
+        ex, ey = tr.estimate()
+        assert -250 <= ex <= 250 and -125 <= ey <= 125
+    assert tr.updates == 30 and tr.hits == 8
+
+
+def test_waypoint_is_the_argmax_of_the_information_gain() -> None:
+    for method in METHODS:
+        tr = make_tracker(method, ctx())
+        run(tr, 25, seed=3)
+        s = tr.information_gain()
+        k = int(np.argmax(s.ig))
+        assert s.ig[k] > 0
+        assert tr.next_waypoint() == GRID.centre(int(s.iy[k]), int(s.ix[k]))
+        assert np.allclose(s.ig, s.p_hit * s.kl_hit + (1 - s.p_hit) * s.kl_miss)
+
+
+def test_hit_rule_and_last_hit() -> None:
+    tr = make_tracker("proposed", ctx())
+    tr.update((10.0, 10.0), 0.0999)
+    assert tr.last_hit_xy == (60.0, 60.0)  # a miss keeps the start as last hit
+    tr.update((12.0, 13.0), 0.1)  # concentration == threshold is a hit
+    assert tr.last_hit_xy == (12.0, 13.0)
+    tr.update((20.0, 13.0), float("nan"))  # no reading is not a hit
+    assert tr.last_hit_xy == (12.0, 13.0)
+
+
+def reference_update(belief, pos, hit, ideal, sigma, authors):
+    """Direct SPEC §4 update with the plain BFS kernel (Python math window)."""
+    iy, ix = GRID.cell_of(*pos)
+    local = {}
+    for r in axis_window(iy, GRID.ny, authors):
+        for c in axis_window(ix, GRID.nx, authors):
+            if (r, c) == (iy, ix):
+                d = 0.0 if hit else math.pi
+            else:
+                px, py = GRID.centre(r, c)
+                a = ideal - math.atan2(py - pos[1], px - pos[0])
+                d = math.atan2(math.sin(a), math.cos(a))
+            local[(r, c)] = math.exp(-(d**2) / (2 * sigma**2)) / (sigma * math.sqrt(2 * math.pi))
+    kern = bfs_reference(local, iy, ix, GRID.ny, GRID.nx, authors)
+    kern = kern / kern.sum()
+    post = belief * kern
+    return post / post.sum()
+
+
+@pytest.mark.parametrize("rule", ["authors", "symmetric"])
+def test_update_equals_direct_formula(rule: str) -> None:
+    params = SimpleNamespace(sigma_hit=1.0, sigma_miss=2.0, edge_rule=rule)
+    tr = make_tracker("proposed", ctx(start=(120.0, 120.0)), params)
+    assert tr.edge_rule == rule
+    rng = np.random.default_rng(1)
+    flow = math.atan2(1.2247, 1.2247)
+    last = (120.0, 120.0)
+    ref = np.full(GRID.shape, 1.0 / GRID.ny / GRID.nx)
+    # The start of the "-2" variants is in the north row (the authors' shifted band), then
+    # interior probes and one at the east edge.
+    probes = [(120.0, 120.0), (118.3, 121.2), (110.0, 112.0), (60.0, 40.0), (248.0, -30.0)]
+    for pos in probes:
+        hit = bool(rng.random() < 0.5)
+        if hit:
+            ideal, sigma = flow + math.pi, 1.0
+        else:
+            ideal, sigma = math.atan2(last[1] - pos[1], last[0] - pos[0]), 2.0
+        ref = reference_update(ref, pos, hit, ideal, sigma, rule == "authors")
+        tr.update(pos, 1.0 if hit else 0.0)
+        last = pos if hit else last
+        np.testing.assert_allclose(tr.belief, ref, rtol=1e-12, atol=1e-300)
+
+
+def test_flow_speed_does_not_matter_only_its_direction() -> None:
+    a = make_tracker("proposed", ctx(flow=(1.0, 1.0)))
+    b = make_tracker("proposed", ctx(flow=(3.0, 3.0)))
+    assert run(a, 15, seed=2) == run(b, 15, seed=2)
+    assert np.array_equal(a.belief, b.belief)
+
+
+def test_proposed_and_cimb_share_the_update_and_differ_in_the_gain() -> None:
+    p, c = make_tracker("proposed", ctx()), make_tracker("cimb", ctx())
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        pos = (rng.uniform(0, 100), rng.uniform(0, 100))
+        conc = float(rng.random() < 0.4)
+        p.update(pos, conc)
+        c.update(pos, conc)
+    assert np.array_equal(p.belief, c.belief)
+    gp, gc = p.information_gain().ig, c.information_gain().ig
+    assert not np.allclose(gp, gc, rtol=1e-6)
+    assert np.all(gc >= gp - 1e-15)  # the Bernoulli sum adds a non-negative term
+
+
+def test_runs_are_deterministic() -> None:
+    for method in METHODS:
+        a, b = make_tracker(method, ctx()), make_tracker(method, ctx())
+        assert run(a, 40, seed=7) == run(b, 40, seed=7)
+        assert np.array_equal(a.belief, b.belief)
+        assert a.next_waypoint() == a.next_waypoint()  # scoring does not change the state
+
+
+def test_tie_break_nearest_then_row_major() -> None:
+    iy = np.array([0, 0, 0, 1, 1, 1, 2, 2, 2])
+    ix = np.array([0, 1, 2, 0, 1, 2, 0, 1, 2])
+    ig = np.array([5, 1, 5, 1, 1, 1, 5, 1, 5], dtype=float)
+    # Four tied corners, all at squared distance 2 from the vehicle cell (1, 1): first wins.
+    assert select_candidate(ig, iy, ix, 1, 1) == 0
+    # Nearest tied candidate wins even if later in row-major order.
+    assert select_candidate(ig, iy, ix, 2, 2) == 8
+    # Within 1e-12 relative counts as a tie (rounding between equivalent evaluations).
+    ig2 = ig.copy()
+    ig2[8] = 5 * (1 - 1e-13)
+    assert select_candidate(ig2, iy, ix, 2, 2) == 8
+    ig2[8] = 5 * (1 - 1e-9)
+    assert select_candidate(ig2, iy, ix, 2, 2) == 2  # no longer tied: (0, 2) is at d² = 4
+
+
+def test_uniform_belief_gives_symmetric_ties_resolved_deterministically() -> None:
+    """Flow along +x, vehicle mid-grid, uniform belief: mirror candidates tie exactly."""
+    t = make_tracker("proposed", ctx(start=GRID.centre(25, 50), flow=(1.0, 0.0)))
+    t.set_state(np.ones(GRID.shape), GRID.centre(25, 50), GRID.centre(25, 50))
+    s = t.information_gain()
+    first = t.next_waypoint()
+    assert all(t.next_waypoint() == first for _ in range(3))
+    best = s.ig.max()
+    tied = np.flatnonzero(s.ig >= best * (1 - 1e-12))
+    assert len(tied) >= 1
+    d2 = (s.iy[tied] - 25) ** 2 + (s.ix[tied] - 50) ** 2
+    k = tied[np.flatnonzero(d2 == d2.min())[0]]
+    assert first == GRID.centre(int(s.iy[k]), int(s.ix[k]))
+
+
+def test_candidate_windows_follow_the_edge_rule() -> None:
+    authors = make_tracker("proposed", ctx())
+    sym = make_tracker(
+        "proposed", ctx(), SimpleNamespace(sigma_hit=1.0, sigma_miss=2.0, edge_rule="symmetric")
+    )
+    for tr in (authors, sym):
+        tr.set_state(np.ones(GRID.shape), (0.0, 0.0), GRID.centre(25, 50))
+        assert len(tr.candidates()[0]) == 121
+        tr.set_state(np.ones(GRID.shape), (0.0, 0.0), GRID.centre(0, 0))  # south-west corner
+        iy, ix = tr.candidates()
+        assert (iy.min(), iy.max(), ix.min(), ix.max()) == (0, 5, 0, 5)
+    # North-east corner: the authors' window is shifted inward (keeps 11 × 11).
+    for tr, expected in ((authors, (39, 49, 89, 99)), (sym, (44, 49, 94, 99))):
+        tr.set_state(np.ones(GRID.shape), (0.0, 0.0), GRID.centre(49, 99))
+        iy, ix = tr.candidates()
+        assert (iy.min(), iy.max(), ix.min(), ix.max()) == expected
+        assert np.all(np.diff(iy * GRID.nx + ix) > 0)  # row-major
+
+
+def test_bad_edge_rule_and_bad_state_are_refused() -> None:
+    with pytest.raises(ValueError):
+        make_tracker("proposed", ctx(), SimpleNamespace(sigma_hit=1, sigma_miss=2, edge_rule="x"))
+    tr = make_tracker("cimb", ctx())
+    with pytest.raises(ValueError):
+        tr.set_state(np.ones((3, 3)), (0, 0), (0, 0))
+    with pytest.raises(ValueError):
+        tr.set_state(np.zeros(GRID.shape), (0, 0), (0, 0))
+
+
+def test_edge_band_candidates_use_the_exact_fill() -> None:
+    """Next to the north edge (authors' rule) candidates are scored from the cached flood fill."""
+    tr = make_tracker("cimb", ctx(start=(120.0, 120.0)))
+    tr.update((120.0, 120.0), 0.0)
+    s = tr.information_gain()
+    band = ~np.array([K.is_regular(int(a), int(b), GRID.ny, GRID.nx, True) for a, b in
+                      zip(s.iy, s.ix, strict=True)])  # fmt: skip
+    assert band.any() and (~band).any()
+    assert np.all(np.isfinite(s.ig)) and np.all(s.ig >= 0)

@@ -1,0 +1,109 @@
+"""sourcetrack/trackers/sci.py against brute force on random marginals (SPEC §7)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sourcetrack.grid import Grid
+from sourcetrack.trackers.sci import credible_intervals, posterior_mean, shortest_run
+
+
+def brute_shortest_run(mass: np.ndarray, gamma: float) -> tuple[int, int]:
+    """Every start, its first end reaching γ of the total; the shortest wins, ties → first."""
+    total = float(np.sum(mass, dtype=np.float64))
+    best = (0, len(mass) - 1)
+    for lo in range(len(mass)):
+        acc = 0.0
+        for hi in range(lo, len(mass)):
+            acc += float(mass[hi])
+            if acc >= gamma * total:
+                if hi - lo < best[1] - best[0]:
+                    best = (lo, hi)
+                break
+    return best
+
+
+def marginals(rng: np.random.Generator):
+    """Random marginals of several shapes and lengths (the tracker's are 100 and 50 bins)."""
+    for n in (1, 2, 5, 50, 100):
+        yield rng.dirichlet(np.ones(n))
+        yield rng.dirichlet(np.full(n, 0.05))  # spiky
+        m = np.exp(-0.5 * ((np.arange(n) - rng.uniform(0, n)) / rng.uniform(0.3, 8)) ** 2)
+        yield m / m.sum()  # one bump, possibly cut by an edge
+        m = rng.random(n)
+        m[rng.random(n) < 0.5] = 0.0
+        if m.sum() > 0:
+            yield m / m.sum()  # with empty bins
+        two = np.zeros(n)
+        two[0] = two[-1] = 0.5
+        yield two  # mass at both ends: the run must span everything
+
+
+@pytest.mark.parametrize("gamma", [0.5, 0.9, 0.99, 0.999])
+def test_shortest_run_equals_brute_force(gamma: float) -> None:
+    rng = np.random.default_rng(int(gamma * 1000))
+    count = 0
+    for _ in range(40):
+        for m in marginals(rng):
+            assert shortest_run(m, gamma) == brute_shortest_run(m, gamma), (m, gamma)
+            count += 1
+    assert count > 500
+
+
+def test_shortest_run_closed_forms() -> None:
+    one = np.zeros(30)
+    one[7] = 1.0
+    assert shortest_run(one, 0.99) == (7, 7)
+    # Uniform over n bins: the run needs ceil(γ·n) bins and the first such run wins.
+    n = 100
+    lo, hi = shortest_run(np.full(n, 1.0 / n), 0.99)
+    assert (lo, hi) == (0, 98)
+    lo, hi = shortest_run(np.full(50, 1.0 / 50), 0.9)
+    assert (lo, hi) == (0, 44)
+    # Unnormalised input: γ applies to the total.
+    assert shortest_run(np.array([0.0, 2.0, 2.0, 0.0]), 0.99) == (1, 2)
+
+
+def brute_sci(belief: np.ndarray, grid: Grid, gamma: float):
+    mx = belief.sum(axis=0)
+    my = belief.sum(axis=1)
+    xl, xh = brute_shortest_run(mx, gamma)
+    yl, yh = brute_shortest_run(my, gamma)
+    xs = [grid.centre(0, i)[0] for i in range(grid.nx)]
+    ys = [grid.centre(j, 0)[1] for j in range(grid.ny)]
+    return xs[xl], xs[xh], ys[yl], ys[yh]
+
+
+def test_credible_intervals_and_mean_equal_brute_force() -> None:
+    grid = Grid(100, 50, 5.0)
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0 : grid.ny, 0 : grid.nx]
+    for trial in range(30):
+        cx, cy = rng.uniform(-5, grid.nx + 5), rng.uniform(-5, grid.ny + 5)
+        sx, sy = rng.uniform(0.2, 20), rng.uniform(0.2, 10)
+        b = np.exp(-0.5 * (((xx - cx) / sx) ** 2 + ((yy - cy) / sy) ** 2))
+        b += (trial % 3 == 0) * 1e-3 * rng.random(grid.shape)
+        b /= b.sum()
+        sci = credible_intervals(b, grid, 0.99)
+        assert (sci.x_lo, sci.x_hi, sci.y_lo, sci.y_hi) == brute_sci(b, grid, 0.99)
+        assert sci.width_m == max(sci.x_hi - sci.x_lo, sci.y_hi - sci.y_lo)
+        ex = sum(b[j, i] * grid.centre(j, i)[0] for j in range(grid.ny) for i in range(grid.nx))
+        ey = sum(b[j, i] * grid.centre(j, i)[1] for j in range(grid.ny) for i in range(grid.nx))
+        mx, my = posterior_mean(b, grid)
+        assert mx == pytest.approx(ex, abs=1e-9) and my == pytest.approx(ey, abs=1e-9)
+
+
+def test_width_is_distance_between_end_bin_centres() -> None:
+    """SPEC §7: one bin has width 0, three bins 10 m (5 m cells)."""
+    grid = Grid(100, 50, 5.0)
+    b = np.zeros(grid.shape)
+    b[20, 40] = 1.0
+    sci = credible_intervals(b, grid, 0.99)
+    assert sci.width_x_m == 0.0 and sci.width_y_m == 0.0
+    assert sci.x_lo == pytest.approx(grid.centre(20, 40)[0])
+    b = np.zeros(grid.shape)
+    b[20, 40:43] = [0.3, 0.4, 0.3]
+    sci = credible_intervals(b, grid, 0.99)
+    assert sci.width_x_m == pytest.approx(10.0) and sci.width_y_m == 0.0
+    assert sci.width_m <= 10.0  # the stopping rule's threshold is inclusive
