@@ -118,9 +118,10 @@ class Vehicle(_Model):
         (5.0, 10.0), description="s, uniform range; the boat drifts while arming"
     )
     launch_plume_age: NonNegFloat = Field(
-        10.0,
-        description="s, plume age when the boat is launched (arming starts): the authors' "
-        "plume clock starts with the simulator, before the boat is armed",
+        90.0,
+        description="s, plume age when the boat is launched (arming starts). The authors' plume "
+        "clock starts with their simulator, before arming; the paper says the a-2 start was "
+        "inside the plume when tracking began, which needs a plume >= 88 s old (README)",
     )
     arming_drift_fraction: NonNegFloat = Field(
         0.5, description="share of the flow the unpowered boat drifts with while arming"
