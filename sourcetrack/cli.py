@@ -113,6 +113,86 @@ def trial(
     typer.echo(json.dumps(result.to_dict()))
 
 
+def _int_list(text: str | None, option: str) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(
+            f"expected comma-separated whole numbers, got {text!r}", field=option
+        ) from None
+
+
+@app.command()
+def compare(
+    scenarios: Annotated[list[Path], typer.Argument(help="Scenario YAML files.")],
+    methods: Annotated[
+        str | None,
+        typer.Option(help="Comma-separated methods (default: the scenario's study.methods)."),
+    ] = None,
+    starts: Annotated[
+        str | None, typer.Option(help="Comma-separated 1-based starts (default: all).")
+    ] = None,
+    out: Annotated[Path, typer.Option(help="Study directory.")] = Path("results/study"),
+    plumes: Annotated[Path, typer.Option(help="Plume cache directory.")] = Path("results/plumes"),
+    jobs: Annotated[int | None, typer.Option(help="Parallel workers (default: all cores).")] = (
+        None
+    ),
+    backend: Annotated[str, typer.Option(help="loky (this machine) or dask.")] = "loky",
+    scheduler: Annotated[
+        str | None, typer.Option(help="dask scheduler, tcp://host:port; none: a local cluster.")
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Root seed (default: study.seed).")] = None,
+    min_trials: Annotated[int | None, typer.Option(help="Trials first run per cell (4).")] = None,
+    min_successes: Annotated[int | None, typer.Option(help="Successes wanted per cell (3).")] = (
+        None
+    ),
+    max_trials: Annotated[int | None, typer.Option(help="Attempts at most per cell (10).")] = (
+        None
+    ),
+) -> None:
+    """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
+    from sourcetrack.campaign import run_study
+
+    loaded = _load(scenarios)
+    study = loaded[0].study
+    method_list = (
+        [m.strip() for m in methods.split(",") if m.strip()]
+        if methods is not None
+        else list(study.methods)
+    )
+    summary = run_study(
+        loaded,
+        methods=method_list,
+        starts=_int_list(starts, "--starts"),
+        out_dir=out,
+        plumes_dir=plumes,
+        jobs=jobs,
+        backend=backend,
+        scheduler=scheduler,
+        seed=study.seed if seed is None else seed,
+        min_trials=study.min_trials if min_trials is None else min_trials,
+        min_successes=study.min_successes if min_successes is None else min_successes,
+        max_trials=study.max_trials if max_trials is None else max_trials,
+        progress=None,
+    )
+    for cell in summary.cells:
+        typer.echo(
+            f"{cell.variant:>6} {cell.method:<9} {cell.successes}/{cell.ok} successes"
+            + (f", {cell.errors} errored" if cell.errors else "")
+        )
+    typer.echo(
+        f"{summary.rows} trials ({summary.executed} run now, {summary.reused} reused), "
+        f"{summary.successes} successes, {summary.errors} errors, {summary.wall_s:.1f} s; "
+        f"results: {summary.trials_csv}"
+    )
+    for msg in summary.error_messages[:10]:
+        typer.echo(f"error: {msg}", err=True)
+    if summary.exit_code:
+        raise typer.Exit(summary.exit_code)
+
+
 @app.command()
 def report(
     results: Annotated[Path, typer.Argument(help="A study directory or a trials.csv.")],

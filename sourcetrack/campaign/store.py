@@ -1,0 +1,178 @@
+"""Where finished trials live: one JSON record per trial, keyed by content, written atomically.
+
+Layout under the study directory ``DIR``::
+
+    DIR/trials/<key>.json   one record per finished trial (the source of truth)
+    DIR/trials/<key>.h5     that trial's log, when the trial function wrote one
+    DIR/trials.csv          regenerated (atomically) from the records the rule keeps
+    DIR/study.json          configuration, versions, seed, summary
+
+A trial's key hashes everything that determines its outcome: the resolved scenario without
+its ``study`` section (sampling parameters do not change a trial) and with only the chosen
+start, the method, the trial index, the seed and the trial function's name. A changed
+configuration therefore gets new keys, hence new trials, and never mixes with old records,
+which stay on disk untouched. A record is written only after its log, so a record's
+presence means the trial is complete; a kill at any moment leaves at most an orphan
+temporary file (ignored) or a log without a record (overwritten when the trial is rerun).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import warnings
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from sourcetrack.atomic import atomic_path, write_text_atomic
+from sourcetrack.config import Scenario
+
+RECORD_SCHEMA = 1
+
+CSV_COLUMNS = (
+    "variant",
+    "scenario",
+    "start",
+    "method",
+    "trial",
+    "seed",
+    "success",
+    "error_m",
+    "runtime_s",
+    "estimate_x",
+    "estimate_y",
+    "sci_m",
+    "updates",
+    "wall_s",
+    "status",
+    "message",
+    "key",
+    "log",
+)
+
+# Measurement fields taken from the trial function's result (TrialResult.to_dict()).
+RESULT_FIELDS = ("success", "error_m", "runtime_s", "sci_m", "updates", "wall_s")
+
+
+def scenario_trial_config(scenario: Scenario, start: int) -> dict[str, Any]:
+    """The part of a scenario's resolved configuration that a trial from ``start`` depends on."""
+    data = scenario.resolved()
+    data.pop("study", None)
+    data.pop("base_dir", None)
+    starts = data.pop("starts")
+    data["start_xy"] = list(starts[start - 1])
+    return data
+
+
+def trial_key(
+    config: dict[str, Any], *, start: int, method: str, trial: int, seed: int, trial_fn: str
+) -> str:
+    """Content key of one trial (20 hex digits of SHA-256)."""
+    blob = json.dumps(
+        {
+            "schema": RECORD_SCHEMA,
+            "config": config,
+            "start": start,
+            "method": method,
+            "trial": trial,
+            "seed": seed,
+            "trial_fn": trial_fn,
+        },
+        sort_keys=True,
+        separators=(",", ":"),
+    ).encode()
+    return hashlib.sha256(blob).hexdigest()[:20]
+
+
+class TrialStore:
+    """Per-trial records under ``DIR/trials``; reading never creates anything."""
+
+    def __init__(self, out_dir: Path):
+        self.out_dir = Path(out_dir)
+        self.trials_dir = self.out_dir / "trials"
+
+    def record_path(self, key: str) -> Path:
+        return self.trials_dir / f"{key}.json"
+
+    def log_path(self, key: str) -> Path:
+        return self.trials_dir / f"{key}.h5"
+
+    def get(self, key: str) -> dict[str, Any] | None:
+        """The stored record for ``key``, or None (missing or unreadable: rerun the trial)."""
+        path = self.record_path(key)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return None
+        try:
+            record = json.loads(text)
+        except json.JSONDecodeError:
+            warnings.warn(f"{path}: unreadable trial record, the trial will be rerun", stacklevel=2)
+            return None
+        if not isinstance(record, dict) or record.get("key") != key:
+            warnings.warn(f"{path}: record does not match its key, rerunning", stacklevel=2)
+            return None
+        return record
+
+    def put(self, record: dict[str, Any], log_bytes: bytes | None = None) -> dict[str, Any]:
+        """Store a finished trial: its log first (if shipped back as bytes), then the record.
+
+        Returns the record as stored (with its ``log`` name filled in).
+        """
+        key = record["key"]
+        if log_bytes is not None:
+            with atomic_path(self.log_path(key)) as tmp:
+                tmp.write_bytes(log_bytes)
+            record = {**record, "log": self.log_path(key).name}
+        write_text_atomic(self.record_path(key), json.dumps(record, indent=1, sort_keys=True))
+        return record
+
+
+def outcome_of(record: dict[str, Any]) -> bool | None:
+    """The sampling rule's view of a record: True/False, or None for an errored trial."""
+    if record.get("status") != "ok":
+        return None
+    return bool(record.get("success"))
+
+
+def _cell_text(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "True" if value else "False"
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else repr(value)
+    return str(value)
+
+
+def csv_row(record: dict[str, Any]) -> list[str]:
+    row = {c: record.get(c) for c in CSV_COLUMNS}
+    if record.get("status") != "ok":
+        # An errored trial is neither a success nor a failure.
+        for name in ("success", "error_m", "runtime_s", "estimate_x", "estimate_y", "sci_m"):
+            row[name] = None
+        row["updates"] = None
+    return [_cell_text(row[c]) for c in CSV_COLUMNS]
+
+
+def row_sort_key(record: dict[str, Any]) -> tuple[str, int, str, int]:
+    return (
+        str(record["scenario"]),
+        int(record["start"]),
+        str(record["method"]),
+        int(record["trial"]),
+    )
+
+
+def write_trials_csv(path: Path, records: Iterable[dict[str, Any]]) -> None:
+    """Write ``trials.csv`` atomically, rows sorted by (scenario, start, method, trial)."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(CSV_COLUMNS)
+    for record in sorted(records, key=row_sort_key):
+        writer.writerow(csv_row(record))
+    write_text_atomic(path, buf.getvalue())

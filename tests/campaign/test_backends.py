@@ -1,0 +1,80 @@
+"""loky: jobs=1 and jobs=2 give the same rows; dead workers and stuck trials become errors."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import pandas as pd
+import pytest
+
+from tests.campaign import fakes
+from tests.campaign.test_study import read, study
+
+METHODS = ["recover", "late", "explode", "coin"]
+SCENARIOS = [fakes.scenario("t"), fakes.scenario("v", flow={"velocity": [-1.0, 1.0]})]
+
+
+def rows(summary) -> pd.DataFrame:
+    return read(summary.trials_csv).drop(columns="wall_s")
+
+
+@pytest.fixture(scope="module")
+def loky_rows(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("loky")
+    one = study(tmp, scenarios=SCENARIOS, methods=METHODS, out="jobs1", jobs=1)
+    two = study(tmp, scenarios=SCENARIOS, methods=METHODS, out="jobs2", jobs=2)
+    return tmp, one, two
+
+
+def test_jobs_1_and_2_agree(loky_rows):
+    tmp, one, two = loky_rows
+    assert (
+        one.rows
+        == two.rows
+        == 2 * 2 * (5 + 7 + 4) + sum(c.trials for c in one.cells if c.method == "coin")
+    )
+    assert rows(one).equals(rows(two))
+    assert two.errors == one.errors == 4
+
+
+def test_workers_load_each_plume_once(loky_rows):
+    tmp, _, two = loky_rows
+    loads = [line.split() for line in (tmp / "plumes" / "loads.log").read_text().splitlines()]
+    per_process = Counter((pid, name) for pid, name in loads)
+    assert max(per_process.values()) == 1  # never once per trial
+    assert len(loads) < two.executed
+
+
+def test_dead_worker_becomes_an_error_row(tmp_path):
+    summary = study(
+        tmp_path,
+        starts=[1],
+        methods=["crash", "all"],
+        jobs=2,
+        trial_fn=fakes.crashing_trial,
+        known_methods=["crash", "all"],
+    )
+    df = read(summary.trials_csv)
+    err = df[df.status == "error"]
+    assert set(zip(err.method, err.trial, strict=True)) == {("crash", "2")}
+    assert len(err) == 1  # every other trial ran normally
+    assert err.message.str.startswith("worker process died").all()
+    assert (df[df.status == "ok"].success == "True").all()
+    assert len(df) == 2 * 4
+
+
+def test_stuck_trial_times_out(tmp_path):
+    summary = study(
+        tmp_path,
+        scenarios=[fakes.scenario("t", starts=1)],
+        methods=["slow", "all"],
+        jobs=2,
+        trial_fn=fakes.slow_trial,
+        known_methods=["slow", "all"],
+        trial_timeout_s=1.5,
+    )
+    df = read(summary.trials_csv)
+    assert len(df) == 8
+    err = df[df.status == "error"]
+    assert err[["method", "trial"]].values.tolist() == [["slow", "1"]]
+    assert err.message.tolist() == ["timed out after 1.5 s"]

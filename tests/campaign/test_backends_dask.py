@@ -1,0 +1,51 @@
+"""dask: a LocalCluster gives the rows of loky; a stuck trial times out on an existing cluster."""
+
+from __future__ import annotations
+
+import importlib
+
+import pytest
+
+from tests.campaign import fakes
+from tests.campaign.test_backends import METHODS, SCENARIOS, rows
+from tests.campaign.test_study import read, study
+
+distributed = pytest.importorskip("distributed")
+
+
+def test_dask_local_cluster_agrees_with_jobs_1(tmp_path):
+    one = study(tmp_path, scenarios=SCENARIOS, methods=METHODS, out="jobs1", jobs=1)
+    dask = study(tmp_path, scenarios=SCENARIOS, methods=METHODS, out="dask", backend="dask", jobs=2)
+    assert rows(dask).equals(rows(one))
+    df = read(dask.trials_csv)
+    ok = df[df.status == "ok"]
+    for key, log in zip(ok.key, ok.log, strict=True):  # logs shipped back as bytes
+        assert log == f"{key}.h5"
+        assert (dask.out_dir / "trials" / log).read_bytes().startswith(b"log ")
+
+
+def test_stuck_trial_times_out_on_an_existing_cluster(tmp_path):
+    with (
+        distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        client.run(importlib.import_module, "tests.campaign.fakes")  # warm, as in real use
+        summary = study(
+            tmp_path,
+            scenarios=[fakes.scenario("t", starts=1)],
+            methods=["slow", "all"],
+            backend="dask",
+            scheduler=cluster.scheduler_address,
+            jobs=None,
+            trial_fn=fakes.slow_trial,
+            known_methods=["slow", "all"],
+            trial_timeout_s=3.0,
+        )
+    df = read(summary.trials_csv)
+    assert len(df) == 8
+    err = df[df.status == "error"]
+    assert err[["method", "trial"]].values.tolist() == [["slow", "1"]]
+    assert err.message.tolist() == ["timed out after 3 s"]
+    assert summary.exit_code == 1
