@@ -1,0 +1,24 @@
+"""`make bench`: every benchmark script in turn, one core each (figures go to stdout)."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+SCRIPTS = ["bench_plume.py", "bench_trackers.py", "bench_bessel.py", "bench_trials.py"]
+
+
+def main() -> int:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "NUMBA_NUM_THREADS": "1"}
+    status = 0
+    for name in SCRIPTS:
+        print(f"\n=== {name}", flush=True)
+        status |= subprocess.call([sys.executable, str(HERE / name)], env=env)
+    return status
+
+
+if __name__ == "__main__":
+    sys.exit(main())
