@@ -16,7 +16,7 @@ import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from sourcetrack.config import load_scenario
+from sourcetrack.config import load_scenario, parse_overrides, with_overrides
 from sourcetrack.sim.store import ensure_plume, load_plume
 
 REPO = Path(__file__).resolve().parents[1]
@@ -27,35 +27,12 @@ def _one(args):
     from sourcetrack.trial import run_trial
 
     scenario_path, plumes_dir, start, method, seed, policy, overrides = args
-    sc = with_overrides(load_scenario(scenario_path), {"guidance.policy": policy, **overrides})
+    sc = with_overrides(load_scenario(scenario_path), {"guidance.policy": policy, **overrides},
+                        path=str(scenario_path))
     if sc.name not in _PLUMES:
         _PLUMES[sc.name] = load_plume(ensure_plume(sc, plumes_dir))
     r = run_trial(sc, start, method, seed, _PLUMES[sc.name])
     return policy, method, r.variant, seed, r.success, r.error_m, r.runtime_s, r.updates, r.wall_s
-
-
-def with_overrides(sc, overrides: dict[str, object]):
-    """A copy of the scenario with dotted fields replaced (validated again)."""
-    from sourcetrack.config import parse_scenario
-
-    data = sc.resolved()
-    for dotted, value in overrides.items():
-        node = data
-        *head, last = dotted.split(".")
-        for k in head:
-            node = node[k]
-        node[last] = value
-    return parse_scenario(data, base_dir=sc.base_dir)
-
-
-def _parse_set(items: list[str]) -> dict[str, object]:
-    import yaml
-
-    out = {}
-    for item in items:
-        key, _, value = item.partition("=")
-        out[key] = yaml.safe_load(value)
-    return out
 
 
 def main() -> None:
@@ -69,7 +46,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a scenario field, e.g. vehicle.launch_plume_age=120")
     args = ap.parse_args()
-    overrides = _parse_set(args.set)
+    overrides = parse_overrides(args.set)
     plumes = Path(args.plumes or tempfile.mkdtemp(prefix="sourcetrack-bench-"))
     paths = [REPO / "scenarios" / f"{n}.yaml" for n in args.scenarios.split(",")]
     for p in paths:

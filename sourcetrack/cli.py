@@ -28,10 +28,18 @@ def _fail(message: str, code: int = 2) -> None:
     raise typer.Exit(code)
 
 
-def _load(paths: list[Path]):
-    from sourcetrack.config import load_scenario
+SET_HELP = (
+    "Override a scenario field for this run, FIELD=VALUE (repeatable), e.g. "
+    "guidance.policy=every_update."
+)
 
-    return [load_scenario(p) for p in paths]
+
+def _load(paths: list[Path], overrides: list[str] | None = None):
+    """Load and validate every scenario (and the overrides) before anything is written."""
+    from sourcetrack.config import load_scenario, parse_overrides, with_overrides
+
+    parsed = parse_overrides(overrides or [])
+    return [with_overrides(load_scenario(p), parsed, path=str(p)) for p in paths]
 
 
 @app.command()
@@ -44,11 +52,12 @@ def simulate(
     plot: Annotated[
         bool, typer.Option(help="Also save PNG snapshots (30, 60, 90, 120 s).")
     ] = False,
+    set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
 ) -> None:
     """Solve the advection–diffusion plume (or import frames) into HDF5, cached by content."""
     from sourcetrack.sim.store import ensure_plume, is_cached, load_plume
 
-    loaded = _load(scenarios)  # validate every file before writing anything
+    loaded = _load(scenarios, set_)  # validate every file before writing anything
     for sc in loaded:
         cached = not force and is_cached(sc, out)
         t0 = time.perf_counter()
@@ -77,14 +86,14 @@ def trial(
         "results/trials"
     ),
     plot: Annotated[bool, typer.Option(help="Save the trajectory and SCI figures.")] = False,
+    set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
 ) -> None:
     """Run one search and print its result; the last stdout line is one JSON object."""
-    from sourcetrack.config import load_scenario
     from sourcetrack.sim.store import ensure_plume, load_plume
     from sourcetrack.trackers import available_methods
     from sourcetrack.trial import run_trial
 
-    sc = load_scenario(scenario)
+    (sc,) = _load([scenario], set_)
     sc.start(start)
     if method not in available_methods():
         raise InputError(
@@ -151,11 +160,12 @@ def compare(
     max_trials: Annotated[int | None, typer.Option(help="Attempts at most per cell (10).")] = (
         None
     ),
+    set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
 ) -> None:
     """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
     from sourcetrack.campaign import run_study
 
-    loaded = _load(scenarios)
+    loaded = _load(scenarios, set_)
     study = loaded[0].study
     method_list = (
         [m.strip() for m in methods.split(",") if m.strip()]

@@ -367,3 +367,35 @@ def load_scenario(path: str | Path) -> Scenario:
     except yaml.YAMLError as exc:
         raise InputError(f"YAML error: {str(exc).splitlines()[0]}", path=str(path)) from None
     return parse_scenario(data, path=str(path), base_dir=str(path.resolve().parent))
+
+
+def parse_overrides(items: list[str], *, option: str = "--set") -> dict[str, Any]:
+    """``["vehicle.launch_plume_age=10"]`` → ``{"vehicle.launch_plume_age": 10}`` (YAML values)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"expected FIELD=VALUE, got {item!r}", field=option)
+        try:
+            out[key.strip()] = yaml.load(value, Loader=_NoObjectsLoader)  # noqa: S506
+        except yaml.YAMLError:
+            raise InputError(f"cannot read the value in {item!r}", field=option) from None
+    return out
+
+
+def with_overrides(scenario: Scenario, overrides: dict[str, Any], *, path: str) -> Scenario:
+    """A copy of ``scenario`` with dotted fields replaced, validated again like the file."""
+    if not overrides:
+        return scenario
+    data = scenario.resolved()
+    for dotted, value in overrides.items():
+        node: Any = data
+        *head, last = dotted.split(".")
+        for k in head:
+            if not isinstance(node, dict) or k not in node:
+                raise InputError("is not a known field", path=path, field=f"--set {dotted}")
+            node = node[k]
+        if not isinstance(node, dict) or last not in node:
+            raise InputError("is not a known field", path=path, field=f"--set {dotted}")
+        node[last] = value
+    return parse_scenario(data, path=path, base_dir=scenario.base_dir)

@@ -59,3 +59,28 @@ def test_methods_listing():
     assert proc.returncode == 0
     for name in ("proposed", "cimb", "bessel", "sigma_hit", "lifetime"):
         assert name in proc.stdout
+
+
+def test_set_overrides_are_validated(tmp_path):
+    for item, needle in [
+        ("guidance.polcy=x", "--set guidance.polcy"),
+        ("guidance.policy=x", "guidance.policy"),
+        ("nothing", "FIELD=VALUE"),
+        ("plume.depth=-1", "plume.depth"),
+    ]:
+        proc = _cli("simulate", str(SCENARIOS / "a.yaml"), "--set", item, "--out",
+                    str(tmp_path / "p"))
+        assert proc.returncode == 2, item
+        assert needle in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+        assert not (tmp_path / "p").exists()
+
+
+def test_set_override_changes_the_trial(tmp_path):
+    import json
+
+    base = ["trial", str(SCENARIOS / "a.yaml"), "--plumes", str(tmp_path / "p"), "--out",
+            str(tmp_path / "t")]
+    a = json.loads(_cli(*base).stdout.strip().splitlines()[-1])
+    b = json.loads(_cli(*base, "--set", "guidance.policy=every_update").stdout.strip()
+                   .splitlines()[-1])
+    assert a["updates"] != b["updates"] or a["estimate"] != b["estimate"]
