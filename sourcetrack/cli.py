@@ -212,11 +212,22 @@ def report(
     reference: Annotated[str, typer.Option(help="Reference method of the pairwise ANOVAs.")] = (
         "proposed"
     ),
+    alternative: Annotated[
+        list[str] | None,
+        typer.Option(
+            metavar="LABEL=DIR",
+            help="A named alternative study (a study directory or trials.csv) to compare with "
+            "RESULTS in a Sensitivity section (repeatable), e.g. 'every update=results/study-eu'.",
+        ),
+    ] = None,
 ) -> None:
     """Success table, two-way ANOVA with partial eta squared, Levene, figures, report.md/html."""
+    from sourcetrack.report.options import parse_alternative
+
+    alternatives = [parse_alternative(a) for a in alternative or []]  # fail fast, before imports
     from sourcetrack.report import build_report
 
-    out_dir = build_report(results, out, reference)
+    out_dir = build_report(results, out, reference, alternatives or None)
     typer.echo(f"report: {out_dir / 'report.html'} (and report.md, tables, figures in {out_dir})")
 
 

@@ -20,7 +20,7 @@ import pandas as pd
 from sourcetrack.atomic import write_bytes_atomic
 from sourcetrack.errors import InputError
 from sourcetrack.report import document as d
-from sourcetrack.report import figures, tables
+from sourcetrack.report import figures, sensitivity, tables
 from sourcetrack.report.stats import (
     ALPHA,
     Comparison,
@@ -354,7 +354,9 @@ def build_document(
     figs: Sequence[figures.RenderedFigure],
     reference: str,
     max_time_note: str,
+    extra: Sequence[d.Block] = (),
 ) -> d.Document:
+    """The report; ``extra`` (the sensitivity section) goes before the configuration."""
     doc = d.Document("sourcetrack study report")
     n_ok = int(data.trials["success"].sum())
     doc.add(d.Para(
@@ -408,6 +410,7 @@ def build_document(
     for f in figs:
         doc.add(d.Image(f"{f.name}.png", f.png, f.caption))
     doc.add(d.Para(max_time_note + "."))
+    doc.add(*extra)
 
     doc.add(d.Heading(2, "Study configuration"))
     if data.config is None:
@@ -428,9 +431,42 @@ def write_atomic(path: Path, data: bytes | str) -> None:
     write_bytes_atomic(path, data.encode("utf-8") if isinstance(data, str) else data)
 
 
-def build_report(results: Path, out_dir: Path | None = None, reference: str = "proposed") -> Path:
+SENSITIVITY_FILES: tuple[str, ...] = (
+    "sensitivity.csv", "sensitivity_success.png", "sensitivity_success.pdf",
+)
+
+
+def load_alternatives(
+    alternatives: Sequence[tuple[str, Path]], main: sensitivity.Study
+) -> list[sensitivity.AlternativeResult]:
+    """Read and validate every alternative study (InputError naming it) and compare each
+    with the main study."""
+    sensitivity.check_labels([str(lab) for lab, _ in alternatives])
+    results = []
+    for label, path in alternatives:
+        try:
+            csv, study_dir = resolve_input(Path(path))
+        except InputError as exc:
+            raise InputError(f"alternative {label!r}: {exc}") from None
+        trials, errored, _ = load_trials(csv)
+        config = load_config(study_dir)
+        max_time_s, _ = max_time_from_config(config)
+        alt = sensitivity.make_study(str(label), csv, study_dir, trials, len(errored), config,
+                                     max_time_s)
+        results.append(sensitivity.compare(main, alt))
+    return results
+
+
+def build_report(
+    results: Path,
+    out_dir: Path | None = None,
+    reference: str = "proposed",
+    alternatives: Sequence[tuple[str, Path]] | None = None,
+) -> Path:
     """Analyse RESULTS (a study directory or a trials.csv) and write the report; return its
-    directory (default ``<study dir>/report``). Raises InputError on bad input."""
+    directory (default ``<study dir>/report``). ``alternatives``: (label, study dir or
+    trials.csv) pairs compared with RESULTS in a "Sensitivity" section and sensitivity.csv.
+    Raises InputError on bad input (before anything is written)."""
     csv, study_dir = resolve_input(Path(results))
     trials, errored, scen = load_trials(csv)
     config = load_config(study_dir)
@@ -439,6 +475,11 @@ def build_report(results: Path, out_dir: Path | None = None, reference: str = "p
     variants = order_variants(trials["variant"])
     ref = resolve_reference(reference, methods, csv)
     max_time_s, max_time_note = max_time_from_config(config)
+    sens: sensitivity.Sensitivity | None = None
+    if alternatives:
+        main = sensitivity.make_study(sensitivity.MAIN_LABEL, csv, study_dir, trials,
+                                      len(errored), config, max_time_s)
+        sens = sensitivity.Sensitivity(main, load_alternatives(alternatives, main))
 
     table = tables.success_table(trials, methods, variants, scen)
     errors = trials.loc[trials["success"], ["method", "variant", "error_m"]]
@@ -447,7 +488,12 @@ def build_report(results: Path, out_dir: Path | None = None, reference: str = "p
         figures.error_figure(errors, methods, variants),
         figures.runtime_figure(trials, methods, variants, max_time_s),
     ]
-    doc = build_document(data, table, comps, figs, ref, max_time_note)
+    extra: list[d.Block] = []
+    if sens is not None:
+        sens_fig = sensitivity.success_figure(sens.main, sens.results)
+        figs.append(sens_fig)
+        extra = sensitivity.section_blocks(sens.main, sens.results, sens_fig)
+    doc = build_document(data, table, comps, figs[:2], ref, max_time_note, extra)
     analysis = {
         "source": str(csv),
         "reference": ref,
@@ -468,16 +514,22 @@ def build_report(results: Path, out_dir: Path | None = None, reference: str = "p
             for c in comps
         ],
     }
+    if sens is not None:
+        analysis["sensitivity"] = sens.summary()
     text_outputs = {
         "success_rates.csv": _csv(tables.success_frame(table)),
         "success_rates.md": tables.success_markdown(table),
         "success_rates.tex": tables.success_latex(table),
         "anova.csv": _csv(anova_frame(comps)),
         "levene.csv": _csv(levene_frame(comps)),
+    }
+    if sens is not None:
+        text_outputs["sensitivity.csv"] = sens.csv()
+    text_outputs.update({
         "analysis.json": json.dumps(analysis, indent=2) + "\n",
         "report.md": d.to_markdown(doc),
         "report.html": d.to_html(doc),
-    }
+    })
 
     out = Path(out_dir) if out_dir is not None else study_dir / "report"
     for f in figs:
@@ -485,4 +537,7 @@ def build_report(results: Path, out_dir: Path | None = None, reference: str = "p
         write_atomic(out / f"{f.name}.pdf", f.pdf)
     for name, text in text_outputs.items():  # the reports last: they refer to the rest
         write_atomic(out / name, text)
+    if sens is None:  # a sensitivity section from an earlier run would no longer be described
+        for name in SENSITIVITY_FILES:
+            (out / name).unlink(missing_ok=True)
     return out
