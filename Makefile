@@ -28,12 +28,28 @@ STUDY ?= results/study
 PLUMES ?= results/plumes
 SCENARIOS := scenarios/a.yaml scenarios/b.yaml scenarios/c.yaml
 
+PAPER_FRAMES := ../shared/reference/paper-openfoam
+PAPER_SCENARIOS := scenarios/paper/a.yaml scenarios/paper/b.yaml scenarios/paper/c.yaml
+
 # The paper's study end to end: plumes, 3 methods x 6 variants with dynamic sampling, report.
-# Resumable: rerunning reuses cached plumes and finished trials.
+# Then the named alternatives, each its own study with the same seeds, set beside it in the
+# report: the authors' guidance (new waypoint every update), a young plume at launch, and the
+# paper's own OpenFOAM plume (when ../shared is present). Resumable: a rerun reuses everything.
 reproduce: $(STAMP)
 	$(BIN)/sourcetrack simulate $(SCENARIOS) --out $(PLUMES) --plot
 	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS)
-	$(BIN)/sourcetrack report $(STUDY)
+	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY)-every-update --plumes $(PLUMES) \
+		--jobs $(JOBS) --set guidance.policy=every_update
+	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY)-young-plume --plumes $(PLUMES) \
+		--jobs $(JOBS) --set vehicle.launch_plume_age=10
+	if [ -d $(PAPER_FRAMES) ]; then \
+		$(BIN)/sourcetrack compare $(PAPER_SCENARIOS) --out $(STUDY)-paper-plume \
+			--plumes $(PLUMES) --jobs $(JOBS) || exit 1; \
+		paper="--alternative paper-plume=$(STUDY)-paper-plume"; \
+	else echo "reproduce: $(PAPER_FRAMES) absent, skipping the paper-plume study"; paper=""; fi; \
+	$(BIN)/sourcetrack report $(STUDY) \
+		--alternative every-update=$(STUDY)-every-update \
+		--alternative young-plume=$(STUDY)-young-plume $$paper
 	@echo "reproduce: report at $(STUDY)/report/report.html (and report.md)"
 
 clean:
