@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -32,6 +33,7 @@ class PlumeField:
         self._x0 = float(self.x[0]) - self.dx / 2.0
         self._y0 = float(self.y[0]) - self.dy / 2.0
         self.interval = float(self.t[1] - self.t[0]) if nt > 1 else 1.0
+        self._t0 = float(self.t[0])
 
     @property
     def resolution(self) -> float:
@@ -39,7 +41,8 @@ class PlumeField:
 
     def frame_index(self, time_s: float) -> int:
         """Index of the frame in force at ``time_s`` (floor), clamped to the stored range."""
-        k = int(np.floor((time_s - float(self.t[0])) / self.interval + 1e-9))
+        # math.floor == int(np.floor(.)) for every float (and raises alike on inf/NaN).
+        k = math.floor((time_s - self._t0) / self.interval + 1e-9)
         return min(max(k, 0), len(self.t) - 1)
 
     def sample(self, time_s: float, x_m: float, y_m: float, mode: str = "nearest") -> float:
@@ -48,14 +51,15 @@ class PlumeField:
         Points outside the grid read the nearest edge cell. Negative values are not clipped
         here (the sonde does that), so the stored field stays what the solver produced.
         """
-        frame = self.concentration[self.frame_index(time_s)]
-        ny, nx = frame.shape
+        k = self.frame_index(time_s)
+        _, ny, nx = self.concentration.shape
         fx = (x_m - self._x0) / self.dx
         fy = (y_m - self._y0) / self.dy
-        if mode == "nearest":
-            ix = min(max(int(np.floor(fx)), 0), nx - 1)
-            iy = min(max(int(np.floor(fy)), 0), ny - 1)
-            return float(frame[iy, ix])
+        if mode == "nearest":  # called every sonde interval: plain floats, one indexing
+            ix = min(max(math.floor(fx), 0), nx - 1)
+            iy = min(max(math.floor(fy), 0), ny - 1)
+            return float(self.concentration[k, iy, ix])
+        frame = self.concentration[k]
         if mode != "bilinear":
             raise ValueError(f"unknown sampling mode {mode!r}")
         gx = min(max(fx - 0.5, 0.0), nx - 1.0)

@@ -54,18 +54,20 @@ class Vehicle:
     def position(self) -> tuple[float, float]:
         return (self.state.x_m, self.state.y_m)
 
-    def _step_noise(self, dt: float) -> tuple[float, float]:
-        """Ornstein–Uhlenbeck wave motion with stationary std ``drift_noise``."""
-        tau = self.cfg.drift_correlation_time
-        sigma = self.cfg.drift_noise
-        if sigma == 0.0:
-            return (0.0, 0.0)
-        a = math.exp(-dt / tau)
-        b = sigma * math.sqrt(1.0 - a * a)
-        z = self.rng.standard_normal(2)
-        self._noise[0] = a * self._noise[0] + b * float(z[0])
-        self._noise[1] = a * self._noise[1] + b * float(z[1])
-        return (self._noise[0], self._noise[1])
+    def _ou_coefficients(self, dt: float) -> tuple[float, float]:
+        """(a, b) of the Ornstein–Uhlenbeck step n ← a·n + b·z, stationary std ``drift_noise``."""
+        a = math.exp(-dt / self.cfg.drift_correlation_time)
+        return a, self.cfg.drift_noise * math.sqrt(1.0 - a * a)
+
+    def _normals(self, n_steps: int) -> list[float] | None:
+        """All wave-motion draws of ``n_steps`` substeps at once (None without noise).
+
+        One ``standard_normal(2n)`` call yields the same stream as n calls of
+        ``standard_normal(2)`` on the same Generator, so results do not depend on batching.
+        """
+        if self.cfg.drift_noise == 0.0:
+            return None
+        return self.rng.standard_normal(2 * n_steps).tolist()
 
     def _clamp(self) -> None:
         hx, hy = self.half
@@ -79,8 +81,14 @@ class Vehicle:
         n = max(1, int(round(duration_s / dt)))
         dt = duration_s / n
         s = self.state
-        for _ in range(n):
-            nx, ny = self._step_noise(dt)
+        z = self._normals(n)
+        a, b = self._ou_coefficients(dt)
+        for k in range(n):
+            nx, ny = 0.0, 0.0
+            if z is not None:
+                self._noise[0] = a * self._noise[0] + b * z[2 * k]
+                self._noise[1] = a * self._noise[1] + b * z[2 * k + 1]
+                nx, ny = self._noise
             s.x_m += (fraction * self.flow[0] + nx) * dt
             s.y_m += (fraction * self.flow[1] + ny) * dt
             self._clamp()
@@ -88,46 +96,84 @@ class Vehicle:
     def advance(
         self, waypoint: tuple[float, float] | None, duration_s: float, acceptance_radius_m: float
     ) -> None:
-        """Drive towards ``waypoint`` for ``duration_s``; ``arrived`` is set inside its radius."""
+        """Drive towards ``waypoint`` for ``duration_s``; ``arrived`` is set inside its radius.
+
+        Runs every sonde interval (10 substeps), so the loop works on local variables and
+        spells Python's ``min``/``max`` as conditional expressions (same results, including
+        which operand is returned on ties); the state is written back at the end.
+        """
         cfg = self.cfg
         n = max(1, int(round(duration_s / cfg.time_step)))
         dt = duration_s / n
         s = self.state
-        mean_drift = (cfg.drift_fraction * self.flow[0], cfg.drift_fraction * self.flow[1])
-        for _ in range(n):
-            nx, ny = self._step_noise(dt)
-            drift_x = mean_drift[0] + nx
-            drift_y = mean_drift[1] + ny
+        x, y, heading, speed = s.x_m, s.y_m, s.heading_rad, s.speed_m_s
+        hx, hy = self.half
+        neg_hx, neg_hy = -hx, -hy
+        mean_x = cfg.drift_fraction * self.flow[0]
+        mean_y = cfg.drift_fraction * self.flow[1]
+        z = self._normals(n)
+        a, b = self._ou_coefficients(dt)
+        noise_x, noise_y = self._noise
+        cruise = cfg.cruise_speed
+        two_acc = 2.0 * cfg.max_acceleration
+        max_turn = cfg.max_turn_rate * dt
+        neg_max_turn = -max_turn
+        max_dv = cfg.max_acceleration * dt
+        neg_max_dv = -max_dv
+        pi, two_pi, half_pi = math.pi, 2.0 * math.pi, math.pi / 2
+        hypot, sqrt, atan2, cos, sin = math.hypot, math.sqrt, math.atan2, math.cos, math.sin
+        arrived = self.arrived
+        if waypoint is not None:
+            wx, wy = waypoint
+        for k in range(n):
+            if z is not None:
+                noise_x = a * noise_x + b * z[2 * k]
+                noise_y = a * noise_y + b * z[2 * k + 1]
+                drift_x = mean_x + noise_x
+                drift_y = mean_y + noise_y
+            else:
+                drift_x = mean_x + 0.0
+                drift_y = mean_y + 0.0
             if waypoint is None:
                 want_x, want_y = 0.0, 0.0
             else:
-                dx = waypoint[0] - s.x_m
-                dy = waypoint[1] - s.y_m
-                dist = math.hypot(dx, dy)
+                dx = wx - x
+                dy = wy - y
+                dist = hypot(dx, dy)
                 if dist <= acceptance_radius_m:
-                    self.arrived = True
-                if self.arrived or dist < 1e-9:
+                    arrived = True
+                if arrived or dist < 1e-9:
                     want_x, want_y = 0.0, 0.0  # hold station: only cancel the mean drift
                 else:
                     # Guided-mode approach: slow down so the boat can stop at the waypoint.
-                    ground_speed = min(
-                        cfg.cruise_speed, math.sqrt(2.0 * cfg.max_acceleration * dist)
-                    )
+                    brake = sqrt(two_acc * dist)
+                    ground_speed = brake if brake < cruise else cruise
                     want_x, want_y = dx / dist * ground_speed, dy / dist * ground_speed
             # Water-relative command: compensate the mean drift the autopilot can observe.
-            cmd_x = want_x - mean_drift[0]
-            cmd_y = want_y - mean_drift[1]
-            cmd_speed = min(math.hypot(cmd_x, cmd_y), cfg.cruise_speed)
+            cmd_x = want_x - mean_x
+            cmd_y = want_y - mean_y
+            cmd_speed = hypot(cmd_x, cmd_y)
+            if cruise < cmd_speed:
+                cmd_speed = cruise
             if cmd_speed > 1e-6:
-                err = math.atan2(cmd_y, cmd_x) - s.heading_rad
-                err = (err + math.pi) % (2.0 * math.pi) - math.pi
-                max_turn = cfg.max_turn_rate * dt
-                s.heading_rad += min(max(err, -max_turn), max_turn)
+                err = atan2(cmd_y, cmd_x) - heading
+                err = (err + pi) % two_pi - pi
+                turn = neg_max_turn if neg_max_turn > err else err
+                heading += max_turn if max_turn < turn else turn
                 # A boat far off its heading slows while it turns.
-                cmd_speed *= max(0.0, math.cos(min(abs(err), math.pi / 2)))
-            dv = cmd_speed - s.speed_m_s
-            max_dv = cfg.max_acceleration * dt
-            s.speed_m_s += min(max(dv, -max_dv), max_dv)
-            s.x_m += (s.speed_m_s * math.cos(s.heading_rad) + drift_x) * dt
-            s.y_m += (s.speed_m_s * math.sin(s.heading_rad) + drift_y) * dt
-            self._clamp()
+                off = abs(err)
+                c = cos(half_pi if half_pi < off else off)
+                cmd_speed *= c if c > 0.0 else 0.0
+            dv = cmd_speed - speed
+            dv = neg_max_dv if neg_max_dv > dv else dv
+            speed += max_dv if max_dv < dv else dv
+            x += (speed * cos(heading) + drift_x) * dt
+            y += (speed * sin(heading) + drift_y) * dt
+            x = neg_hx if neg_hx > x else x
+            x = hx if hx < x else x
+            y = neg_hy if neg_hy > y else y
+            y = hy if hy < y else y
+        s.x_m, s.y_m, s.heading_rad, s.speed_m_s = x, y, heading, speed
+        if z is not None:
+            self._noise = [noise_x, noise_y]
+        self.arrived = arrived

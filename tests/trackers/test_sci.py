@@ -107,3 +107,28 @@ def test_width_is_distance_between_end_bin_centres() -> None:
     sci = credible_intervals(b, grid, 0.99)
     assert sci.width_x_m == pytest.approx(10.0) and sci.width_y_m == 0.0
     assert sci.width_m <= 10.0  # the stopping rule's threshold is inclusive
+
+
+def test_compiled_shortest_run_equals_numpy_reference() -> None:
+    from sourcetrack.trackers.sci import shortest_run_numpy
+
+    rng = np.random.default_rng(42)
+    for _ in range(300):
+        n = int(rng.integers(1, 120))
+        mass = rng.dirichlet(np.full(n, rng.choice([0.05, 1.0, 20.0])))
+        gamma = float(rng.choice([0.5, 0.9, 0.99, 0.999]))
+        assert shortest_run(mass, gamma) == shortest_run_numpy(mass, gamma)
+
+
+def test_compiled_intervals_equal_numpy_marginals() -> None:
+    from sourcetrack.trackers.sci import shortest_run_numpy
+
+    rng = np.random.default_rng(7)
+    grid = Grid(100, 50, 5.0)
+    for _ in range(50):
+        belief = rng.dirichlet(np.full(5000, 0.05)).reshape(50, 100)
+        got = credible_intervals(belief, grid, 0.99)
+        xl, xh = shortest_run_numpy(belief.sum(axis=0), 0.99)
+        yl, yh = shortest_run_numpy(belief.sum(axis=1), 0.99)
+        assert (got.x_lo, got.x_hi, got.y_lo, got.y_hi) == (
+            grid.x[xl], grid.x[xh], grid.y[yl], grid.y[yh])
