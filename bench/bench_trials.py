@@ -65,8 +65,8 @@ def main() -> None:
     for pol in args.policies.split(","):
         extra = "".join(f", {k} = {v}" for k, v in overrides.items())
         print(f"\n### guidance = {pol} (seeds 0..{args.seeds - 1}{extra})\n")
-        print("| method | " + " | ".join(variants) + " | overall |")
-        print("|---" * (len(variants) + 2) + "|")
+        print("| method | " + " | ".join(variants) + " | overall | median error |")
+        print("|---" * (len(variants) + 3) + "|")
         for m in args.methods.split(","):
             cells, all_ok = [], []
             for v in variants:
@@ -76,7 +76,10 @@ def main() -> None:
                 err = f"{statistics.mean(r[5] for r in ok):.1f} m" if ok else "–"
                 rt = statistics.mean(r[6] for r in sel)
                 cells.append(f"{len(ok)}/{len(sel)}, {err}, {rt:.0f} s")
-            print(f"| {m} | " + " | ".join(cells) + f" | {100 * sum(all_ok) / len(all_ok):.0f}% |")
+            errs = [r[5] for r in rows if r[0] == pol and r[1] == m and r[4]]
+            med = f"{statistics.median(errs):.2f} m" if errs else "–"
+            rate = f"{sum(all_ok)}/{len(all_ok)} ({100 * sum(all_ok) / len(all_ok):.0f}%)"
+            print(f"| {m} | " + " | ".join(cells) + f" | {rate} | {med} |")
         print("\ncell: successes/trials, mean error of successes, mean runtime (failures = 600 s)")
         for m in args.methods.split(","):
             sel = [r for r in rows if r[0] == pol and r[1] == m]

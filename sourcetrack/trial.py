@@ -231,6 +231,35 @@ def run_trial(
     return result
 
 
+def warm_up(methods: list[str]) -> None:
+    """Compile each method's numba kernels once, here, before worker processes start.
+
+    Workers then load them from numba's on-disk cache instead of each compiling (which takes
+    seconds and enough memory for loky to recycle the worker as a suspected leak).
+    """
+    from sourcetrack.config import Tracker as TrackerConfig
+
+    grid = Grid(24, 12, 5.0)
+    defaults = TrackerConfig()
+    for method in methods:
+        context = TrackerContext(grid=grid, flow_velocity=(1.0, 1.0), start_xy=(0.0, 0.0),
+                                 threshold=0.1, sonde_interval_s=1.0)
+        params = getattr(defaults, method, None)
+        if params is not None and getattr(params, "diffusivity", 0.0) is None:
+            params = params.model_copy(update={"diffusivity": 0.5})
+        tracker = make_tracker(method, context, params)
+        tracker.reset((0.0, 0.0))
+        for xy, c in (((0.0, 0.0), 1.0), ((5.0, 5.0), 0.0), ((55.0, 25.0), 0.0)):
+            tracker.update(xy, c)
+            tracker.next_waypoint()
+            tracker.sci()
+            tracker.estimate()
+
+
+#: The campaign layer calls ``trial_fn.warm_up(methods)`` in the parent when it exists.
+run_trial.warm_up = warm_up  # type: ignore[attr-defined]
+
+
 def write_trial_log(
     path: Path,
     log: _Log,

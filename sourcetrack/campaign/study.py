@@ -468,6 +468,9 @@ def run_study(
             plume_paths = _ensure_plumes(list(pending_scenarios.values()), plumes, plumes_dir, jobs)
             meta["plumes"] = {name: str(p) for name, p in plume_paths.items()}
             meta["run"]["plumes_s"] = round(time.perf_counter() - t_plumes, 3)
+            warm_up = getattr(trial_fn, "warm_up", None)
+            if callable(warm_up):  # e.g. compile JIT kernels once instead of once per worker
+                warm_up(list(methods))
         out_dir.mkdir(parents=True, exist_ok=True)
         write_outputs("running")
         if pending_scenarios:

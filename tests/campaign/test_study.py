@@ -271,3 +271,29 @@ def test_registry_is_the_default_method_check(tmp_path, monkeypatch):
     monkeypatch.setattr(trackers, "available_methods", lambda: ["proposed"])
     with pytest.raises(InputError, match="valid methods: proposed"):
         study(tmp_path, methods=["all"], known_methods=None)
+
+
+class _WarmTrial:
+    """A trial function with a warm-up hook, picklable by reference to its module function."""
+
+    calls: list[list[str]] = []
+
+    @staticmethod
+    def warm_up(methods):
+        _WarmTrial.calls.append(list(methods))
+
+
+def test_warm_up_hook_runs_once_in_the_parent(tmp_path, monkeypatch):
+    _WarmTrial.calls.clear()
+    monkeypatch.setattr(fakes.fake_trial, "warm_up", _WarmTrial.warm_up, raising=False)
+    study(tmp_path, methods=["all", "never"])
+    assert _WarmTrial.calls == [["all", "never"]]
+    study(tmp_path, methods=["all", "never"])  # nothing pending: no warm-up needed
+    assert len(_WarmTrial.calls) == 1
+
+
+def test_run_trial_warm_up_builds_every_method():
+    from sourcetrack.trackers import available_methods
+    from sourcetrack.trial import run_trial
+
+    run_trial.warm_up(available_methods())  # must not raise for any registered method
