@@ -8,7 +8,7 @@
 #   unknown. We inject what the paper's plume actually carried: 100 kg/s into a 1 m layer.
 # - plume.eddy_diffusivity: 0.5 m^2/s, the best mean IoU of the >= 0.1 cells at t = 300 s over
 #   scenarios a and b (scan 0..2 m^2/s; 0.45 and 0.6 are within 0.01). It stands in for the numerical
-#   diffusion of the paper's 5 m OpenFOAM grid; the stated 4.9e-10 m^2/s alone gives IoU 0.53.
+#   diffusion of the paper's 5 m OpenFOAM grid; the stated 4.9e-10 m^2/s alone gives IoU 0.26.
 name: b
 workspace: {size: [500.0, 250.0], cell: 5.0}   # m, centred on the origin; tracker cell
 source: {position: [102.5, -52.5], rate: 100.0}   # m; kg/s into the mixed layer

@@ -5,6 +5,7 @@ Every user error (bad file, field or argument) ends as one line on stderr and ex
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 import time
@@ -23,15 +24,19 @@ app = typer.Typer(
 )
 
 
-def _fail(message: str, code: int = 2) -> None:
-    typer.echo(f"sourcetrack: error: {message}", err=True)
-    raise typer.Exit(code)
-
-
 SET_HELP = (
     "Override a scenario field for this run, FIELD=VALUE (repeatable), e.g. "
     "guidance.policy=every_update."
 )
+
+
+def _check_dirs(**dirs: Path | None) -> None:
+    """Output directories must be directories (or not exist yet): checked before any work."""
+    for option, path in dirs.items():
+        if path is not None and path.exists() and not path.is_dir():
+            raise InputError(
+                f"{path} exists and is not a directory", field=f"--{option.replace('_', '-')}"
+            )
 
 
 def _load(paths: list[Path], overrides: list[str] | None = None):
@@ -58,6 +63,7 @@ def simulate(
     from sourcetrack.sim.store import ensure_plume, is_cached, load_plume
 
     loaded = _load(scenarios, set_)  # validate every file before writing anything
+    _check_dirs(out=out)
     for sc in loaded:
         cached = not force and is_cached(sc, out)
         t0 = time.perf_counter()
@@ -94,6 +100,7 @@ def trial(
     from sourcetrack.trial import run_trial
 
     (sc,) = _load([scenario], set_)
+    _check_dirs(out=out, plumes=plumes)
     sc.start(start)
     if method not in available_methods():
         raise InputError(
@@ -104,7 +111,9 @@ def trial(
         raise InputError("must be >= 0", field="--seed")
     plume = load_plume(ensure_plume(sc, plumes))
     variant = f"{sc.name}-{start}"
-    log_path = out / f"{variant}_{method}_seed{seed}.h5"
+    # An override run gets its own log name rather than overwriting the plain run's.
+    tag = "_set" + hashlib.sha256("\n".join(sorted(set_)).encode()).hexdigest()[:8] if set_ else ""
+    log_path = out / f"{variant}_{method}_seed{seed}{tag}.h5"
     result = run_trial(sc, start, method, seed, plume, log_path=log_path)
     status = "success" if result.success else "failure (SCI did not close)"
     typer.echo(
@@ -166,7 +175,18 @@ def compare(
     from sourcetrack.campaign import run_study
 
     loaded = _load(scenarios, set_)
+    _check_dirs(out=out, plumes=plumes)
     study = loaded[0].study
+    for path, sc in zip(scenarios[1:], loaded[1:], strict=True):
+        if sc.study != study:
+            differing = [
+                k for k in type(study).model_fields if getattr(sc.study, k) != getattr(study, k)
+            ]
+            raise InputError(
+                f"differs from {scenarios[0]}'s; one study takes one study section",
+                path=str(path),
+                field=f"study.{differing[0]}",
+            )
     method_list = (
         [m.strip() for m in methods.split(",") if m.strip()]
         if methods is not None
@@ -225,6 +245,7 @@ def report(
     from sourcetrack.report.options import parse_alternative
 
     alternatives = [parse_alternative(a) for a in alternative or []]  # fail fast, before imports
+    _check_dirs(out=out)
     from sourcetrack.report import build_report
 
     out_dir = build_report(results, out, reference, alternatives or None)
@@ -245,8 +266,27 @@ def methods() -> None:
     typer.echo(f"common (tracker.*): {json.dumps(common)}")
 
 
+def _usage_error_types() -> tuple[type[BaseException], ...]:
+    """Click's usage-error base class, from click and from the copy typer may vendor."""
+    types: list[type[BaseException]] = []
+    try:
+        import click
+
+        types.append(click.ClickException)
+    except ImportError:  # pragma: no cover - typer always brings one of the two
+        pass
+    try:
+        from typer._click.exceptions import ClickException as VendoredClickException
+
+        types.append(VendoredClickException)
+    except ImportError:
+        pass
+    return tuple(types)
+
+
 def main() -> None:
     """Console entry point: user errors become one line and exit code 2, never a traceback."""
+    usage_errors = _usage_error_types()
     try:
         app(standalone_mode=False)
     except InputError as exc:
@@ -260,13 +300,30 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("sourcetrack: interrupted", err=True)
         sys.exit(130)
-    except Exception as exc:  # click usage errors carry their own exit code (2)
-        import click
-
-        if isinstance(exc, click.ClickException):
-            exc.show()
-            sys.exit(exc.exit_code)
-        raise
+    except usage_errors as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":  # help was requested by giving nothing
+            typer.echo(exc.format_message(), err=True)  # type: ignore[attr-defined]
+            sys.exit(0)
+        message = " ".join(exc.format_message().split())  # type: ignore[attr-defined]
+        typer.echo(f"sourcetrack: error: {message} (see --help)", err=True)
+        sys.exit(getattr(exc, "exit_code", 2) or 2)
+    except OSError as exc:  # e.g. an output path that is a file, a full disk, no permission
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        typer.echo(f"sourcetrack: error: {where}{exc.strerror or exc}", err=True)
+        sys.exit(
+            2
+            if isinstance(
+                exc,
+                (
+                    FileExistsError,
+                    NotADirectoryError,
+                    IsADirectoryError,
+                    PermissionError,
+                    FileNotFoundError,
+                ),
+            )
+            else 1
+        )
 
 
 if __name__ == "__main__":

@@ -25,6 +25,10 @@ FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = tuple[FiniteFloat, FiniteFloat]
 
 
+#: Largest plume (float32 frames held in memory by the solver and by every trial worker).
+MAX_PLUME_GB = 4.0
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
 
@@ -73,10 +77,6 @@ class Flow(_Model):
     @property
     def speed(self) -> float:
         return math.hypot(*self.velocity)
-
-    @property
-    def direction_rad(self) -> float:
-        return math.atan2(self.velocity[1], self.velocity[0])
 
 
 class Plume(_Model):
@@ -239,6 +239,15 @@ class Scenario(_Model):
                 )
         if p.resolution > ws.cell + 1e-9:
             raise _FieldError("plume.resolution", "must not be coarser than workspace.cell")
+        n_frames = math.floor(p.duration / p.output_interval + 1e-9) + 1
+        cells = round(ws.size[0] / p.resolution) * round(ws.size[1] / p.resolution)
+        gigabytes = n_frames * cells * 4 / 1e9
+        if p.solver == "fv" and gigabytes > MAX_PLUME_GB:
+            raise _FieldError(
+                "plume.output_interval",
+                f"with plume.resolution and plume.duration makes a {gigabytes:.1f} GB plume "
+                f"(limit {MAX_PLUME_GB:g} GB): store fewer frames or use coarser cells",
+            )
         if p.scheme == "strang" and p.limiter not in (None, "van_leer", "upwind"):
             raise _FieldError("plume.limiter", "the strang scheme takes van_leer or upwind")
         if p.output_interval > p.duration:
@@ -249,8 +258,6 @@ class Scenario(_Model):
             frames = self.frames_path()
             if frames is not None and not frames.exists():
                 raise _FieldError("plume.frames", f"{frames} does not exist")
-        if self.guidance.acceptance_radius <= 0:
-            raise _FieldError("guidance.acceptance_radius", "must be > 0")
         return self
 
     # --- derived, public information -------------------------------------------------------

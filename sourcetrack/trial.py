@@ -68,14 +68,15 @@ def tracker_context(scenario: Scenario, start_xy: tuple[float, float]) -> Tracke
 
 
 def method_params(scenario: Scenario, method: str) -> Any:
-    """The scenario's ``tracker.<method>`` sub-section with nulls resolved, or None.
+    """The scenario's ``tracker.<method>`` sub-section with nulls resolved, or None."""
+    return _resolve_params(getattr(scenario.tracker, method, None), scenario.plume.diffusivity)
 
-    Infotaxis needs a diffusivity for its plume model; unless the scenario gives one, it takes
-    the plume's (a survey team's estimate of the site's eddy diffusivity).
-    """
-    params = getattr(scenario.tracker, method, None)
+
+def _resolve_params(params: Any, plume_diffusivity_m2_s: float) -> Any:
+    """Infotaxis needs a diffusivity for its plume model; unless the scenario gives one, it
+    takes the plume's (a survey team's estimate of the site's eddy diffusivity)."""
     if params is not None and getattr(params, "diffusivity", 0.0) is None:
-        params = params.model_copy(update={"diffusivity": scenario.plume.diffusivity})
+        params = params.model_copy(update={"diffusivity": plume_diffusivity_m2_s})
     return params
 
 
@@ -244,9 +245,7 @@ def warm_up(methods: list[str]) -> None:
     for method in methods:
         context = TrackerContext(grid=grid, flow_velocity=(1.0, 1.0), start_xy=(0.0, 0.0),
                                  threshold=0.1, sonde_interval_s=1.0)
-        params = getattr(defaults, method, None)
-        if params is not None and getattr(params, "diffusivity", 0.0) is None:
-            params = params.model_copy(update={"diffusivity": 0.5})
+        params = _resolve_params(getattr(defaults, method, None), 0.5)
         tracker = make_tracker(method, context, params)
         tracker.reset((0.0, 0.0))
         for xy, c in (((0.0, 0.0), 1.0), ((5.0, 5.0), 0.0), ((55.0, 25.0), 0.0)):

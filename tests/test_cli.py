@@ -84,3 +84,55 @@ def test_set_override_changes_the_trial(tmp_path):
     b = json.loads(_cli(*base, "--set", "guidance.policy=every_update").stdout.strip()
                    .splitlines()[-1])
     assert a["updates"] != b["updates"] or a["estimate"] != b["estimate"]
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["trial", str(SCENARIOS / "a.yaml"), "--seed", "abc"],
+        ["trial", str(SCENARIOS / "a.yaml"), "--bogus"],
+        ["nope"],
+        ["compare"],
+        ["methods", "extra"],
+    ],
+)
+def test_usage_errors_are_one_line_exit_2(args):
+    proc = _cli(*args)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+
+
+def test_no_arguments_shows_help():
+    proc = _cli()
+    assert proc.returncode == 0 and "Usage" in proc.stdout + proc.stderr
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["simulate", str(SCENARIOS / "a.yaml"), "--out", "{file}"],
+        ["trial", str(SCENARIOS / "a.yaml"), "--out", "{file}"],
+        ["trial", str(SCENARIOS / "a.yaml"), "--plumes", "{file}"],
+        ["compare", str(SCENARIOS / "a.yaml"), "--plumes", "{file}", "--out", "{dir}/s"],
+        ["compare", str(SCENARIOS / "a.yaml"), "--out", "{file}"],
+    ],
+)
+def test_output_path_that_is_a_file(tmp_path, args):
+    afile = tmp_path / "afile"
+    afile.write_text("keep me")
+    proc = _cli(*[a.format(file=afile, dir=tmp_path) for a in args])
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr and str(afile) in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+    assert afile.read_text() == "keep me"
+    assert not (tmp_path / "s").exists()
+
+
+def test_compare_rejects_differing_study_sections(tmp_path):
+    other = tmp_path / "b2.yaml"
+    other.write_text((SCENARIOS / "b.yaml").read_text() + "study: {seed: 5}\n")
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), str(other), "--out", str(tmp_path / "s"))
+    assert proc.returncode == 2
+    assert "study.seed" in proc.stderr and "b2.yaml" in proc.stderr
+    assert not (tmp_path / "s").exists()

@@ -102,6 +102,7 @@ BAD = [
     ("zero_flow", _with("flow.velocity", [0.0, 0.0]), "flow.velocity"),
     ("nan", _with("source.rate", float("nan")), "source.rate"),
     ("duplicate_key", "name: a\nname: b\n", "duplicate"),
+    ("huge_plume", _with("plume.output_interval", 0.001), "GB"),
 ]
 
 

@@ -54,10 +54,6 @@ CSV_COLUMNS = (
     "log",
 )
 
-# Measurement fields taken from the trial function's result (TrialResult.to_dict()).
-RESULT_FIELDS = ("success", "error_m", "runtime_s", "sci_m", "updates", "wall_s")
-
-
 def scenario_trial_config(scenario: Scenario, start: int) -> dict[str, Any]:
     """The part of a scenario's resolved configuration that a trial from ``start`` depends on."""
     data = scenario.resolved()

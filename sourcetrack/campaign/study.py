@@ -349,8 +349,11 @@ def run_study(
     cells: list[_Cell] = []
     for sc in scenarios:
         sc_key = f"{sc.content_key()}@{sc.base_dir}"
+        # The plume's own key covers what the scenario text does not: solver revisions and,
+        # for imported frames, the data themselves.
+        plume_content = plumes.key(sc)
         for k in starts if starts is not None else range(1, len(sc.starts) + 1):
-            config = scenario_trial_config(sc, k)
+            config = {**scenario_trial_config(sc, k), "plume_key": plume_content}
             variant = f"{sc.name}-{k}"
             seeds = [trial_seed(seed, variant, j) for j in range(1, rule.max_trials + 1)]
             for m in methods:

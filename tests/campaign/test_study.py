@@ -297,3 +297,16 @@ def test_run_trial_warm_up_builds_every_method():
     from sourcetrack.trial import run_trial
 
     run_trial.warm_up(available_methods())  # must not raise for any registered method
+
+
+class _RevisedPlumes(fakes.FakePlumes):
+    """The same scenario text, but a plume whose content key changed (a solver revision)."""
+
+    def key(self, scenario):
+        return "revised-" + super().key(scenario)
+
+
+def test_a_changed_plume_gets_new_trials(tmp_path):
+    first = study(tmp_path, methods=["all"])
+    again = study(tmp_path, methods=["all"], plumes=_RevisedPlumes())
+    assert again.reused == 0 and again.executed == first.executed
