@@ -13,7 +13,6 @@ import os
 import sys
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +21,7 @@ import numpy as np
 from sourcetrack.atomic import write_text_atomic
 from sourcetrack.campaign.seeds import trial_seed
 from sourcetrack.config import Scenario, parse_scenario
+from sourcetrack.trial import TrialResult
 
 PATTERNS = {
     "all": "SSSSSSSSSS",  # 4 successes: stop at 4
@@ -36,25 +36,8 @@ ROOT_SEEDS = range(0, 16)
 SLOW_S = 30.0  # the backends kill it long before
 
 
-@dataclass(frozen=True)
-class FakeResult:
-    variant: str
-    scenario: str
-    start: int
-    method: str
-    seed: int
-    success: bool
-    error_m: float
-    runtime_s: float
-    estimate: tuple[float, float]
-    sci_m: float
-    updates: int
-    wall_s: float
-
-    def to_dict(self) -> dict[str, Any]:
-        d = dict(self.__dict__)
-        d["estimate"] = list(self.estimate)
-        return d
+# Fake trials return the real result type, so the campaign sees exactly what run_trial gives.
+FakeResult = TrialResult
 
 
 @functools.cache
