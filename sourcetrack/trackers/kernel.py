@@ -313,17 +313,22 @@ def bfs_masks(
 
 
 @njit(cache=True)
+def mask_max(w: np.ndarray, m: int) -> float:
+    """Max of the window slots in the 9-bit set m (0 for the empty set)."""
+    best = 0.0
+    for bit in range(9):
+        if m & (1 << bit):
+            v = w[bit // 3, bit % 3]
+            if v > best:
+                best = v
+    return best
+
+
+@njit(cache=True)
 def mask_max_table(w: np.ndarray, table: np.ndarray) -> None:
-    """table[m] = max of the window slots in the 9-bit set m (0 for the empty set)."""
-    table[0] = 0.0
-    for m in range(1, 512):
-        best = 0.0
-        for bit in range(9):
-            if m & (1 << bit):
-                v = w[bit // 3, bit % 3]
-                if v > best:
-                    best = v
-        table[m] = best
+    """table[m] = max of the window slots in the 9-bit set m, for every m."""
+    for m in range(512):
+        table[m] = mask_max(w, m)
 
 
 @njit(cache=True)
@@ -372,14 +377,7 @@ def band_label_map(
 def mask_region_values(w: np.ndarray, region_mask: np.ndarray, n_reg: int, out: np.ndarray):
     """out[R] = max of the window slots of region R (``band_label_map``), R < n_reg."""
     for rg in range(n_reg):
-        m = region_mask[rg]
-        best = 0.0
-        for bit in range(9):
-            if m & (1 << bit):
-                v = w[bit // 3, bit % 3]
-                if v > best:
-                    best = v
-        out[rg] = best
+        out[rg] = mask_max(w, region_mask[rg])
 
 
 @njit(cache=True)
