@@ -60,14 +60,13 @@ def simulate(
     set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
 ) -> None:
     """Solve the advection–diffusion plume (or import frames) into HDF5, cached by content."""
-    from sourcetrack.sim.store import ensure_plume, is_cached, load_plume
+    from sourcetrack.sim.store import ensure_plume_status, load_plume
 
     loaded = _load(scenarios, set_)  # validate every file before writing anything
     _check_dirs(out=out)
     for sc in loaded:
-        cached = not force and is_cached(sc, out)
         t0 = time.perf_counter()
-        path = ensure_plume(sc, out, force=force)
+        path, cached = ensure_plume_status(sc, out, force=force)
         wall = time.perf_counter() - t0
         size_mb = path.stat().st_size / 1e6
         state = "cached" if cached else f"computed in {wall:.2f} s"

@@ -225,13 +225,20 @@ def _check_picklable(objs: dict[str, Any]) -> None:
 
 
 def _ensure_plumes(
-    scenarios: list[Scenario], plumes: PlumeProvider, plumes_dir: Path, jobs: int
+    scenarios: list[Scenario],
+    plumes: PlumeProvider,
+    plumes_dir: Path,
+    jobs: int,
+    plume_keys: dict[str, str],
 ) -> dict[str, Path]:
-    """Plume file per scenario name; each distinct plume made once (in parallel if several)."""
+    """Plume file per scenario name; each distinct plume made once (in parallel if several).
+
+    ``plume_keys`` (scenario name → plume content key) is computed once by the caller.
+    """
     by_key: dict[str, Scenario] = {}
     key_of: dict[str, str] = {}
     for s in scenarios:
-        k = plumes.key(s)
+        k = plume_keys[s.name]
         key_of[s.name] = k
         by_key.setdefault(k, s)
     todo = list(by_key.items())
@@ -347,11 +354,12 @@ def run_study(
 
     # Cells, their seeds and content keys; what the store already holds.
     cells: list[_Cell] = []
+    plume_keys: dict[str, str] = {}
     for sc in scenarios:
         sc_key = f"{sc.content_key()}@{sc.base_dir}"
         # The plume's own key covers what the scenario text does not: solver revisions and,
         # for imported frames, the data themselves.
-        plume_content = plumes.key(sc)
+        plume_content = plume_keys[sc.name] = plumes.key(sc)
         for k in starts if starts is not None else range(1, len(sc.starts) + 1):
             config = {**scenario_trial_config(sc, k), "plume_key": plume_content}
             variant = f"{sc.name}-{k}"
@@ -468,7 +476,9 @@ def run_study(
         if pending_scenarios:
             bar.note(f"plumes: {len(pending_scenarios)} scenario(s) -> {plumes_dir}")
             t_plumes = time.perf_counter()
-            plume_paths = _ensure_plumes(list(pending_scenarios.values()), plumes, plumes_dir, jobs)
+            plume_paths = _ensure_plumes(
+                list(pending_scenarios.values()), plumes, plumes_dir, jobs, plume_keys
+            )
             meta["plumes"] = {name: str(p) for name, p in plume_paths.items()}
             meta["run"]["plumes_s"] = round(time.perf_counter() - t_plumes, 3)
             warm_up = getattr(trial_fn, "warm_up", None)

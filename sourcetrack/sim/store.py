@@ -76,7 +76,11 @@ def plume_config(scenario: Scenario) -> dict[str, Any]:
 
 
 def plume_key(scenario: Scenario) -> str:
-    blob = json.dumps(plume_config(scenario), sort_keys=True, separators=(",", ":")).encode()
+    return _key_of(plume_config(scenario))
+
+
+def _key_of(config: dict[str, Any]) -> str:
+    blob = json.dumps(config, sort_keys=True, separators=(",", ":")).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
@@ -178,19 +182,26 @@ def is_cached(scenario: Scenario, plumes_dir: str | os.PathLike[str]) -> bool:
     return path.exists() and read_key(path) == plume_key(scenario)
 
 
+def ensure_plume_status(
+    scenario: Scenario, plumes_dir: str | os.PathLike[str], force: bool = False
+) -> tuple[Path, bool]:
+    """Like ``ensure_plume``, and say whether the file was reused from the cache.
+
+    The configuration and its key are computed once (for imported frames the key hashes the
+    whole archive).
+    """
+    path = plume_path(scenario, plumes_dir)
+    config = plume_config(scenario)
+    key = _key_of(config)
+    if not force and path.exists() and read_key(path) == key:
+        return path, True
+    field = compute_plume(scenario)
+    write_plume(path, field, config=config, key=key, solver=scenario.plume.solver)
+    return path, False
+
+
 def ensure_plume(
     scenario: Scenario, plumes_dir: str | os.PathLike[str], force: bool = False
 ) -> Path:
     """Reuse ``plumes_dir/<name>.h5`` when its key matches, else compute and write it."""
-    path = plume_path(scenario, plumes_dir)
-    if not force and is_cached(scenario, plumes_dir):
-        return path
-    field = compute_plume(scenario)
-    write_plume(
-        path,
-        field,
-        config=plume_config(scenario),
-        key=plume_key(scenario),
-        solver=scenario.plume.solver,
-    )
-    return path
+    return ensure_plume_status(scenario, plumes_dir, force)[0]
