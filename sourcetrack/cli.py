@@ -114,10 +114,15 @@ def trial(
     tag = "_set" + hashlib.sha256("\n".join(sorted(set_)).encode()).hexdigest()[:8] if set_ else ""
     log_path = out / f"{variant}_{method}_seed{seed}{tag}.h5"
     result = run_trial(sc, start, method, seed, plume, log_path=log_path)
-    status = "success" if result.success else "failure (SCI did not close)"
+    if not result.success:
+        status = "failure (SCI did not close)"
+    elif result.localised:
+        status = "success, localised"
+    else:
+        status = "success by the SCI rule, but a false convergence (estimate off the source)"
     typer.echo(
         f"{variant} {method} seed {seed}: {status} after {result.runtime_s:.0f} s "
-        f"({result.updates} updates, {result.wall_s:.3f} s wall); "
+        f"({result.updates} updates, {result.hits} hits, {result.wall_s:.3f} s wall); "
         f"estimate ({result.estimate[0]:.1f}, {result.estimate[1]:.1f}) m, "
         f"error {result.error_m:.2f} m, SCI {result.sci_m:.1f} m"
     )
@@ -208,7 +213,8 @@ def compare(
     )
     for cell in summary.cells:
         typer.echo(
-            f"{cell.variant:>6} {cell.method:<9} {cell.successes}/{cell.ok} successes"
+            f"{cell.variant:>6} {cell.method:<9} {cell.successes}/{cell.ok} successes, "
+            f"{cell.localised} localised, {cell.false_convergences} false convergences"
             + (f", {cell.errors} errored" if cell.errors else "")
         )
     typer.echo(

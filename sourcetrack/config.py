@@ -139,7 +139,11 @@ class Vehicle(_Model):
 class Guidance(_Model):
     """When the tracker is asked for a new waypoint."""
 
-    policy: Literal["on_arrival", "every_update"] = "on_arrival"
+    policy: Literal["every_update", "on_arrival"] = Field(
+        "every_update",
+        description="every_update = re-plan on every tracker update (the authors' execute loop, "
+        "source_loc.cpp); on_arrival = keep a waypoint until reached or timed out",
+    )
     acceptance_radius: PositiveFloat = Field(2.0, description="m, ArduPilot WP_RADIUS default")
     timeout: PositiveFloat = Field(60.0, description="s, re-select if not arrived by then")
 
@@ -174,6 +178,12 @@ class BesselParams(_Model):
     sensor_radius: PositiveFloat | None = Field(None, description="m; null: half a cell")
     outcome_model: Literal["exact", "poisson_mean"] = "exact"
     zero_visited: bool = True
+    move_set: Literal["window", "neighbours4", "neighbours8"] = Field(
+        "window",
+        description="window = the paper's candidate window (same as the other methods); "
+        "neighbours4/8 = Vergassola's moves: the 4 or 8 adjacent cells, no stay, the visited "
+        "cell zeroed after every probe (as OTTO's _move)",
+    )
 
 
 class Tracker(_Model):
@@ -181,6 +191,18 @@ class Tracker(_Model):
     sci_mass: Annotated[float, Field(gt=0, lt=1)] = Field(0.99, description="γ")
     sci_threshold: PositiveFloat = Field(10.0, description="m, τ")
     max_time: PositiveFloat = Field(600.0, description="s, a trial fails after this")
+    min_hits: Annotated[int, Field(ge=0)] = Field(
+        0, description="hits needed before the SCI may stop a search (0: the paper's rule)"
+    )
+    update_mode: Literal["fixed_interval", "newest_probe"] = Field(
+        "fixed_interval",
+        description="fixed_interval = one update per probe, every sonde.interval; newest_probe "
+        "= the authors' compute-bound loop: an update every compute_time on the newest probe, "
+        "repeating it when no new probe has arrived",
+    )
+    compute_time: PositiveFloat = Field(
+        0.2, description="s per update in update_mode newest_probe (the authors' is unknown)"
+    )
     proposed: KernelParams = KernelParams()
     cimb: KernelParams = KernelParams()
     bessel: BesselParams = BesselParams()
@@ -191,6 +213,14 @@ class Tracker(_Model):
         if v % 2 != 1:
             raise ValueError("candidate_window must be odd")
         return v
+
+
+class Scoring(_Model):
+    """How a finished trial is scored against the true source (never seen by a tracker)."""
+
+    localised_radius: PositiveFloat = Field(
+        10.0, description="m, a success is 'localised' when its error is within this"
+    )
 
 
 class Study(_Model):
@@ -212,6 +242,7 @@ class Scenario(_Model):
     guidance: Guidance = Guidance()
     sonde: Sonde = Sonde()
     tracker: Tracker = Tracker()
+    scoring: Scoring = Scoring()
     study: Study = Study()
     # Directory the YAML was read from, for relative paths (not part of the content).
     base_dir: str = Field(".", exclude=True)

@@ -38,7 +38,9 @@ class TrialResult:
     start: int
     method: str
     seed: int
-    success: bool
+    success: bool  # the paper's rule: the SCI closed (<= tau) within max_time
+    localised: bool  # success and error_m <= scoring.localised_radius
+    hits: int  # probes at or above the sonde threshold
     error_m: float
     runtime_s: float
     estimate: tuple[float, float]
@@ -85,6 +87,7 @@ class _Log:
 
     FIELDS = (
         "t",
+        "probe_t",
         "x",
         "y",
         "concentration",
@@ -126,7 +129,13 @@ def run_trial(
     plume: PlumeField,
     log_path: Path | None = None,
 ) -> TrialResult:
-    """Run one search from start ``start`` (1-based) with ``method``; optionally write its log."""
+    """Run one search from start ``start`` (1-based) with ``method``; optionally write its log.
+
+    Probes are taken every ``sonde.interval``. With ``tracker.update_mode: fixed_interval`` the
+    tracker folds in each probe as it arrives; with ``newest_probe`` it updates every
+    ``tracker.compute_time`` on the newest probe, repeating it when none arrived since (the
+    authors' loop ran as fast as compute allowed on the latest message; docs/fidelity.md).
+    """
     start_xy = scenario.start(start)
     ss = np.random.SeedSequence(seed)
     vehicle_rng, sonde_rng = (np.random.default_rng(s) for s in ss.spawn(2))
@@ -143,16 +152,19 @@ def run_trial(
     vehicle.drift(arming_s, veh_cfg.arming_drift_fraction)
     plume_t0 = veh_cfg.launch_plume_age + arming_s
 
-    tracker = make_tracker(
-        method, tracker_context(scenario, vehicle.position), method_params(scenario, method)
-    )
-    tracker.reset(vehicle.position)
+    # The authors initialise the last hit from the configured start, not from where the boat
+    # is after the arming drift (source_loc.cpp constructor; docs/fidelity.md).
+    tracker = make_tracker(method, tracker_context(scenario, start_xy), method_params(scenario, method))
+    tracker.reset(start_xy)
 
-    dt = scenario.sonde.interval
-    max_time = scenario.tracker.max_time
-    tau = scenario.tracker.sci_threshold
+    cfg = scenario.tracker
+    probe_dt = scenario.sonde.interval
+    update_dt = probe_dt if cfg.update_mode == "fixed_interval" else cfg.compute_time
+    max_time = cfg.max_time
+    tau = cfg.sci_threshold
     guidance = scenario.guidance
-    max_updates = int(math.floor(max_time / dt + 1e-9)) + 1
+    radius = guidance.acceptance_radius
+    max_updates = int(math.floor(max_time / update_dt + 1e-9)) + 1
     log = _Log(max_updates) if log_path is not None else None
     snap_iter = iter(SNAPSHOT_TIMES_S)
     next_snap = next(snap_iter, None)
@@ -160,17 +172,32 @@ def run_trial(
     waypoint: tuple[float, float] | None = None
     waypoint_set_s = 0.0
     success = False
-    updates = 0
+    updates = hits = probes = 0
+    vehicle_t = 0.0  # s since tracking start, where the vehicle model is
+    probe_t = 0.0
+    x = y = c = 0.0
     elapsed = 0.0
     wall0 = time.perf_counter()
     while True:
-        elapsed = updates * dt
-        x, y = vehicle.position
-        c = sonde.read(plume_t0 + elapsed, x, y)
+        elapsed = updates * update_dt
+        # Every probe due by now, each at the boat's position at its own time.
+        while probes * probe_dt <= elapsed + 1e-9:
+            t_probe = probes * probe_dt
+            if t_probe > vehicle_t:
+                vehicle.advance(waypoint, t_probe - vehicle_t, radius)
+                vehicle_t = t_probe
+            x, y = vehicle.position
+            c = sonde.read(plume_t0 + t_probe, x, y)
+            hits += sonde.is_hit(c)
+            probe_t = t_probe
+            probes += 1
+        if elapsed > vehicle_t:
+            vehicle.advance(waypoint, elapsed - vehicle_t, radius)
+            vehicle_t = elapsed
         tracker.update((x, y), c)
         updates += 1
         sci = tracker.sci()
-        if sci.width_m <= tau:
+        if sci.width_m <= tau and hits >= cfg.min_hits:
             success = True
         elif updates >= max_updates:
             pass
@@ -187,6 +214,7 @@ def run_trial(
             ex, ey = tracker.estimate()
             log.row(
                 t=elapsed,
+                probe_t=probe_t,
                 x=x,
                 y=y,
                 concentration=c,
@@ -207,11 +235,11 @@ def run_trial(
                 next_snap = next(snap_iter, None)
         if success or updates >= max_updates:
             break
-        vehicle.advance(waypoint, dt, guidance.acceptance_radius)
     wall_s = time.perf_counter() - wall0
 
     est = tracker.estimate()
     src = scenario.source.position
+    error_m = float(math.hypot(est[0] - src[0], est[1] - src[1]))
     result = TrialResult(
         variant=f"{scenario.name}-{start}",
         scenario=scenario.name,
@@ -219,7 +247,9 @@ def run_trial(
         method=method,
         seed=int(seed),
         success=success,
-        error_m=float(math.hypot(est[0] - src[0], est[1] - src[1])),
+        localised=success and error_m <= scenario.scoring.localised_radius,
+        hits=int(hits),
+        error_m=error_m,
         runtime_s=float(elapsed) if success else float(max_time),
         estimate=(float(est[0]), float(est[1])),
         sci_m=float(sci.width_m),

@@ -81,7 +81,7 @@ def test_set_override_changes_the_trial(tmp_path):
     base = ["trial", str(SCENARIOS / "a.yaml"), "--plumes", str(tmp_path / "p"), "--out",
             str(tmp_path / "t")]
     a = json.loads(_cli(*base).stdout.strip().splitlines()[-1])
-    b = json.loads(_cli(*base, "--set", "guidance.policy=every_update").stdout.strip()
+    b = json.loads(_cli(*base, "--set", "guidance.policy=on_arrival").stdout.strip()
                    .splitlines()[-1])
     assert a["updates"] != b["updates"] or a["estimate"] != b["estimate"]
 

@@ -125,3 +125,160 @@ def test_proposed_on_shipped_a(plume_a, capsys):
     with capsys.disabled():
         mean = np.mean([r.error_m for r in ok]) if ok else float("nan")
         print(f"\n[proposed on a-1/a-2] {len(ok)}/{len(rows)} successes, mean error {mean:.2f} m")
+
+
+# --- fidelity rules (issue 9): scripted plumes and a scripted tracker ---------------------------
+
+from sourcetrack.sim.plume import PlumeField  # noqa: E402
+from sourcetrack.trackers import base as tracker_base  # noqa: E402
+from sourcetrack.trackers.base import SCI  # noqa: E402
+
+
+def _uniform_plume(value: float) -> PlumeField:
+    """A plume that reads ``value`` everywhere, at all times."""
+    xs = np.array([-1.0, 0.0, 1.0])
+    return PlumeField(np.full((2, 3, 3), value, dtype=np.float32), np.array([0.0, 1.0]), xs, xs)
+
+
+class _Scripted:
+    """Records what the trial loop tells it; its SCI is closed and its estimate fixed."""
+
+    name = "scripted"
+    estimate_xy = (0.0, 0.0)
+    instances: list = []
+
+    def __init__(self, context, params=None):
+        self.context = context
+        self.resets: list = []
+        self.updates: list = []
+        self.waypoints = 0
+        _Scripted.instances.append(self)
+
+    def reset(self, start_xy):
+        self.resets.append(tuple(start_xy))
+
+    def update(self, position_xy, concentration):
+        self.updates.append((tuple(position_xy), concentration))
+
+    def next_waypoint(self):
+        self.waypoints += 1
+        return (0.0, 0.0)
+
+    def estimate(self):
+        return self.estimate_xy
+
+    def sci(self):
+        return SCI(0.0, 0.0, 0.0, 0.0)
+
+    @property
+    def belief(self):
+        return np.full((50, 100), 1.0 / 5000)
+
+
+@pytest.fixture
+def scripted(monkeypatch):
+    monkeypatch.setitem(tracker_base._REGISTRY, "scripted", _Scripted)
+    _Scripted.instances = []
+    _Scripted.estimate_xy = (0.0, 0.0)
+    return _Scripted
+
+
+def _scenario(**overrides):
+    from sourcetrack.config import with_overrides
+
+    sc = load_scenario(SCENARIOS / "b.yaml")
+    return with_overrides(sc, overrides, path="b.yaml")
+
+
+def test_initial_last_hit_is_the_configured_start_not_the_drifted_position(plume_a):
+    """The authors initialise last_hit_position from start_position_x/y (source_loc.cpp)."""
+    sc = _scenario()
+    instances = []
+    real = tracker_base.make_tracker
+
+    def spy(method, context, params=None):
+        t = real(method, context, params)
+        instances.append(t)
+        return t
+
+    import sourcetrack.trial as trial_mod
+
+    try:
+        trial_mod.make_tracker = spy
+        run_trial(sc, 2, "proposed", 0, _uniform_plume(0.0))
+    finally:
+        trial_mod.make_tracker = real
+    (tracker,) = instances
+    start = sc.start(2)
+    assert tracker.context.start_xy == start
+    # No probe was a hit, so the last hit is still the configured start ...
+    assert tracker.last_hit_xy == start
+    # ... although the boat had drifted away from it before the first probe.
+    assert tracker.position_xy != start
+
+
+def test_every_update_is_the_default_and_replans_on_every_probe(scripted):
+    sc = _scenario(**{"tracker.min_hits": 10**6, "tracker.max_time": 20.0})
+    assert sc.guidance.policy == "every_update"
+    res = run_trial(sc, 1, "scripted", 0, _uniform_plume(0.0))
+    (t,) = scripted.instances
+    assert res.updates == 21 and len(t.updates) == 21
+    assert t.waypoints == res.updates - 1  # none after the last update
+    on_arrival = _scenario(**{"tracker.min_hits": 10**6, "tracker.max_time": 20.0,
+                              "guidance.policy": "on_arrival", "guidance.timeout": 1000.0})
+    run_trial(on_arrival, 1, "scripted", 0, _uniform_plume(0.0))
+    assert 1 <= scripted.instances[-1].waypoints < 20
+
+
+def test_min_hits_stops_nothing_before_a_hit(scripted):
+    # The scripted SCI is closed from the first update: the paper's rule stops at once ...
+    res = run_trial(_scenario(), 1, "scripted", 0, _uniform_plume(0.0))
+    assert res.success and res.updates == 1 and res.hits == 0
+    # ... with min_hits it cannot stop while no probe is a hit ...
+    sc = _scenario(**{"tracker.min_hits": 1, "tracker.max_time": 30.0})
+    res = run_trial(sc, 1, "scripted", 0, _uniform_plume(0.0))
+    assert not res.success and res.updates == 31 and res.hits == 0
+    assert res.runtime_s == 30.0
+    # ... and stops on the update that brings the min_hits-th hit.
+    sc = _scenario(**{"tracker.min_hits": 3})
+    res = run_trial(sc, 1, "scripted", 0, _uniform_plume(1.0))
+    assert res.success and res.hits == 3 and res.updates == 3
+
+
+@pytest.mark.parametrize(("estimate", "localised"), [((100.0, -50.0), True),
+                                                     ((0.0, 0.0), False)])
+def test_hits_and_localised_on_a_scripted_trial(scripted, tmp_path, estimate, localised):
+    scripted.estimate_xy = estimate
+    sc = _scenario(**{"tracker.min_hits": 5})  # source (102.5, -52.5): 3.5 m or 116 m away
+    res = run_trial(sc, 1, "scripted", 0, _uniform_plume(0.5), log_path=tmp_path / "t.h5")
+    assert res.success and res.hits == 5
+    assert res.localised is localised
+    assert res.error_m == pytest.approx(math.hypot(estimate[0] - 102.5, estimate[1] + 52.5))
+    d = res.to_dict()
+    assert d["hits"] == 5 and d["localised"] is localised
+    wider = _scenario(**{"tracker.min_hits": 5, "scoring.localised_radius": 200.0})
+    assert run_trial(wider, 1, "scripted", 0, _uniform_plume(0.5)).localised
+    # A below-threshold plume: no hits, so no localisation can be claimed from hits alone.
+    res = run_trial(_scenario(), 1, "scripted", 0, _uniform_plume(0.05))
+    assert res.hits == 0
+
+
+def test_newest_probe_mode_repeats_the_newest_probe(scripted):
+    sc = _scenario(**{"tracker.update_mode": "newest_probe", "tracker.compute_time": 0.25,
+                      "tracker.min_hits": 10**6, "tracker.max_time": 10.0})
+    res = run_trial(sc, 1, "scripted", 0, _uniform_plume(1.0))
+    (t,) = scripted.instances
+    assert res.updates == 41 == len(t.updates)
+    assert res.hits == 11  # one probe a second, 0..10 s
+    # Four updates per probe: the same position and reading until the next probe arrives.
+    positions = [u[0] for u in t.updates]
+    assert positions[0] == positions[1] == positions[2] == positions[3] != positions[4]
+    assert len(set(positions)) == 11
+
+
+def test_fixed_interval_updates_once_per_probe(scripted):
+    sc = _scenario(**{"tracker.min_hits": 10**6, "tracker.max_time": 10.0,
+                      "sonde.interval": 0.5})
+    res = run_trial(sc, 1, "scripted", 0, _uniform_plume(1.0))
+    assert res.updates == res.hits == 21
+    assert len({u[0] for u in scripted.instances[0].updates}) == 21

@@ -186,6 +186,8 @@ def _measurements(result: Any) -> dict[str, Any]:
     ex, ey = (float(est[0]), float(est[1])) if est is not None else (float("nan"),) * 2
     fields = {
         "success": bool(data["success"]),
+        "localised": bool(data["localised"]),
+        "hits": int(data["hits"]),
         "error_m": float(data["error_m"]),
         "runtime_s": float(data["runtime_s"]),
         "estimate_x": ex,

@@ -31,7 +31,7 @@ from typing import Any
 from sourcetrack.atomic import atomic_path, write_text_atomic
 from sourcetrack.config import Scenario
 
-RECORD_SCHEMA = 1
+RECORD_SCHEMA = 2
 
 CSV_COLUMNS = (
     "variant",
@@ -41,6 +41,8 @@ CSV_COLUMNS = (
     "trial",
     "seed",
     "success",
+    "localised",
+    "hits",
     "error_m",
     "runtime_s",
     "estimate_x",
@@ -149,9 +151,9 @@ def csv_row(record: dict[str, Any]) -> list[str]:
     row = {c: record.get(c) for c in CSV_COLUMNS}
     if record.get("status") != "ok":
         # An errored trial is neither a success nor a failure.
-        for name in ("success", "error_m", "runtime_s", "estimate_x", "estimate_y", "sci_m"):
+        for name in ("success", "localised", "hits", "error_m", "runtime_s", "estimate_x",
+                     "estimate_y", "sci_m", "updates"):
             row[name] = None
-        row["updates"] = None
     return [_cell_text(row[c]) for c in CSV_COLUMNS]
 
 

@@ -78,6 +78,12 @@ class CellSummary:
     ok: int
     errors: int
     successes: int
+    localised: int = 0  # successes whose estimate is within scoring.localised_radius
+
+    @property
+    def false_convergences(self) -> int:
+        """Successes by the paper's rule whose estimate is not near the source."""
+        return self.successes - self.localised
 
     @property
     def success_rate(self) -> float:
@@ -562,6 +568,7 @@ def run_study(
                 ok=len(ok),
                 errors=len(recs) - len(ok),
                 successes=sum(bool(r["success"]) for r in ok),
+                localised=sum(bool(r.get("localised")) for r in ok),
             )
         )
     err_rows = [r for r in rows if r["status"] != "ok"]
@@ -588,6 +595,7 @@ def run_study(
             "ok": summary.ok,
             "errors": summary.errors,
             "successes": summary.successes,
+            "localised": sum(cs.localised for cs in cell_summaries),
             "executed": summary.executed,
             "reused": summary.reused,
         },
@@ -629,6 +637,8 @@ def _make_record(spec: TrialSpec, out: dict[str, Any], fn_name: str, scenario_ke
         "trial": spec.trial,
         "seed": spec.seed,
         "success": None,
+        "localised": None,
+        "hits": None,
         "error_m": None,
         "runtime_s": None,
         "estimate_x": None,

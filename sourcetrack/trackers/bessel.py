@@ -8,7 +8,7 @@ with the source at r0 and d = r − r0, meets particles at the rate (SPEC §6)
     R(r | r0) = R · exp(v·d / (2 D)) K0(|d| / λ) / (exp(V a / (2 D)) K0(a / λ))   for |d| ≥ a,
     R(r | r0) = R                                                              for |d| < a.
 
-The shape in d is Vergassola's; two deliberate choices fix its scale (``/work/notes/bessel.md``):
+The shape in d is Vergassola's; two deliberate choices fix its scale (docs/bessel.md):
 
 * Normalisation. Vergassola's prefactor 1/ln(λ/a) assumes a ≪ λ. The shipped scenarios are
   strongly advective: λ ≈ 2D/V ≈ 0.6 m < a = 2.5 m, where ln(λ/a) < 0 would make every rate
@@ -382,6 +382,18 @@ def candidate_cells(grid: Grid, iy: int, ix: int, window: int) -> tuple[np.ndarr
     return cy.ravel().astype(np.int64), cx.ravel().astype(np.int64)
 
 
+#: Vergassola's moves (row, column offsets): the 4 axis neighbours, then the 4 diagonals.
+NEIGHBOUR_OFFSETS = ((-1, 0), (0, -1), (0, 1), (1, 0), (-1, -1), (-1, 1), (1, -1), (1, 1))
+
+
+def neighbour_cells(grid: Grid, iy: int, ix: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``n`` (4 or 8) cells adjacent to (iy, ix) that lie on the grid; never (iy, ix)."""
+    cells = [(iy + dy, ix + dx) for dy, dx in NEIGHBOUR_OFFSETS[:n]
+             if 0 <= iy + dy < grid.ny and 0 <= ix + dx < grid.nx]
+    cy, cx = zip(*cells, strict=True)
+    return np.asarray(cy, dtype=np.int64), np.asarray(cx, dtype=np.int64)
+
+
 def expected_entropy_change(
     belief: np.ndarray,
     tables: OffsetTables,
@@ -581,11 +593,12 @@ class BesselTracker:
         self.seed = int(seed)
         self.outcome_model = params.outcome_model
         self.zero_visited = params.zero_visited
+        self.move_set = params.move_set
         self.tables = offset_tables(grid, self.model, context.sonde_interval_s)
         self._p = np.empty(grid.shape, dtype=np.float64)
         self._work = np.empty(grid.shape, dtype=np.float64)
         w = context.candidate_window
-        self._dS = np.empty(w * w, dtype=np.float64)
+        self._dS = np.empty(max(w * w, len(NEIGHBOUR_OFFSETS)), dtype=np.float64)
         self._centres_x = grid.x
         self._centres_y = grid.y
         self.last_delta_s: np.ndarray | None = None  # ΔS of the last selection (diagnostics)
@@ -607,14 +620,17 @@ class BesselTracker:
 
         With ``zero_visited`` a *miss* also sets the probe's cell to zero (the source would
         have been found there: the plume reads far above threshold at its source); a hit
-        leaves the cell to the likelihood, since the boat may well be at the source.
+        leaves the cell to the likelihood, since the boat may well be at the source. With a
+        ``neighbours`` move set the visited cell is zeroed after every probe, hit or not, as in
+        Vergassola's grid search (OTTO's ``_move``), where reaching the source ends the search.
         """
         x, y = float(position_xy[0]), float(position_xy[1])
         iy, ix = self.grid.cell_of(x, y)
         hit = bool(concentration >= self.context.threshold)
         t = self.tables
         log_lik = t.window(t.log_p_hit if hit else t.log_p_miss, iy, ix)
-        _bayes_update(self._p, log_lik, iy, ix, self.zero_visited and not hit)
+        zero = (self.zero_visited and not hit) or self.move_set != "window"
+        _bayes_update(self._p, log_lik, iy, ix, zero)
         self._position = (x, y)
         self.n_updates += 1
         if hit:
@@ -624,7 +640,10 @@ class BesselTracker:
     def next_waypoint(self) -> tuple[float, float]:
         """Centre of the candidate cell with the lowest expected entropy change."""
         iy, ix = self.grid.cell_of(*self._position)
-        cy, cx = candidate_cells(self.grid, iy, ix, self.context.candidate_window)
+        if self.move_set == "window":
+            cy, cx = candidate_cells(self.grid, iy, ix, self.context.candidate_window)
+        else:
+            cy, cx = neighbour_cells(self.grid, iy, ix, 4 if self.move_set == "neighbours4" else 8)
         ds = expected_entropy_change(
             self._p,
             self.tables,
@@ -636,7 +655,7 @@ class BesselTracker:
         )
         xy = np.column_stack((self._centres_x[cx], self._centres_y[cy]))
         k = choose_candidate(ds, xy, self._position, tie_break=self.tie_break, rng=self._rng)
-        self.last_delta_s = ds.copy()
+        self.last_delta_s = ds[: len(cy)].copy()
         return float(xy[k, 0]), float(xy[k, 1])
 
     def estimate(self) -> tuple[float, float]:

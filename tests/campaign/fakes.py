@@ -83,6 +83,7 @@ def fake_trial(
     if log_path is not None:
         Path(log_path).write_bytes(f"log {scenario.name} {start} {method} {seed}".encode())
     x, y = rng.normal(0.0, 20.0, size=2)
+    error_m = float(np.hypot(x, y))
     return FakeResult(
         variant=f"{scenario.name}-{start}",
         scenario=scenario.name,
@@ -90,7 +91,9 @@ def fake_trial(
         method=method,
         seed=seed,
         success=kind == "S",
-        error_m=float(np.hypot(x, y)),
+        localised=kind == "S" and error_m <= 10.0,
+        hits=int(rng.integers(0, 50)),
+        error_m=error_m,
         runtime_s=float(rng.uniform(50, 600)),
         estimate=(float(x), float(y)),
         sci_m=float(rng.uniform(5, 50)),

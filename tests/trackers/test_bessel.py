@@ -457,3 +457,33 @@ def test_calibrated_constant_reproduces_from_the_paper_frames() -> None:
     )
     r = B.calibrate_emission_rate(hit_cells, g, (2.5, 2.5), m, s["sonde_interval_s"])
     assert r == pytest.approx(B.CALIBRATED_EMISSION_RATE_PER_S, rel=1e-3)
+
+
+@pytest.mark.parametrize(("move_set", "n"), [("neighbours4", 4), ("neighbours8", 8)])
+def test_vergassola_move_set_moves_to_a_neighbour_and_zeroes_visited_cells(move_set, n):
+    grid = Grid(20, 10, 5.0)
+    ctx = TrackerContext(grid=grid, flow_velocity=(1.0, 0.5), start_xy=(0.0, 0.0),
+                         threshold=0.1, sonde_interval_s=1.0)
+    tracker = B.BesselTracker(ctx, BesselParams(diffusivity=0.5, move_set=move_set))
+    xy = (2.5, 2.5)
+    for step in range(6):
+        concentration = 1.0 if step == 2 else 0.0  # a hit too: zeroed like a miss (OTTO)
+        tracker.update(xy, concentration)
+        iy, ix = grid.cell_of(*xy)
+        assert tracker.belief[iy, ix] == 0.0
+        assert tracker.belief.sum() == pytest.approx(1.0)
+        nxt = tracker.next_waypoint()
+        assert len(tracker.last_delta_s) == n  # away from the edges: all n neighbours
+        jy, jx = grid.cell_of(*nxt)
+        assert (jy, jx) != (iy, ix)
+        assert max(abs(jy - iy), abs(jx - ix)) == 1
+        if n == 4:
+            assert abs(jy - iy) + abs(jx - ix) == 1
+        xy = nxt
+    # A corner cell has only 2 (or 3) neighbours on the grid.
+    cy, cx = B.neighbour_cells(grid, 0, 0, n)
+    assert len(cy) == (2 if n == 4 else 3)
+
+
+def test_window_move_set_keeps_the_paper_rule():
+    assert BesselParams().move_set == "window"
