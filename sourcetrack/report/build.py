@@ -76,6 +76,24 @@ def _bad_rows(mask: np.ndarray, frame: pd.DataFrame, column: str) -> str:
     return shown + more
 
 
+def _optional_flag(t: pd.DataFrame, column: str, success: np.ndarray, csv: Path) -> np.ndarray:
+    """``localised`` as 1.0/0.0, NaN where not recorded (CSVs from before it existed).
+
+    A localised trial must be a success (localised = success and error within the radius).
+    """
+    if column not in t.columns:
+        return np.full(len(t), np.nan)
+    s = t[column].str.strip().str.lower()
+    yes, no, blank = s.isin(_TRUE).to_numpy(), s.isin(_FALSE).to_numpy(), s.eq("").to_numpy()
+    if not (yes | no | blank).all():
+        raise InputError(f"{column} must be boolean (true/false, 1/0) or empty, got "
+                         + _bad_rows(~(yes | no | blank), t, column), path=str(csv))
+    if (yes & ~success).any():
+        raise InputError(f"{column} is true for a trial that did not succeed: "
+                         + _bad_rows(yes & ~success, t, column), path=str(csv))
+    return np.where(blank, np.nan, yes.astype(float))
+
+
 def load_trials(csv: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, str]]:
     """Read and validate ``csv``; return (trials with outcome, errored rows, scenario map)."""
     try:
@@ -127,6 +145,8 @@ def load_trials(csv: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, str]]:
             path=str(csv),
         )
     t["success"] = ok
+    t["localised"] = _optional_flag(t, "localised", ok, csv)
+    t["hits"] = _parse_float(t["hits"]) if "hits" in t.columns else np.nan
     t["error_m"] = _parse_float(t["error_m"])
     t["runtime_s"] = _parse_float(t["runtime_s"])
     for c in ("error_m", "runtime_s"):
@@ -355,6 +375,7 @@ def build_document(
     reference: str,
     max_time_note: str,
     extra: Sequence[d.Block] = (),
+    comps_localised: Sequence[Comparison] | None = None,
 ) -> d.Document:
     """The report; ``extra`` (the sensitivity section) goes before the configuration."""
     doc = d.Document("sourcetrack study report")
@@ -379,6 +400,17 @@ def build_document(
                     "rates (the paper's definition); Pooled: all successes / all trials.")
     h, r = tables.paper_success_rows()
     doc.table(h, r, "Paper's Table II, for comparison (not a target)")
+    h, r = tables.accounting_rows(data.trials, table)
+    doc.add(d.Para(
+        "The paper's rule counts a trial as a success when the credible interval closes "
+        "(SCI <= tau) within max_time, wherever it closes. A success is localised when its "
+        "estimate is also within scoring.localised_radius of the true source; the rest are "
+        "false convergences (the belief collapsed far from the source, often with no hit at "
+        "all). docs/fidelity.md explains why they happen."
+    ))
+    doc.table(h, r, "Success accounting per cell: S = successes by the paper's rule, L = "
+                    "localised, FC = false convergences (S - L), n = trials; no-hit S = "
+                    "successes without a single above-threshold probe")
     if len(data.errored):
         cnt = data.errored.groupby(["method", "variant"]).size()
         items = tuple(f"{method_label(m)} / {v}: {n} trial(s)" for (m, v), n in cnt.items())
@@ -400,6 +432,17 @@ def build_document(
         doc.add(d.Para("Only one method in the data: no comparison to make."))
     for comp in comps:
         _anova_section(doc, comp)
+    doc.add(d.Heading(2, "Error analysis without false convergences (localised trials only)"))
+    if comps_localised is None:
+        doc.add(d.Para("The trials do not record 'localised' (a study from before it existed): "
+                       "no analysis without false convergences."))
+    else:
+        doc.add(d.Para(
+            "The same ANOVA on the localised trials only: a false convergence has an error of "
+            "tens to hundreds of metres and can drive the method and variant effects alone."
+        ))
+        for comp in comps_localised:
+            _anova_section(doc, comp)
     rows = _paper_anova_rows(comps)
     if rows:
         doc.table(["Comparison", "Term", "p (paper)", "partial η² (paper)", "p (ours, III)",
@@ -484,6 +527,11 @@ def build_report(
     table = tables.success_table(trials, methods, variants, scen)
     errors = trials.loc[trials["success"], ["method", "variant", "error_m"]]
     comps = all_comparisons(errors, methods, variants, ref)
+    localised = trials["localised"].to_numpy(float)
+    comps_localised = None
+    if not np.isnan(localised).all():
+        errors_loc = trials.loc[localised == 1.0, ["method", "variant", "error_m"]]
+        comps_localised = all_comparisons(errors_loc, methods, variants, ref)
     figs = [
         figures.error_figure(errors, methods, variants),
         figures.runtime_figure(trials, methods, variants, max_time_s),
@@ -493,13 +541,17 @@ def build_report(
         sens_fig = sensitivity.success_figure(sens.main, sens.results)
         figs.append(sens_fig)
         extra = sensitivity.section_blocks(sens.main, sens.results, sens_fig)
-    doc = build_document(data, table, comps, figs[:2], ref, max_time_note, extra)
+    doc = build_document(data, table, comps, figs[:2], ref, max_time_note, extra,
+                         comps_localised)
     analysis = {
         "source": str(csv),
         "reference": ref,
         "max_time_s": max_time_s,
         "trials": int(len(trials)),
         "successes": int(trials["success"].sum()),
+        "localised": None if comps_localised is None else int((localised == 1.0).sum()),
+        "false_convergences": None if comps_localised is None
+        else int(trials["success"].sum() - (localised == 1.0).sum()),
         "errored": int(len(errored)),
         "comparisons": [
             {
@@ -523,6 +575,8 @@ def build_report(
         "anova.csv": _csv(anova_frame(comps)),
         "levene.csv": _csv(levene_frame(comps)),
     }
+    if comps_localised is not None:
+        text_outputs["anova_localised.csv"] = _csv(anova_frame(comps_localised))
     if sens is not None:
         text_outputs["sensitivity.csv"] = sens.csv()
     text_outputs.update({

@@ -153,6 +153,46 @@ def paper_success_rows() -> tuple[list[str], list[list[str]]]:
     return header, rows
 
 
+def accounting_rows(trials: pd.DataFrame, table: SuccessTable
+                    ) -> tuple[list[str], list[list[str]]]:
+    """Per method x variant: successes by the paper's rule, localised, false convergences.
+
+    ``trials`` has ``success`` (bool), ``localised`` (1.0/0.0, NaN when not recorded) and
+    ``hits`` (NaN when not recorded). Overall rates are means of the per-variant rates.
+    """
+    header = ["Method", *table.variants, "Overall S", "Overall L", "FC", "no-hit S"]
+    rows = []
+    for m in table.methods:
+        tm = trials[trials["method"] == m]
+        row = [method_label(m)]
+        s_rates, l_rates = [], []
+        fc_total = no_hit = 0
+        for v in table.variants:
+            g = tm[tm["variant"] == v]
+            n = len(g)
+            if n == 0:
+                row.append("n/a")
+                continue
+            s = int(g["success"].sum())
+            loc = g["localised"].to_numpy(float)
+            known = not np.isnan(loc).any()
+            k = int((loc == 1.0).sum())
+            s_rates.append(s / n)
+            if known:
+                l_rates.append(k / n)
+                fc_total += s - k
+            row.append(f"S {s}/{n}, L {k}, FC {s - k}" if known else f"S {s}/{n}, L n/a")
+            hits = g["hits"].to_numpy(float)
+            no_hit += int((g["success"].to_numpy(bool) & (hits == 0)).sum())
+        known_all = len(l_rates) == len(s_rates) and bool(s_rates)
+        row += [_pct(100.0 * float(np.mean(s_rates))) if s_rates else "n/a",
+                _pct(100.0 * float(np.mean(l_rates))) if known_all else "n/a",
+                str(fc_total) if known_all else "n/a",
+                str(no_hit) if tm["hits"].notna().all() and len(tm) else "n/a"]
+        rows.append(row)
+    return header, rows
+
+
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     def esc(x: object) -> str:
         return str(x).replace("|", "\\|").replace("\n", " ")

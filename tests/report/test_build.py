@@ -228,3 +228,49 @@ def test_failed_run_keeps_previous_report(
     with pytest.raises(RuntimeError, match="boom"):
         build_report(FIXTURES / "empty_cell.csv", out_dir=out)
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+
+
+def _accounting_csv(tmp: Path) -> Path:
+    """Two methods x two variants, 4 trials each; cimb on b-2 has two false convergences."""
+    lines = ["variant,scenario,method,trial,success,localised,hits,error_m,runtime_s,status"]
+    for v in ("b-1", "b-2"):
+        for m in ("proposed", "cimb"):
+            for k in range(4):
+                fc = m == "cimb" and v == "b-2" and k < 2
+                fail = m == "proposed" and v == "b-1" and k == 3
+                err = 250.0 + k if fc else 0.5 + 0.1 * k + (0.3 if m == "cimb" else 0.0)
+                success = not fail
+                localised = success and not fc
+                hits = 0 if fc else 40 + k
+                lines.append(f"{v},b,{m},{k},{success},{localised},{hits},{err},"
+                             f"{300 + k if success else 600},ok")
+    return _write(tmp, "\n".join(lines) + "\n")
+
+
+def test_success_accounting_and_anova_without_false_convergences(tmp_path: Path) -> None:
+    out = build_report(_accounting_csv(tmp_path))
+    md = (out / "report.md").read_text()
+    assert "S 4/4, L 2, FC 2" in md  # cimb on b-2
+    assert "S 3/4, L 3, FC 0" in md  # proposed on b-1
+    assert "Error analysis without false convergences" in md
+    analysis = json.loads((out / "analysis.json").read_text())
+    assert analysis["successes"] == 15 and analysis["localised"] == 13
+    assert analysis["false_convergences"] == 2
+    with_fc = pd.read_csv(out / "anova.csv")
+    without = pd.read_csv(out / "anova_localised.csv")
+    # Residual df: n_obs - 4 cells; the two false convergences are the difference.
+    res = lambda f: int(f[(f.term == "Residual") & (f.type == 3)]["df"].iloc[0])  # noqa: E731
+    assert res(with_fc) - res(without) == 2
+
+
+def test_localised_must_imply_success(tmp_path: Path) -> None:
+    p = _write(tmp_path, "variant,method,success,localised,error_m,runtime_s\n"
+                         "a-1,proposed,False,True,1,600\n")
+    with pytest.raises(InputError, match="localised is true for a trial that did not succeed"):
+        build_report(p)
+
+
+def test_old_csv_without_localised_says_so(unbalanced_report: Path) -> None:
+    md = (unbalanced_report / "report.md").read_text()
+    assert "do not record 'localised'" in md
+    assert not (unbalanced_report / "anova_localised.csv").exists()
