@@ -154,7 +154,8 @@ def run_trial(
 
     # The authors initialise the last hit from the configured start, not from where the boat
     # is after the arming drift (source_loc.cpp constructor; docs/fidelity.md).
-    tracker = make_tracker(method, tracker_context(scenario, start_xy), method_params(scenario, method))
+    context = tracker_context(scenario, start_xy)
+    tracker = make_tracker(method, context, method_params(scenario, method))
     tracker.reset(start_xy)
 
     cfg = scenario.tracker

@@ -341,6 +341,11 @@ class CellStats:
     median_error_m: float
     mean_runtime_s: float  # every trial, a failure counted as the time limit
     n_variants: int = 1
+    localised: int | None = None  # None: the trials do not record it
+
+    @property
+    def false_convergences(self) -> int | None:
+        return None if self.localised is None else self.successes - self.localised
 
 
 def _runtime_capped(t: pd.DataFrame, max_time_s: float) -> np.ndarray:
@@ -353,6 +358,7 @@ def cell_stats(t: pd.DataFrame, max_time_s: float, rate: float | None = None,
     ok = t["success"].to_numpy(bool)
     err = t["error_m"].to_numpy(float)[ok]
     rt = _runtime_capped(t, max_time_s)
+    loc = t["localised"].to_numpy(float) if "localised" in t.columns else np.full(n, np.nan)
     return CellStats(
         n, int(ok.sum()),
         (ok.sum() / n if n else math.nan) if rate is None else rate,
@@ -360,6 +366,7 @@ def cell_stats(t: pd.DataFrame, max_time_s: float, rate: float | None = None,
         float(np.median(err)) if err.size else math.nan,
         float(np.mean(rt)) if n else math.nan,
         n_variants,
+        None if np.isnan(loc).any() else int((loc == 1.0).sum()),
     )
 
 
@@ -375,7 +382,8 @@ def overall_stats(t: pd.DataFrame, max_time_s: float, variants: Sequence[str],
 
 
 def _with_column(study: Study, column_of: dict[str, str] | None) -> pd.DataFrame:
-    t = study.trials[["method", "variant", "success", "error_m", "runtime_s"]].copy()
+    cols = ["method", "variant", "success", "localised", "error_m", "runtime_s"]
+    t = study.trials[[c for c in cols if c in study.trials.columns]].copy()
     t["column"] = t["variant"].map(column_of) if column_of else t["variant"]
     return t
 
@@ -396,6 +404,7 @@ def _rows(study: Study, column_of: dict[str, str] | None) -> list[dict[str, Any]
                 "variant": c, "trials": s.trials, "successes": s.successes,
                 "success_rate": s.success_rate, "mean_error_m": s.mean_error_m,
                 "median_error_m": s.median_error_m, "mean_runtime_s": s.mean_runtime_s,
+                "localised": s.localised, "false_convergences": s.false_convergences,
             })
     return rows
 
@@ -539,16 +548,20 @@ def success_rows(res: AlternativeResult) -> tuple[list[str], list[list[str]]]:
 
 
 def method_rows(res: AlternativeResult) -> tuple[list[str], list[list[str]]]:
-    header = ["Method (study)", "Variants", "Trials", "Successes", "Overall success",
-              "Mean error (m)", "Median error (m)", "Mean runtime (s)"]
+    header = ["Method (study)", "Variants", "Trials", "Successes", "Localised",
+              "False convergences", "Overall success", "Mean error (m)", "Median error (m)",
+              "Mean runtime (s)"]
     rows = []
     for mc in res.per_method:
         for label, s in ((MAIN_LABEL, mc.main), (res.study.label, mc.alt)):
             if s is None:
-                rows.append([row_label(mc.method, label), MISSING, "0", "0", *[MISSING] * 4])
+                rows.append([row_label(mc.method, label), MISSING, "0", "0", *[MISSING] * 6])
             else:
                 rows.append([row_label(mc.method, label), str(s.n_variants), str(s.trials),
-                             str(s.successes), _pct(s.success_rate), _num(s.mean_error_m),
+                             str(s.successes),
+                             MISSING if s.localised is None else str(s.localised),
+                             MISSING if s.localised is None else str(s.false_convergences),
+                             _pct(s.success_rate), _num(s.mean_error_m),
                              _num(s.median_error_m), _num(s.mean_runtime_s)])
     return header, rows
 
