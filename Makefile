@@ -33,23 +33,44 @@ PAPER_SCENARIOS := scenarios/paper/a.yaml scenarios/paper/b.yaml scenarios/paper
 
 # The paper's study end to end: plumes, 3 methods x 6 variants with dynamic sampling, report.
 # Then the named alternatives, each its own study with the same seeds, set beside it in the
-# report: the authors' guidance (new waypoint every update), a young plume at launch, and the
-# paper's own OpenFOAM plume (when ../shared is present). Resumable: a rerun reuses everything.
+# report (label:methods:--set field, "-" = the scenarios' methods): the on-arrival guidance,
+# the update rate (sonde interval, the authors' compute-bound loop), station-keeping motion, the
+# plume age, Bessel's model parameters and Vergassola's move set, and the paper's own OpenFOAM
+# plume (when ../shared is present). Resumable: a rerun reuses everything.
+ALTERNATIVES := \
+	on-arrival:-:guidance.policy=on_arrival \
+	sonde-0.5s:-:sonde.interval=0.5 \
+	sonde-2s:-:sonde.interval=2 \
+	newest-probe:-:tracker.update_mode=newest_probe \
+	wave-motion-0.15:-:vehicle.drift_noise=0.15 \
+	young-plume:-:vehicle.launch_plume_age=10 \
+	old-plume:-:vehicle.launch_plume_age=300 \
+	bessel-R1:bessel:tracker.bessel.emission_rate=1 \
+	bessel-R20:bessel:tracker.bessel.emission_rate=20 \
+	bessel-R1000:bessel:tracker.bessel.emission_rate=1000 \
+	bessel-D0.125:bessel:tracker.bessel.diffusivity=0.125 \
+	bessel-D2:bessel:tracker.bessel.diffusivity=2 \
+	bessel-neighbours4:bessel:tracker.bessel.move_set=neighbours4
+
 reproduce: $(STAMP)
 	$(BIN)/sourcetrack simulate $(SCENARIOS) --out $(PLUMES) --plot
 	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS)
-	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY)-every-update --plumes $(PLUMES) \
-		--jobs $(JOBS) --set guidance.policy=every_update
-	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY)-young-plume --plumes $(PLUMES) \
-		--jobs $(JOBS) --set vehicle.launch_plume_age=10
+	alts=""; for alt in $(ALTERNATIVES); do \
+		label=$${alt%%:*}; rest=$${alt#*:}; methods=$${rest%%:*}; field=$${rest#*:}; \
+		if [ "$$methods" = "-" ]; then m=""; else m="--methods $$methods"; fi; \
+		$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY)-$$label --plumes $(PLUMES) \
+			--jobs $(JOBS) $$m --set $$field || exit 1; \
+		alts="$$alts --alternative $$label=$(STUDY)-$$label"; \
+	done; \
 	if [ -d $(PAPER_FRAMES) ]; then \
 		$(BIN)/sourcetrack compare $(PAPER_SCENARIOS) --out $(STUDY)-paper-plume \
 			--plumes $(PLUMES) --jobs $(JOBS) || exit 1; \
-		paper="--alternative paper-plume=$(STUDY)-paper-plume"; \
-	else echo "reproduce: $(PAPER_FRAMES) absent, skipping the paper-plume study"; paper=""; fi; \
-	$(BIN)/sourcetrack report $(STUDY) \
-		--alternative every-update=$(STUDY)-every-update \
-		--alternative young-plume=$(STUDY)-young-plume $$paper
+		$(BIN)/sourcetrack compare $(PAPER_SCENARIOS) --out $(STUDY)-paper-plume-wave-0.15 \
+			--plumes $(PLUMES) --jobs $(JOBS) --set vehicle.drift_noise=0.15 || exit 1; \
+		alts="$$alts --alternative paper-plume=$(STUDY)-paper-plume"; \
+		alts="$$alts --alternative paper-plume-wave-0.15=$(STUDY)-paper-plume-wave-0.15"; \
+	else echo "reproduce: $(PAPER_FRAMES) absent, skipping the paper-plume study"; fi; \
+	$(BIN)/sourcetrack report $(STUDY) $$alts
 	@echo "reproduce: report at $(STUDY)/report/report.html (and report.md)"
 
 clean:

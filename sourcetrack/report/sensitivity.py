@@ -50,7 +50,7 @@ from sourcetrack.report.tables import scenario_of
 MISSING = "–"  # en dash: the study has no trial in this cell
 CSV_COLUMNS: tuple[str, ...] = (
     "study", "label", "method", "variant", "trials", "successes", "success_rate",
-    "mean_error_m", "median_error_m", "mean_runtime_s",
+    "mean_error_m", "median_error_m", "mean_runtime_s", "localised", "false_convergences",
 )
 # Study-level fields of study.json that change what the trials do (run bookkeeping such as
 # status, host, timings, plume file paths and library versions other than ours is ignored).
