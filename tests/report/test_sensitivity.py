@@ -423,3 +423,14 @@ def test_cli_bad_alternative_is_one_line_exit_2(
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in p.stderr, p.stderr
     assert not out.exists()
+
+
+def test_cell_stats_count_localised_and_false_convergences() -> None:
+    from sourcetrack.report.sensitivity import cell_stats
+
+    t = pd.DataFrame({"success": [True, True, True, False], "localised": [1.0, 0.0, 1.0, 0.0],
+                      "error_m": [0.5, 280.0, 1.0, 50.0], "runtime_s": [100, 80, 200, 600]})
+    s = cell_stats(t, 600.0)
+    assert (s.successes, s.localised, s.false_convergences) == (3, 2, 1)
+    unknown = cell_stats(t.assign(localised=float("nan")), 600.0)
+    assert unknown.localised is None and unknown.false_convergences is None
