@@ -32,7 +32,7 @@ from sourcetrack.trackers.base import TrackerContext
 
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared"
 FRAMES = SHARED / "reference" / "paper-openfoam"
-SCENARIOS = {  # SPEC §1: source, flow
+SCENARIOS = {  # docs/method.md §1: source, flow
     "a": ((2.5, 2.5), (1.2247, 1.2247)),
     "b": ((102.5, -52.5), (-1.2247, 1.2247)),
     "c": ((-102.5, -52.5), (1.2247, 1.2247)),

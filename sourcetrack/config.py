@@ -158,7 +158,7 @@ class Sonde(_Model):
 
 
 class KernelParams(_Model):
-    """Local angular kernel of the categorical update (SPEC §4)."""
+    """Local angular kernel of the categorical update (docs/method.md §4)."""
 
     sigma_hit: PositiveFloat = Field(1.0, description="rad")
     sigma_miss: PositiveFloat = Field(2.0, description="rad")
@@ -170,7 +170,7 @@ class KernelParams(_Model):
 
 
 class BesselParams(_Model):
-    """Vergassola infotaxis model parameters (SPEC §6); null means derived from the scenario."""
+    """Vergassola infotaxis model parameters (docs/method.md §6); null means derived from the scenario."""
 
     diffusivity: PositiveFloat | None = Field(None, description="m²/s; null: plume diffusivity")
     lifetime: PositiveFloat = Field(600.0, description="s, particle lifetime τ")

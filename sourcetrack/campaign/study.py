@@ -1,4 +1,4 @@
-"""The comparative study: methods × variants under the dynamic sampling rule (SPEC §9).
+"""The comparative study: methods × variants under the dynamic sampling rule (docs/method.md §9).
 
 ``run_study`` is the entry point of ``sourcetrack compare``. It knows nothing of a method's
 internals; it calls a trial function ``fn(scenario, start, method, seed, plume, log_path=...)``

@@ -18,7 +18,7 @@ import pandas as pd
 
 from sourcetrack.report.stats import method_label
 
-# SPEC §9: the paper's Table II, for comparison only (never a target).
+# docs/method.md §9: the paper's Table II, for comparison only (never a target).
 PAPER_SUCCESS_PCT: dict[str, dict[str, float]] = {
     "Proposed": {"a-1": 100, "a-2": 100, "b-1": 100, "b-2": 75, "c-1": 100, "c-2": 100,
                  "Overall": 95.8},

@@ -2,7 +2,7 @@
 
 The searcher's model of the plume is the steady advection-diffusion field of a source with
 effective diffusivity D, particle lifetime τ and flow v (speed V): a sensor of radius ``a`` at r,
-with the source at r0 and d = r − r0, meets particles at the rate (SPEC §6)
+with the source at r0 and d = r − r0, meets particles at the rate (docs/method.md §6)
 
     λ = sqrt(D τ / (1 + V² τ / (4 D))),
     R(r | r0) = R · exp(v·d / (2 D)) K0(|d| / λ) / (exp(V a / (2 D)) K0(a / λ))   for |d| ≥ a,

@@ -1,4 +1,4 @@
-"""Shared machinery of the kernel-update methods (``proposed``, ``cimb``): SPEC §4, §5, §7.
+"""Shared machinery of the kernel-update methods (``proposed``, ``cimb``): docs/method.md §4, §5, §7.
 
 Belief: one probability per tracker cell, uniform at reset. Each probe multiplies it by the
 propagated angular kernel (``kernel.py``) and renormalises. The next waypoint is the candidate
@@ -538,7 +538,7 @@ class KernelTracker:
         self.hits = 0
 
     def update(self, position_xy: tuple[float, float], concentration: float) -> None:
-        """Fold in one probe: hit when concentration ≥ threshold (SPEC §4)."""
+        """Fold in one probe: hit when concentration ≥ threshold (docs/method.md §4)."""
         x, y = float(position_xy[0]), float(position_xy[1])
         self.position_xy = (x, y)
         hit = bool(concentration >= self.threshold)

@@ -1,4 +1,4 @@
-"""CIMB (Ojeda et al. 2021) as its authors implement it (SPEC §5): the same kernel update as the
+"""CIMB (Ojeda et al. 2021) as its authors implement it (docs/method.md §5): the same kernel update as the
 proposed method, information gain from the sum of per-cell Bernoulli KL divergences
 
     D(p ‖ q) = Σ_i [p_i log(p_i/q_i) + (1 − p_i) log((1 − p_i)/(1 − q_i))]

@@ -1,4 +1,4 @@
-"""Local angular kernel of the categorical belief update (SPEC §4), its exact closed-form
+"""Local angular kernel of the categorical belief update (docs/method.md §4), its exact closed-form
 propagation to the whole grid, and O(1) region sums for the information gain.
 
 The kernel
@@ -231,7 +231,7 @@ def multiply_normalise(
 ) -> float:
     """belief ← belief · K / Σ(belief · K) in place, K the propagated kernel of ``w``.
 
-    The kernel's own normalisation (SPEC: "normalise the kernel, multiply, normalise") cancels
+    The kernel's own normalisation (docs/method.md §4: normalise the kernel, multiply, normalise) cancels
     exactly in the posterior, so it is skipped. Returns the evidence Σ belief · K (unnormalised K).
     """
     region_values(w, vals)

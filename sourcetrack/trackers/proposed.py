@@ -1,4 +1,4 @@
-"""The proposed method (SPEC §4–5): kernel update, categorical-KL information gain."""
+"""The proposed method (docs/method.md §4–5): kernel update, categorical-KL information gain."""
 
 from __future__ import annotations
 

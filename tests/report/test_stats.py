@@ -1,5 +1,5 @@
 """ANOVA and Levene against R's car::Anova / car::leveneTest (fixtures/make_fixture.R), and the
-SPEC §9 traps: empty cells, stale categorical levels, type I by default."""
+docs/method.md §9 traps: empty cells, stale categorical levels, type I by default."""
 
 from __future__ import annotations
 

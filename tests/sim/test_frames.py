@@ -291,7 +291,7 @@ def test_paper_late_frame_peaks(late_frames: dict) -> None:
     assert _peak(late_frames["b"]) == (102.5, -52.5)
     px, py = _peak(late_frames["c"])
     assert np.hypot(px + 100.0, py + 50.0) < 5.0
-    assert int((late_frames["a"] >= 0.1).sum()) == 272  # SPEC §2
+    assert int((late_frames["a"] >= 0.1).sum()) == 272  # docs/method.md §2
     assert 8.0 < late_frames["a"].max() < 8.3
 
 

@@ -98,7 +98,7 @@ def test_hit_rule_and_last_hit() -> None:
 
 
 def reference_update(belief, pos, hit, ideal, sigma, authors):
-    """Direct SPEC §4 update with the plain BFS kernel (Python math window)."""
+    """Direct docs/method.md §4 update with the plain BFS kernel (Python math window)."""
     iy, ix = GRID.cell_of(*pos)
     local = {}
     for r in axis_window(iy, GRID.ny, authors):

@@ -68,7 +68,7 @@ def divergences_ld(q: np.ndarray, kern: np.ndarray, bound: list | None = None):
     """
     qq = q.astype(LD)
     k = kern.astype(LD)
-    k = k / k.sum()  # normalise the kernel, multiply, normalise (SPEC §4)
+    k = k / k.sum()  # normalise the kernel, multiply, normalise (docs/method.md §4)
     post = qq * k
     post = post / post.sum()
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -1,4 +1,4 @@
-"""sourcetrack/trackers/sci.py against brute force on random marginals (SPEC §7)."""
+"""sourcetrack/trackers/sci.py against brute force on random marginals (docs/method.md §7)."""
 
 from __future__ import annotations
 
@@ -95,7 +95,7 @@ def test_credible_intervals_and_mean_equal_brute_force() -> None:
 
 
 def test_width_is_distance_between_end_bin_centres() -> None:
-    """SPEC §7: one bin has width 0, three bins 10 m (5 m cells)."""
+    """docs/method.md §7: one bin has width 0, three bins 10 m (5 m cells)."""
     grid = Grid(100, 50, 5.0)
     b = np.zeros(grid.shape)
     b[20, 40] = 1.0
