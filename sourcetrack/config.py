@@ -170,7 +170,7 @@ class KernelParams(_Model):
 
 
 class BesselParams(_Model):
-    """Vergassola infotaxis model parameters (docs/method.md §6); null means derived from the scenario."""
+    """Vergassola infotaxis model parameters (docs/method.md §6); null: from the scenario."""
 
     diffusivity: PositiveFloat | None = Field(None, description="m²/s; null: plume diffusivity")
     lifetime: PositiveFloat = Field(600.0, description="s, particle lifetime τ")

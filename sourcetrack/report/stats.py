@@ -1,6 +1,6 @@
 """Error analysis of the study: unbalanced two-way ANOVA (types II and III) and Levene's test.
 
-Why this module is careful (docs/method.md §9 "statistics traps", each one reproduced with statsmodels):
+Why this module is careful (docs/method.md §9 "statistics traps", each reproduced with statsmodels):
 
 * ``anova_lm`` defaults to type I; we always ask for ``typ=2`` / ``typ=3`` explicitly, and type III
   is only meaningful with sum-to-zero contrasts, so the formula uses ``C(f, Sum)``.

@@ -15,7 +15,7 @@ class PlumeField:
 
     ``x`` and ``y`` are cell-centre coordinates in the local frame (m), uniformly spaced.
     Frame ``k`` holds the field at ``t[k]``; a sonde at time ``s`` reads the frame of the
-    last whole output interval (docs/method.md §3: frame index = whole seconds since the plume started).
+    last whole output interval (docs/method.md §3: frame index = whole seconds of plume age).
     """
 
     concentration: np.ndarray

@@ -1,4 +1,4 @@
-"""Shared machinery of the kernel-update methods (``proposed``, ``cimb``): docs/method.md §4, §5, §7.
+"""Shared machinery of the kernel-update methods (``proposed``, ``cimb``): docs/method.md §4-7.
 
 Belief: one probability per tracker cell, uniform at reset. Each probe multiplies it by the
 propagated angular kernel (``kernel.py``) and renormalises. The next waypoint is the candidate

@@ -1,5 +1,5 @@
-"""CIMB (Ojeda et al. 2021) as its authors implement it (docs/method.md §5): the same kernel update as the
-proposed method, information gain from the sum of per-cell Bernoulli KL divergences
+"""CIMB (Ojeda et al. 2021) as its authors implement it (docs/method.md §5): the same kernel
+update as the proposed method, information gain from the sum of per-cell Bernoulli KL divergences
 
     D(p ‖ q) = Σ_i [p_i log(p_i/q_i) + (1 − p_i) log((1 − p_i)/(1 − q_i))]
 

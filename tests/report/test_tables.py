@@ -14,7 +14,7 @@ import pytest
 from sourcetrack.report import tables
 
 VARIANTS = ["a-1", "a-2", "b-1", "b-2", "c-1", "c-2"]
-# The paper's Table II trial counts implied by its rates under the sampling rule (docs/method.md §9).
+# The paper's Table II trial counts implied by its rates under the sampling rule (method.md §9).
 PAPER_COUNTS = {
     "proposed": [(4, 4), (4, 4), (4, 4), (3, 4), (4, 4), (4, 4)],
     "cimb": [(4, 4), (3, 4), (4, 4), (3, 4), (4, 4), (4, 4)],
