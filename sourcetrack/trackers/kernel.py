@@ -232,7 +232,8 @@ def multiply_normalise(
     """belief ← belief · K / Σ(belief · K) in place, K the propagated kernel of ``w``.
 
     The kernel's own normalisation (docs/method.md §4: normalise the kernel, multiply,
-    normalise) cancels exactly in the posterior, so it is skipped. Returns the evidence Σ belief · K (unnormalised K).
+    normalise) cancels exactly in the posterior, so it is skipped. Returns the evidence
+    Σ belief · K (unnormalised K).
     """
     region_values(w, vals)
     ny, nx = belief.shape
