@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from sourcetrack.config import BesselParams
 from sourcetrack.grid import Grid
 from sourcetrack.trackers import bessel as B
 from sourcetrack.trackers.base import TrackerContext
+from sourcetrack.trackers.bessel import BesselParams
 
 SHARED = Path(__file__).resolve().parents[1] / ".." / "shared"
 FRAMES = SHARED / "reference" / "paper-openfoam"

@@ -28,7 +28,7 @@ from sourcetrack.config import load_scenario
 from sourcetrack.trackers import kernel as K
 from sourcetrack.trackers.base import make_tracker
 from sourcetrack.trackers.categorical import KernelTracker, fill_candidates, prepare_regions
-from sourcetrack.trial import method_params, tracker_context
+from sourcetrack.trial import tracker_context
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -192,7 +192,7 @@ def main() -> None:
         f"waypoint re-selected {args.policy.replace('_', ' ')}, best of {args.repeats}"
     )
     for method in args.methods:
-        tr = make_tracker(method, tracker_context(sc, start), method_params(sc, method))
+        tr = make_tracker(method, tracker_context(sc, start), sc.tracker.params_for(method))
         every = args.policy == "every_update"
         search(tr, start, src, flow, 5)  # JIT warm-up (cached after the first run)
         runs = [search(tr, start, src, flow, args.updates, every) for _ in range(args.repeats)]

@@ -29,8 +29,14 @@ Vec2 = tuple[FiniteFloat, FiniteFloat]
 MAX_PLUME_GB = 4.0
 
 
-class _Model(BaseModel):
+class Section(BaseModel):
+    """Base of every scenario section (plug-ins' parameter models too): unknown keys are
+    errors, values are frozen once validated."""
+
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+_Model = Section
 
 
 class Workspace(_Model):
@@ -108,6 +114,7 @@ class Plume(_Model):
 class Vehicle(_Model):
     """BlueBoat-class USV under ArduPilot guided mode (a kinematic stand-in)."""
 
+    model: str = Field("blueboat", description="vehicle model, by registered name")
     cruise_speed: PositiveFloat = Field(2.0, description="m/s, ArduPilot Rover default")
     max_acceleration: PositiveFloat = Field(1.0, description="m/s²")
     max_turn_rate: PositiveFloat = Field(1.0, description="rad/s")
@@ -127,6 +134,15 @@ class Vehicle(_Model):
         0.5, description="share of the flow the unpowered boat drifts with while arming"
     )
     time_step: PositiveFloat = Field(0.1, description="s, integration step")
+
+    @field_validator("model")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        from sourcetrack.sim.vehicle import vehicle_models  # the registry; imported lazily
+
+        if v not in vehicle_models():
+            raise ValueError(f"unknown vehicle model {v!r}; valid: {', '.join(vehicle_models())}")
+        return v
 
     @model_validator(mode="after")
     def _ordered(self) -> Vehicle:
@@ -157,36 +173,12 @@ class Sonde(_Model):
     )
 
 
-class KernelParams(_Model):
-    """Local angular kernel of the categorical update (docs/method.md §4)."""
-
-    sigma_hit: PositiveFloat = Field(1.0, description="rad")
-    sigma_miss: PositiveFloat = Field(2.0, description="rad")
-    edge_rule: Literal["authors", "symmetric"] = Field(
-        "authors",
-        description="3x3 window and candidates at a map edge: authors = their grid_map clip "
-        "(shifts inward at the east and north edges), symmetric = clipped on every side",
-    )
-
-
-class BesselParams(_Model):
-    """Vergassola infotaxis model parameters (docs/method.md §6); null: from the scenario."""
-
-    diffusivity: PositiveFloat | None = Field(None, description="m²/s; null: plume diffusivity")
-    lifetime: PositiveFloat = Field(600.0, description="s, particle lifetime τ")
-    emission_rate: PositiveFloat | None = Field(None, description="1/s; null: calibrated")
-    sensor_radius: PositiveFloat | None = Field(None, description="m; null: half a cell")
-    outcome_model: Literal["exact", "poisson_mean"] = "exact"
-    zero_visited: bool = True
-    move_set: Literal["window", "neighbours4", "neighbours8"] = Field(
-        "window",
-        description="window = the paper's candidate window (same as the other methods); "
-        "neighbours4/8 = Vergassola's moves: the 4 or 8 adjacent cells, no stay, the visited "
-        "cell zeroed after every probe (as OTTO's _move)",
-    )
-
-
 class Tracker(_Model):
+    """Settings shared by every method, plus one section per registered method
+    (``tracker.<method>``), each validated by that method's own parameter model."""
+
+    model_config = ConfigDict(extra="allow", frozen=True, strict=False)
+
     candidate_window: Annotated[int, Field(ge=1)] = Field(11, description="cells, odd")
     sci_mass: Annotated[float, Field(gt=0, lt=1)] = Field(0.99, description="γ")
     sci_threshold: PositiveFloat = Field(10.0, description="m, τ")
@@ -203,9 +195,6 @@ class Tracker(_Model):
     compute_time: PositiveFloat = Field(
         0.2, description="s per update in update_mode newest_probe (the authors' is unknown)"
     )
-    proposed: KernelParams = KernelParams()
-    cimb: KernelParams = KernelParams()
-    bessel: BesselParams = BesselParams()
 
     @field_validator("candidate_window")
     @classmethod
@@ -213,6 +202,49 @@ class Tracker(_Model):
         if v % 2 != 1:
             raise ValueError("candidate_window must be odd")
         return v
+
+    @model_validator(mode="before")
+    @classmethod
+    def _method_sections(cls, data: Any) -> Any:
+        """Validate each ``tracker.<method>`` against the method's registered parameter model
+        and fill in the defaults of every registered method that has parameters."""
+        from sourcetrack.trackers.base import parameter_models  # the registry, lazily
+
+        if not isinstance(data, dict):
+            return data
+        models = parameter_models()
+        out = dict(data)
+        for key, value in data.items():
+            if key in cls.model_fields:
+                continue
+            if key not in models:
+                raise _FieldError(
+                    f"tracker.{key}",
+                    "is neither a tracker setting nor a registered method with parameters "
+                    f"(methods with parameters: {', '.join(sorted(models)) or 'none'})",
+                )
+            out[key] = _validate_section(models[key], value, f"tracker.{key}")
+        for name, model in models.items():
+            out.setdefault(name, model())
+        return out
+
+    def params_for(self, method: str) -> Any:
+        """The validated parameters of ``method`` (None for a method without parameters)."""
+        return (self.__pydantic_extra__ or {}).get(method)
+
+
+def _validate_section(model: type[BaseModel], value: Any, where: str) -> BaseModel:
+    if isinstance(value, model):
+        return value
+    if value is None:
+        value = {}
+    try:
+        return model.model_validate(value)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = ".".join(str(p) for p in err["loc"])
+        msg = "is not a known field" if err["type"] == "extra_forbidden" else err["msg"]
+        raise _FieldError(f"{where}.{loc}" if loc else where, msg) from None
 
 
 class Scoring(_Model):

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import h5py
 import numpy as np
 
 from sourcetrack.atomic import atomic_path
 from sourcetrack.config import Scenario
 from sourcetrack.sim.plume import PlumeField
+from sourcetrack.triallog import read_trial_log
 
 
 def _pyplot():
@@ -75,9 +75,8 @@ def plot_plume_snapshots(
 def plot_trial(log_path: Path, plume: PlumeField, scenario: Scenario) -> list[Path]:
     """Trajectory over the final plume; estimate x, y over time with the SCI band and τ."""
     plt = _pyplot()
-    with h5py.File(log_path, "r") as h5:
-        ts = {k: h5["timeseries"][k][...] for k in h5["timeseries"]}
-        plume_t0 = float(h5.attrs["plume_t0_s"])
+    log = read_trial_log(log_path)
+    ts, plume_t0 = log.timeseries, log.plume_t0_s
     t = ts["t"]
     src = scenario.source.position
     stem = log_path.with_suffix("")

@@ -49,6 +49,7 @@ from typing import Any, Protocol
 
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
+from sourcetrack.outcome import measurements
 
 TrialFn = Callable[..., Any]
 
@@ -182,22 +183,7 @@ def _one_line(exc: BaseException) -> str:
 def _measurements(result: Any) -> dict[str, Any]:
     """The trial function's result as normalised, JSON-able fields (raises if malformed)."""
     data = result.to_dict() if hasattr(result, "to_dict") else dict(result)
-    est = data.get("estimate")
-    ex, ey = (float(est[0]), float(est[1])) if est is not None else (float("nan"),) * 2
-    fields = {
-        "success": bool(data["success"]),
-        "localised": bool(data["localised"]),
-        "hits": int(data["hits"]),
-        "error_m": float(data["error_m"]),
-        "runtime_s": float(data["runtime_s"]),
-        "estimate_x": ex,
-        "estimate_y": ey,
-        "sci_m": float(data["sci_m"]),
-        "updates": int(data["updates"]),
-    }
-    if data.get("wall_s") is not None:
-        fields["wall_s"] = float(data["wall_s"])
-    return {"fields": fields, "result": data}
+    return {"fields": measurements(data), "result": data}
 
 
 def error_outcome(spec: TrialSpec, message: str, wall_s: float = 0.0, tb: str = "") -> dict:

@@ -30,30 +30,15 @@ from typing import Any
 
 from sourcetrack.atomic import atomic_path, write_text_atomic
 from sourcetrack.config import Scenario
+from sourcetrack.outcome import MEASUREMENT_FIELDS
 
 RECORD_SCHEMA = 2
 
+#: ``trials.csv``: the campaign's identity columns, the trial's measurements, bookkeeping.
 CSV_COLUMNS = (
-    "variant",
-    "scenario",
-    "start",
-    "method",
-    "trial",
-    "seed",
-    "success",
-    "localised",
-    "hits",
-    "error_m",
-    "runtime_s",
-    "estimate_x",
-    "estimate_y",
-    "sci_m",
-    "updates",
-    "wall_s",
-    "status",
-    "message",
-    "key",
-    "log",
+    "variant", "scenario", "start", "method", "trial", "seed",
+    *(name for name, _ in MEASUREMENT_FIELDS),
+    "status", "message", "key", "log",
 )
 
 def scenario_trial_config(scenario: Scenario, start: int) -> dict[str, Any]:
@@ -151,9 +136,9 @@ def csv_row(record: dict[str, Any]) -> list[str]:
     row = {c: record.get(c) for c in CSV_COLUMNS}
     if record.get("status") != "ok":
         # An errored trial is neither a success nor a failure.
-        for name in ("success", "localised", "hits", "error_m", "runtime_s", "estimate_x",
-                     "estimate_y", "sci_m", "updates"):
-            row[name] = None
+        for name, _ in MEASUREMENT_FIELDS:
+            if name != "wall_s":
+                row[name] = None
     return [_cell_text(row[c]) for c in CSV_COLUMNS]
 
 

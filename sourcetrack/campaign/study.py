@@ -60,6 +60,7 @@ from sourcetrack.campaign.store import (
 )
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
+from sourcetrack.outcome import MEASUREMENT_FIELDS
 
 BACKENDS = ("loky", "dask")
 DEFAULT_TRIAL_TIMEOUT_S = 3600.0
@@ -636,16 +637,7 @@ def _make_record(spec: TrialSpec, out: dict[str, Any], fn_name: str, scenario_ke
         "method": spec.method,
         "trial": spec.trial,
         "seed": spec.seed,
-        "success": None,
-        "localised": None,
-        "hits": None,
-        "error_m": None,
-        "runtime_s": None,
-        "estimate_x": None,
-        "estimate_y": None,
-        "sci_m": None,
-        "updates": None,
-        "wall_s": None,
+        **dict.fromkeys(name for name, _ in MEASUREMENT_FIELDS),
         "status": out["status"],
         "message": out.get("message", ""),
         "log": out.get("log", ""),

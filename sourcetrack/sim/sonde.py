@@ -8,7 +8,9 @@ from sourcetrack.config import Sonde as SondeConfig
 from sourcetrack.sim.plume import PlumeField
 
 
-class Sonde:
+class SondeReader:
+    """Reads the field at the boat, adds optional noise, clips at 0."""
+
     def __init__(self, config: SondeConfig, plume: PlumeField, rng: np.random.Generator) -> None:
         self.cfg = config
         self.plume = plume
@@ -20,6 +22,3 @@ class Sonde:
         if self.cfg.noise_std > 0.0:
             c += float(self.rng.normal(0.0, self.cfg.noise_std))
         return max(c, 0.0)
-
-    def is_hit(self, concentration: float) -> bool:
-        return concentration >= self.cfg.threshold

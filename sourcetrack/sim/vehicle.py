@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -26,8 +27,50 @@ class VehicleState:
     speed_m_s: float  # water-relative forward speed
 
 
-class Vehicle:
-    """Integrates the boat with a fixed step; ``advance`` runs one sonde interval."""
+class VehicleModel(Protocol):
+    """What the survey environment needs of a boat model; ``vehicle.model`` names one."""
+
+    arrived: bool  # inside the acceptance radius of the commanded waypoint
+
+    def place(self, x_m: float, y_m: float) -> None:
+        """Put the boat at rest at a position (its heading is the model's choice)."""
+
+    def drift(self, duration_s: float, fraction: float) -> None:
+        """Unpowered: move with ``fraction`` of the flow (and the model's wave motion)."""
+
+    def advance(self, waypoint: tuple[float, float] | None, duration_s: float,
+                acceptance_radius_m: float) -> None:
+        """Drive towards ``waypoint`` (None: hold position) for ``duration_s``."""
+
+    @property
+    def position(self) -> tuple[float, float]: ...
+
+
+_VEHICLES: dict[str, type] = {}
+
+
+def register_vehicle(cls: type) -> type:
+    """Class decorator: make a vehicle model available as ``vehicle.model: <cls.name>``."""
+    if cls.name in _VEHICLES:
+        raise ValueError(f"vehicle model {cls.name!r} is already registered")
+    _VEHICLES[cls.name] = cls
+    return cls
+
+
+def vehicle_models() -> list[str]:
+    return sorted(_VEHICLES)
+
+
+def make_vehicle(config: VehicleConfig, flow_velocity: tuple[float, float],
+                 half_size_m: tuple[float, float], rng: np.random.Generator) -> VehicleModel:
+    return _VEHICLES[config.model](config, flow_velocity, half_size_m, rng)
+
+
+@register_vehicle
+class BlueBoat:
+    """Integrates the boat with a fixed step; ``advance`` runs one decision interval."""
+
+    name = "blueboat"
 
     def __init__(
         self,

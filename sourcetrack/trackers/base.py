@@ -33,6 +33,7 @@ class TrackerContext:
     candidate_window: int = 11
     sci_mass: float = 0.99
     sci_threshold_m: float = 10.0
+    plume_diffusivity_m2_s: float | None = None  # the site's eddy diffusivity, if estimated
 
 
 @dataclass(frozen=True)
@@ -60,7 +61,9 @@ class SCI:
 
 @runtime_checkable
 class Tracker(Protocol):
-    name: ClassVar[str]
+    name: ClassVar[str]  # registry name, ``tracker.<name>`` in a scenario
+    label: ClassVar[str]  # display name in reports
+    Params: ClassVar[type | None]  # pydantic model of ``tracker.<name>``, or None
 
     def reset(self, start_xy: tuple[float, float]) -> None:
         """Forget everything: uniform belief, last hit at ``start_xy``."""
@@ -86,7 +89,13 @@ _REGISTRY: dict[str, type] = {}
 
 
 def register(cls: type) -> type:
-    """Class decorator: make a tracker available under ``cls.name``."""
+    """Class decorator: make a tracker available under ``cls.name``; a name is taken once."""
+    for attr in ("name", "label"):
+        if not isinstance(getattr(cls, attr, None), str):
+            raise TypeError(f"tracker class {cls.__name__} needs a class attribute {attr!r}")
+    other = _REGISTRY.get(cls.name)
+    if other is not None and other.__qualname__ != cls.__qualname__:
+        raise ValueError(f"tracker name {cls.name!r} is already registered by {other!r}")
     _REGISTRY[cls.name] = cls
     return cls
 
@@ -96,18 +105,39 @@ def available_methods() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def make_tracker(method: str, context: TrackerContext, params: Any = None) -> Tracker:
-    """Build the tracker registered as ``method``; ``params`` is its scenario sub-section."""
+def tracker_class(method: str) -> type:
     _load_builtin()
     try:
-        cls = _REGISTRY[method]
+        return _REGISTRY[method]
     except KeyError:
         from sourcetrack.errors import InputError
 
         raise InputError(
             f"unknown method {method!r}; valid methods: {', '.join(available_methods())}",
-            field="--method",
+            field="method",
         ) from None
+
+
+def parameter_models() -> dict[str, type]:
+    """``tracker.<name>`` section models of the registered methods that have parameters."""
+    _load_builtin()
+    return {n: c.Params for n, c in _REGISTRY.items() if getattr(c, "Params", None) is not None}
+
+
+def method_label(method: str) -> str:
+    """Display label of a registered method (its name when unknown)."""
+    _load_builtin()
+    cls = _REGISTRY.get(method)
+    return cls.label if cls is not None else method
+
+
+def make_tracker(method: str, context: TrackerContext, params: Any = None) -> Tracker:
+    """Build the tracker registered as ``method``; ``params``: its parameter model instance, a
+    mapping validated by that model, or None for the defaults."""
+    cls = tracker_class(method)
+    model = getattr(cls, "Params", None)
+    if model is not None and not isinstance(params, model):
+        params = model.model_validate(params or {})
     return cls(context, params)
 
 

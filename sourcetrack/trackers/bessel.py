@@ -30,13 +30,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 from numba import njit
+from pydantic import Field
 from scipy.special import k0e
 
-from sourcetrack.config import BesselParams
+from sourcetrack.config import PositiveFloat, Section
 from sourcetrack.errors import InputError
 from sourcetrack.grid import Grid
 from sourcetrack.trackers.base import SCI, TrackerContext, register
@@ -537,15 +538,36 @@ def calibrate_emission_rate(
 
 
 # --- the tracker -----------------------------------------------------------------------------
+class BesselParams(Section):
+    """``tracker.bessel``: Vergassola's model (docs/method.md §6); null: from the scenario."""
+
+    diffusivity: PositiveFloat | None = Field(None, description="m²/s; null: plume diffusivity")
+    lifetime: PositiveFloat = Field(600.0, description="s, particle lifetime τ")
+    emission_rate: PositiveFloat | None = Field(None, description="1/s; null: calibrated")
+    sensor_radius: PositiveFloat | None = Field(None, description="m; null: half a cell")
+    outcome_model: Literal["exact", "poisson_mean"] = "exact"
+    zero_visited: bool = True
+    move_set: Literal["window", "neighbours4", "neighbours8"] = Field(
+        "window",
+        description="window = the paper's candidate window (same as the other methods); "
+        "neighbours4/8 = Vergassola's moves: the 4 or 8 adjacent cells, no stay, the visited "
+        "cell zeroed after every probe (as OTTO's _move)",
+    )
+
+
 @register
 class BesselTracker:
     """Infotaxis with the K0 plume model, binary sonde, and the shared SCI stop.
 
     Parameters that the scenario leaves null are resolved once, in a documented way:
-    ``diffusivity`` from ``diffusivity_m2_s`` (the plume's eddy diffusivity, passed by whoever
-    builds the tracker from a scenario) or ``context.diffusivity_m2_s`` if that field exists;
-    ``emission_rate`` from ``CALIBRATED_EMISSION_RATE_PER_S``; ``sensor_radius`` half a cell.
+    ``diffusivity`` from ``diffusivity_m2_s`` if given, else from the context's
+    ``plume_diffusivity_m2_s`` (a survey team's estimate of the site's eddy diffusivity; the
+    scenario's plume diffusivity); ``emission_rate`` from ``CALIBRATED_EMISSION_RATE_PER_S``;
+    ``sensor_radius`` half a cell.
     """
+
+    label: ClassVar[str] = "Bessel"
+    Params: ClassVar[type[Section]] = BesselParams
 
     name: ClassVar[str] = "bessel"
 
@@ -567,7 +589,7 @@ class BesselTracker:
         if diff is None:
             diff = diffusivity_m2_s
         if diff is None:
-            diff = getattr(context, "diffusivity_m2_s", None)
+            diff = context.plume_diffusivity_m2_s
         if diff is None:
             raise InputError(
                 "the bessel model needs an effective diffusivity: set tracker.bessel.diffusivity "

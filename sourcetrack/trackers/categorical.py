@@ -29,12 +29,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 from numba import njit
+from pydantic import Field
 
-from sourcetrack.config import KernelParams
+from sourcetrack.config import PositiveFloat, Section
 from sourcetrack.trackers import kernel as K
 from sourcetrack.trackers.base import SCI, TrackerContext
 from sourcetrack.trackers.sci import credible_intervals, posterior_mean
@@ -454,6 +455,18 @@ def select_candidate(
     return int(k)
 
 
+class KernelParams(Section):
+    """``tracker.proposed`` / ``tracker.cimb``: the local angular kernel (docs/method.md §4)."""
+
+    sigma_hit: PositiveFloat = Field(1.0, description="rad")
+    sigma_miss: PositiveFloat = Field(2.0, description="rad")
+    edge_rule: Literal["authors", "symmetric"] = Field(
+        "authors",
+        description="3x3 window and candidates at a map edge: authors = their grid_map clip "
+        "(shifts inward at the east and north edges), symmetric = clipped on every side",
+    )
+
+
 class KernelTracker:
     """Tracker protocol for the kernel-update methods; subclasses pick the ``divergence``.
 
@@ -462,6 +475,8 @@ class KernelTracker:
     """
 
     name: ClassVar[str] = "kernel"
+    label: ClassVar[str] = "Kernel"
+    Params: ClassVar[type[Section]] = KernelParams
     divergence_cls: ClassVar[type[Divergence]] = CategoricalKL
 
     def __init__(self, context: TrackerContext, params: KernelParams | None = None) -> None:

@@ -338,4 +338,5 @@ class CIMB(KernelTracker):
     """Kernel update as the proposed method; IG from the summed per-cell Bernoulli KL."""
 
     name = "cimb"
+    label = "CIMB"
     divergence_cls = BernoulliKL

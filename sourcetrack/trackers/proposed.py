@@ -11,4 +11,5 @@ class Proposed(KernelTracker):
     """Categorical belief; IG = p(c)·KL(post_hit ‖ prior) + (1 − p(c))·KL(post_miss ‖ prior)."""
 
     name = "proposed"
+    label = "Proposed"
     divergence_cls = CategoricalKL

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sourcetrack.config import Vehicle as VehicleConfig
-from sourcetrack.sim.vehicle import Vehicle
+from sourcetrack.sim.vehicle import BlueBoat as Vehicle
 
 
 def _boat(flow=(0.0, 0.0), **kw) -> Vehicle:

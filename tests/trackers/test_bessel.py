@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy.special import k0
 
-from sourcetrack.config import BesselParams
 from sourcetrack.errors import InputError
 from sourcetrack.grid import Grid
 from sourcetrack.trackers import bessel as B
 from sourcetrack.trackers.base import Tracker, TrackerContext, make_tracker
+from sourcetrack.trackers.bessel import BesselParams
 
 SHARED = Path(__file__).resolve().parents[2] / ".." / "shared"
 EULER_GAMMA = 0.5772156649015329

@@ -3,16 +3,14 @@
 from __future__ import annotations
 
 import math
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-from sourcetrack.config import KernelParams
 from sourcetrack.grid import Grid
 from sourcetrack.trackers import kernel as K
 from sourcetrack.trackers.base import SCI, Tracker, TrackerContext, available_methods, make_tracker
-from sourcetrack.trackers.categorical import KernelTracker, select_candidate
+from sourcetrack.trackers.categorical import KernelParams, KernelTracker, select_candidate
 from sourcetrack.trackers.cimb import CIMB
 from sourcetrack.trackers.proposed import Proposed
 from tests.trackers.test_kernel import axis_window, bfs_reference
@@ -118,7 +116,7 @@ def reference_update(belief, pos, hit, ideal, sigma, authors):
 
 @pytest.mark.parametrize("rule", ["authors", "symmetric"])
 def test_update_equals_direct_formula(rule: str) -> None:
-    params = SimpleNamespace(sigma_hit=1.0, sigma_miss=2.0, edge_rule=rule)
+    params = dict(sigma_hit=1.0, sigma_miss=2.0, edge_rule=rule)
     tr = make_tracker("proposed", ctx(start=(120.0, 120.0)), params)
     assert tr.edge_rule == rule
     rng = np.random.default_rng(1)
@@ -203,7 +201,7 @@ def test_uniform_belief_gives_symmetric_ties_resolved_deterministically() -> Non
 def test_candidate_windows_follow_the_edge_rule() -> None:
     authors = make_tracker("proposed", ctx())
     sym = make_tracker(
-        "proposed", ctx(), SimpleNamespace(sigma_hit=1.0, sigma_miss=2.0, edge_rule="symmetric")
+        "proposed", ctx(), dict(sigma_hit=1.0, sigma_miss=2.0, edge_rule="symmetric")
     )
     for tr in (authors, sym):
         tr.set_state(np.ones(GRID.shape), (0.0, 0.0), GRID.centre(25, 50))
@@ -221,7 +219,7 @@ def test_candidate_windows_follow_the_edge_rule() -> None:
 
 def test_bad_edge_rule_and_bad_state_are_refused() -> None:
     with pytest.raises(ValueError):
-        make_tracker("proposed", ctx(), SimpleNamespace(sigma_hit=1, sigma_miss=2, edge_rule="x"))
+        make_tracker("proposed", ctx(), dict(sigma_hit=1, sigma_miss=2, edge_rule="x"))
     tr = make_tracker("cimb", ctx())
     with pytest.raises(ValueError):
         tr.set_state(np.ones((3, 3)), (0, 0), (0, 0))
