@@ -8,8 +8,6 @@ Everything downstream takes plain typed values from it.
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -18,6 +16,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from sourcetrack.errors import InputError
+from sourcetrack.hashing import content_hash
 
 PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -155,13 +154,24 @@ class Vehicle(_Model):
 class Guidance(_Model):
     """When the tracker is asked for a new waypoint."""
 
-    policy: Literal["every_update", "on_arrival"] = Field(
+    policy: str = Field(
         "every_update",
         description="every_update = re-plan on every tracker update (the authors' execute loop, "
-        "source_loc.cpp); on_arrival = keep a waypoint until reached or timed out",
+        "source_loc.cpp); on_arrival = keep a waypoint until reached or timed out; or any "
+        "registered policy",
     )
     acceptance_radius: PositiveFloat = Field(2.0, description="m, ArduPilot WP_RADIUS default")
     timeout: PositiveFloat = Field(60.0, description="s, re-select if not arrived by then")
+
+    @field_validator("policy")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        from sourcetrack.session.guidance import guidance_policies  # the registry, lazily
+
+        if v not in guidance_policies():
+            raise ValueError(f"unknown guidance policy {v!r}; valid: "
+                             f"{', '.join(guidance_policies())}")
+        return v
 
 
 class Sonde(_Model):
@@ -352,8 +362,7 @@ class Scenario(_Model):
         data = self.resolved()
         if sections:
             data = {k: data[k] for k in sections}
-        blob = json.dumps(data, sort_keys=True, separators=(",", ":")).encode()
-        return hashlib.sha256(blob).hexdigest()[:16]
+        return content_hash(data)
 
 
 class _FieldError(ValueError):

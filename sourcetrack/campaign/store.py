@@ -19,7 +19,6 @@ temporary file (ignored) or a log without a record (overwritten when the trial i
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -30,6 +29,7 @@ from typing import Any
 
 from sourcetrack.atomic import atomic_path, write_text_atomic
 from sourcetrack.config import Scenario
+from sourcetrack.hashing import content_hash
 from sourcetrack.outcome import MEASUREMENT_FIELDS
 
 RECORD_SCHEMA = 2
@@ -41,13 +41,17 @@ CSV_COLUMNS = (
     "status", "message", "key", "log",
 )
 
-def scenario_trial_config(scenario: Scenario, start: int) -> dict[str, Any]:
-    """The part of a scenario's resolved configuration that a trial from ``start`` depends on."""
+def scenario_trial_config(scenario: Scenario, start: int, method: str) -> dict[str, Any]:
+    """The part of a scenario's resolved configuration that a trial of ``method`` from
+    ``start`` depends on: everything but the ``study`` section, the other starts and the other
+    methods' parameter sections (so installing a new method leaves stored trials valid)."""
     data = scenario.resolved()
     data.pop("study", None)
     data.pop("base_dir", None)
     starts = data.pop("starts")
     data["start_xy"] = list(starts[start - 1])
+    shared = type(scenario.tracker).model_fields
+    data["tracker"] = {k: v for k, v in data["tracker"].items() if k in shared or k == method}
     return data
 
 
@@ -55,7 +59,7 @@ def trial_key(
     config: dict[str, Any], *, start: int, method: str, trial: int, seed: int, trial_fn: str
 ) -> str:
     """Content key of one trial (20 hex digits of SHA-256)."""
-    blob = json.dumps(
+    return content_hash(
         {
             "schema": RECORD_SCHEMA,
             "config": config,
@@ -65,10 +69,8 @@ def trial_key(
             "seed": seed,
             "trial_fn": trial_fn,
         },
-        sort_keys=True,
-        separators=(",", ":"),
-    ).encode()
-    return hashlib.sha256(blob).hexdigest()[:20]
+        digits=20,
+    )
 
 
 class TrialStore:

@@ -61,6 +61,7 @@ from sourcetrack.campaign.store import (
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
 from sourcetrack.outcome import MEASUREMENT_FIELDS
+from sourcetrack.trackers import method_label
 
 BACKENDS = ("loky", "dask")
 DEFAULT_TRIAL_TIMEOUT_S = 3600.0
@@ -368,10 +369,10 @@ def run_study(
         # for imported frames, the data themselves.
         plume_content = plume_keys[sc.name] = plumes.key(sc)
         for k in starts if starts is not None else range(1, len(sc.starts) + 1):
-            config = {**scenario_trial_config(sc, k), "plume_key": plume_content}
             variant = f"{sc.name}-{k}"
             seeds = [trial_seed(seed, variant, j) for j in range(1, rule.max_trials + 1)]
             for m in methods:
+                config = {**scenario_trial_config(sc, k, m), "plume_key": plume_content}
                 keys = [
                     trial_key(config, start=k, method=m, trial=j, seed=s, trial_fn=fn_name)
                     for j, s in enumerate(seeds, start=1)
@@ -435,6 +436,7 @@ def run_study(
         "status": "running",
         "seed": seed,
         "methods": methods,
+        "method_labels": {m: method_label(m) for m in methods},
         "starts": list(starts) if starts is not None else None,
         "sampling": asdict(rule),
         "retry_errors": retry_errors,

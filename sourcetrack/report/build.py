@@ -24,6 +24,7 @@ from sourcetrack.report import figures, sensitivity, tables
 from sourcetrack.report.stats import (
     ALPHA,
     Comparison,
+    add_method_labels,
     all_comparisons,
     anova_frame,
     levene_frame,
@@ -513,6 +514,7 @@ def build_report(
     csv, study_dir = resolve_input(Path(results))
     trials, errored, scen = load_trials(csv)
     config = load_config(study_dir)
+    add_method_labels((config or {}).get("method_labels") or {})
     data = StudyData(csv, study_dir, trials, errored, scen, config)
     methods = order_methods(trials["method"])
     variants = order_variants(trials["variant"])

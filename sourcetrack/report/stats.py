@@ -45,6 +45,13 @@ _SM_TERM = {
 }
 
 
+def add_method_labels(labels: dict[str, str]) -> None:
+    """Labels a study declares (study.json ``method_labels``), e.g. for a plug-in method."""
+    for method, label in labels.items():
+        if isinstance(method, str) and isinstance(label, str) and label:
+            METHOD_LABELS.setdefault(method.lower(), label)
+
+
 def method_label(method: str) -> str:
     """Display label of a method id (``cimb`` -> ``CIMB``); unknown names are shown as given."""
     return METHOD_LABELS.get(str(method).lower(), str(method))

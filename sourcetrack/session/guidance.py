@@ -56,13 +56,14 @@ class OnArrival:
 
 
 def guidance_policies() -> list[str]:
+    from sourcetrack.plugins import load_plugins
+
+    load_plugins()
     return sorted(_GUIDANCE)
 
 
 def make_guidance(name: str, *, timeout_s: float) -> GuidancePolicy:
-    try:
-        cls = _GUIDANCE[name]
-    except KeyError:
+    if name not in guidance_policies():
         raise InputError(f"unknown guidance policy {name!r}; valid: "
-                         f"{', '.join(guidance_policies())}", field="guidance.policy") from None
-    return cls(timeout_s=timeout_s)
+                         f"{', '.join(guidance_policies())}", field="guidance.policy")
+    return _GUIDANCE[name](timeout_s=timeout_s)

@@ -24,6 +24,7 @@ from sourcetrack import __version__
 from sourcetrack.atomic import atomic_path
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
+from sourcetrack.hashing import content_hash
 from sourcetrack.sim.plume import PlumeField
 
 # Bump when a change of the solver or importer changes the fields it produces.
@@ -80,8 +81,7 @@ def plume_key(scenario: Scenario) -> str:
 
 
 def _key_of(config: dict[str, Any]) -> str:
-    blob = json.dumps(config, sort_keys=True, separators=(",", ":")).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
+    return content_hash(config)
 
 
 def compute_plume(scenario: Scenario) -> PlumeField:

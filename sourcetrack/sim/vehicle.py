@@ -58,6 +58,9 @@ def register_vehicle(cls: type) -> type:
 
 
 def vehicle_models() -> list[str]:
+    from sourcetrack.plugins import load_plugins
+
+    load_plugins()
     return sorted(_VEHICLES)
 
 

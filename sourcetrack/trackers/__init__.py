@@ -6,7 +6,9 @@ from sourcetrack.trackers.base import (
     TrackerContext,
     available_methods,
     make_tracker,
+    method_label,
     register,
 )
 
-__all__ = ["SCI", "Tracker", "TrackerContext", "available_methods", "make_tracker", "register"]
+__all__ = ["SCI", "Tracker", "TrackerContext", "available_methods", "make_tracker", "method_label",
+           "register"]

@@ -90,6 +90,8 @@ _REGISTRY: dict[str, type] = {}
 
 def register(cls: type) -> type:
     """Class decorator: make a tracker available under ``cls.name``; a name is taken once."""
+    if not cls.__module__.startswith("sourcetrack.trackers."):
+        _import_builtin()  # a plug-in cannot take a built-in's name by registering first
     for attr in ("name", "label"):
         if not isinstance(getattr(cls, attr, None), str):
             raise TypeError(f"tracker class {cls.__name__} needs a class attribute {attr!r}")
@@ -141,8 +143,15 @@ def make_tracker(method: str, context: TrackerContext, params: Any = None) -> Tr
     return cls(context, params)
 
 
-def _load_builtin() -> None:
-    # Importing the modules runs their @register decorators.
+_BUILTIN_IMPORTED = False
+
+
+def _import_builtin() -> None:
+    """Import the built-in methods once (their ``@register`` decorators run)."""
+    global _BUILTIN_IMPORTED
+    if _BUILTIN_IMPORTED:
+        return
+    _BUILTIN_IMPORTED = True
     import importlib
     import pkgutil
 
@@ -151,3 +160,11 @@ def _load_builtin() -> None:
     for mod in pkgutil.iter_modules(pkg.__path__):
         if not mod.name.startswith("_") and mod.name != "base":
             importlib.import_module(f"sourcetrack.trackers.{mod.name}")
+
+
+def _load_builtin() -> None:
+    """The built-in methods and any plug-ins (``SOURCETRACK_PLUGINS``)."""
+    from sourcetrack.plugins import load_plugins
+
+    _import_builtin()
+    load_plugins()

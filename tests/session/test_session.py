@@ -2,17 +2,12 @@
 
 from __future__ import annotations
 
-import ast
-from pathlib import Path
-
 import numpy as np
 
 from sourcetrack.observation import Observation
 from sourcetrack.session import MaxTime, SciClosed, SearchSession
 from sourcetrack.session.guidance import OnArrival
 from sourcetrack.trackers.base import SCI
-
-PKG = Path(__file__).resolve().parents[2] / "sourcetrack" / "session"
 
 
 class Script:
@@ -74,18 +69,3 @@ def test_max_time_stops_without_a_waypoint():
     assert s.observe(o(1.0)).stop is None
     d = s.observe(o(2.0))
     assert d.stop is not None and not d.stop.success and d.waypoint is None
-
-
-def test_session_imports_nothing_from_the_simulator():
-    """The API a boat calls: no sim, no h5py, no campaign (checked on the source)."""
-    for path in PKG.glob("*.py"):
-        tree = ast.parse(path.read_text())
-        for node in ast.walk(tree):
-            names = []
-            if isinstance(node, ast.Import):
-                names = [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module:
-                names = [node.module]
-            for n in names:
-                assert not n.startswith(("sourcetrack.sim", "h5py", "sourcetrack.campaign",
-                                         "sourcetrack.trial")), f"{path.name} imports {n}"

@@ -1,0 +1,59 @@
+"""The import directions the README's Architecture section states, checked on the source.
+
+Every import counts, including those inside functions (the registries' lazy imports in config
+are the one documented exception: validation consults the plug-in registries).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "sourcetrack"
+
+#: package or module -> prefixes it must never import
+FORBIDDEN: dict[str, tuple[str, ...]] = {
+    "trackers": ("sourcetrack.sim", "sourcetrack.session", "sourcetrack.campaign",
+                 "sourcetrack.report", "sourcetrack.trial", "sourcetrack.cli",
+                 "sourcetrack.triallog", "h5py"),
+    "session": ("sourcetrack.sim", "sourcetrack.campaign", "sourcetrack.report",
+                "sourcetrack.trial", "sourcetrack.cli", "sourcetrack.triallog", "h5py"),
+    "sim": ("sourcetrack.trackers", "sourcetrack.session", "sourcetrack.campaign",
+            "sourcetrack.report", "sourcetrack.trial", "sourcetrack.cli"),
+    "report": ("sourcetrack.sim", "sourcetrack.trackers", "sourcetrack.session",
+               "sourcetrack.campaign", "sourcetrack.trial"),
+    # the campaign may use the trackers' public face (registry, labels), not their modules
+    "campaign": ("sourcetrack.trackers.", "sourcetrack.session", "sourcetrack.report"),
+}
+#: the ground floor: these import nothing of ours but errors
+GROUND = ("observation.py", "grid.py", "errors.py", "atomic.py", "hashing.py", "plugins.py",
+          "outcome.py")
+
+
+def _imports(path: Path) -> list[str]:
+    names = []
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.append(node.module)
+    return names
+
+
+@pytest.mark.parametrize("place", sorted(FORBIDDEN))
+def test_layers_import_downwards_only(place):
+    bad = []
+    for path in sorted((PKG / place).rglob("*.py")):
+        for name in _imports(path):
+            if name.startswith(FORBIDDEN[place]):
+                bad.append(f"{path.relative_to(PKG.parent)} imports {name}")
+    assert not bad, "\n".join(bad)
+
+
+@pytest.mark.parametrize("module", GROUND)
+def test_ground_floor_imports_nothing_of_ours_but_errors(module):
+    names = [n for n in _imports(PKG / module)
+             if n.startswith("sourcetrack") and n != "sourcetrack.errors"]
+    assert not names, f"{module} imports {names}"

@@ -1,0 +1,76 @@
+"""A method with its own parameters, added from one file, run by ``compare`` with ``--set``."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from tests.conftest import REPO, SCENARIOS
+
+PLUGIN = Path(__file__).resolve().parent / "plugins" / "surge_cast.py"
+
+
+def _cli(*args: str, env_extra: dict[str, str]) -> subprocess.CompletedProcess:
+    env = {**os.environ, **env_extra}
+    return subprocess.run([sys.executable, "-m", "sourcetrack.cli", *args], capture_output=True,
+                          text=True, timeout=600, cwd=REPO, env=env)
+
+
+@pytest.fixture(scope="module")
+def plumes(tmp_path_factory):
+    return tmp_path_factory.mktemp("plumes")
+
+
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_one_file_method_runs_in_compare_with_its_own_parameter(tmp_path, plumes, jobs):
+    out = tmp_path / "study"
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--methods", "surge,proposed",
+                "--starts", "1", "--min-trials", "2", "--max-trials", "2", "--jobs", jobs,
+                "--out", str(out), "--plumes", str(plumes), "--set", "tracker.surge.surge_m=15",
+                env_extra={"SOURCETRACK_PLUGINS": str(PLUGIN)})
+    assert proc.returncode == 0, proc.stderr
+    rows = pd.read_csv(out / "trials.csv")
+    assert set(rows["method"]) == {"surge", "proposed"} and (rows["status"] == "ok").all()
+    study = json.loads((out / "study.json").read_text())
+    resolved = study["scenarios"][0]["resolved"]
+    assert resolved["tracker"]["surge"] == {"surge_m": 15.0, "cast_m": 20.0, "spread_m": 3.0}
+    assert study["method_labels"]["surge"] == "Surge-cast"
+
+
+def test_a_plug_in_parameter_is_validated_like_the_file(tmp_path, plumes):
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--methods", "surge", "--out",
+                str(tmp_path / "s"), "--plumes", str(plumes), "--set",
+                "tracker.surge.surge_m=-1", env_extra={"SOURCETRACK_PLUGINS": str(PLUGIN)})
+    assert proc.returncode == 2
+    line = proc.stderr.strip().splitlines()
+    assert len(line) == 1 and "tracker.surge.surge_m" in line[0], proc.stderr
+    # Without the plug-in the section is unknown, and said so.
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--methods", "proposed", "--out",
+                str(tmp_path / "s"), "--plumes", str(plumes), "--set",
+                "tracker.surge.surge_m=15", env_extra={"SOURCETRACK_PLUGINS": ""})
+    assert proc.returncode == 2 and "tracker.surge" in proc.stderr
+
+
+def test_a_missing_plug_in_file_is_one_clear_line(tmp_path):
+    proc = _cli("trial", str(SCENARIOS / "a.yaml"), "--plumes", str(tmp_path / "p"), "--out",
+                str(tmp_path / "t"), env_extra={"SOURCETRACK_PLUGINS": "/nonexistent/x.py"})
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "SOURCETRACK_PLUGINS" in lines[0], proc.stderr
+
+
+def test_duplicate_method_names_are_refused():
+    from sourcetrack.trackers.base import register
+
+    class Impostor:
+        name = "proposed"
+        label = "Impostor"
+
+    with pytest.raises(ValueError, match="already registered"):
+        register(Impostor)

@@ -1,0 +1,119 @@
+"""Every registered method through the tracker protocol on every shipped scenario.
+
+In the spirit of gymnasium's ``env_checker``: a method added from one file (the surge-cast
+plug-in of tests/plugins is loaded here too) must keep the protocol's promises, whatever it does
+inside: the declared attributes, a belief of the grid's shape that sums to 1, finite estimates and
+credible intervals, waypoints inside the workspace, and the same answers for the same inputs.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sourcetrack.config import load_scenario
+from sourcetrack.trackers.base import available_methods, make_tracker, tracker_class
+from sourcetrack.trial import tracker_context
+from tests.conftest import SCENARIOS
+
+PLUGIN = Path(__file__).resolve().parents[1] / "plugins" / "surge_cast.py"
+
+
+METHODS = [*available_methods(), "surge"]  # the built-ins and the plug-in
+
+
+@pytest.fixture(autouse=True, scope="module")
+def surge_plugin():
+    """Register the plug-in for this module only (the registry is restored afterwards)."""
+    from sourcetrack.plugins import _load_file
+    from sourcetrack.trackers import base
+
+    before = dict(base._REGISTRY)
+    _load_file(PLUGIN)
+    if "surge" not in base._REGISTRY:  # the module was imported earlier in this process
+        import sys
+
+        mod = next(m for n, m in sys.modules.items() if n.startswith("sourcetrack_plugin_")
+                   and hasattr(m, "SurgeCast"))
+        base._REGISTRY["surge"] = mod.SurgeCast
+    yield
+    base._REGISTRY.clear()
+    base._REGISTRY.update(before)
+
+
+SHIPPED = sorted(p.name for p in SCENARIOS.glob("*.yaml"))
+
+
+def _probes(scenario, n: int = 25) -> list[tuple[tuple[float, float], float]]:
+    """A walk from the start towards the source: misses, then hits near the source."""
+    sx, sy = scenario.starts[0]
+    qx, qy = scenario.source.position
+    out = []
+    for k in range(n):
+        f = k / (n - 1)
+        xy = (sx + f * (qx - sx), sy + f * (qy - sy))
+        out.append((xy, 1.0 if f > 0.6 else 0.0))
+    return out
+
+
+def _run(method: str, scenario) -> list:
+    start = scenario.start(1)
+    tracker = make_tracker(method, tracker_context(scenario, start),
+                           scenario.tracker.params_for(method))
+    tracker.reset(start)
+    trace = []
+    for xy, c in _probes(scenario):
+        tracker.update(xy, c)
+        trace.append((tracker.next_waypoint(), tracker.estimate(), tracker.sci(),
+                      np.array(tracker.belief)))
+    return trace
+
+
+def test_the_surge_plug_in_is_registered():
+    assert {"proposed", "cimb", "bessel", "surge"} <= set(available_methods())
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_declares_name_label_and_parameters(method):
+    cls = tracker_class(method)
+    assert cls.name == method and isinstance(cls.label, str) and cls.label
+    params = getattr(cls, "Params", None)
+    if params is not None:
+        params()  # every parameter has a default
+
+
+@pytest.mark.parametrize("scenario_file", SHIPPED)
+@pytest.mark.parametrize("method", METHODS)
+def test_protocol_promises(method, scenario_file):
+    sc = load_scenario(SCENARIOS / scenario_file)
+    hx, hy = sc.workspace.half
+    shape = (round(sc.workspace.size[1] / sc.workspace.cell),
+             round(sc.workspace.size[0] / sc.workspace.cell))
+    trace = _run(method, sc)
+    for waypoint, estimate, sci, belief in trace:
+        assert belief.shape == shape
+        assert np.all(np.isfinite(belief)) and belief.min() >= 0.0
+        assert belief.sum() == pytest.approx(1.0, abs=1e-9)
+        assert all(math.isfinite(v) for v in (*waypoint, *estimate))
+        assert -hx <= waypoint[0] <= hx and -hy <= waypoint[1] <= hy
+        assert -hx <= estimate[0] <= hx and -hy <= estimate[1] <= hy
+        assert sci.width_x_m >= 0 and sci.width_y_m >= 0 and math.isfinite(sci.width_m)
+    again = _run(method, sc)
+    for (w1, e1, s1, b1), (w2, e2, s2, b2) in zip(trace, again, strict=True):
+        assert w1 == w2 and e1 == e2 and s1 == s2
+        np.testing.assert_array_equal(b1, b2)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_reset_forgets(method):
+    sc = load_scenario(SCENARIOS / "a.yaml")
+    start = sc.start(1)
+    tracker = make_tracker(method, tracker_context(sc, start), sc.tracker.params_for(method))
+    fresh = np.array(tracker.belief)
+    for xy, c in _probes(sc):
+        tracker.update(xy, c)
+    tracker.reset(start)
+    np.testing.assert_array_equal(np.array(tracker.belief), fresh)
