@@ -13,7 +13,15 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+    model_validator,
+)
 
 from sourcetrack.errors import InputError
 from sourcetrack.hashing import content_hash
@@ -23,6 +31,9 @@ NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
 FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
 Vec2 = tuple[FiniteFloat, FiniteFloat]
 
+
+#: Validation context key: the data were validated by the parent process already.
+VALIDATED_BY_PARENT = "validated_by_parent"
 
 #: Largest plume (float32 frames held in memory by the solver and by every trial worker).
 MAX_PLUME_GB = 4.0
@@ -290,7 +301,7 @@ class Scenario(_Model):
     base_dir: str = Field(".", exclude=True)
 
     @model_validator(mode="after")
-    def _cross_checks(self) -> Scenario:
+    def _cross_checks(self, info: ValidationInfo) -> Scenario:
         ws = self.workspace
         if not ws.contains(self.source.position):
             raise _FieldError("source.position", "is outside the workspace")
@@ -329,7 +340,10 @@ class Scenario(_Model):
             if not p.frames:
                 raise _FieldError("plume.frames", "is required when plume.solver is 'frames'")
             frames = self.frames_path()
-            if frames is not None and not frames.exists():
+            # A worker rebuilding an already-validated scenario may not share the parent's
+            # filesystem (dask): what only the parent could check, it does not repeat.
+            trusted = bool((info.context or {}).get(VALIDATED_BY_PARENT))
+            if frames is not None and not trusted and not frames.exists():
                 raise _FieldError("plume.frames", f"{frames} does not exist")
         return self
 

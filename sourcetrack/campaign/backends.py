@@ -47,7 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
-from sourcetrack.config import Scenario
+from sourcetrack.config import VALIDATED_BY_PARENT, Scenario
 from sourcetrack.errors import InputError
 from sourcetrack.outcome import measurements
 
@@ -145,7 +145,10 @@ PLUME_CACHE_SIZE = 4  # plumes held per worker process (about 50 MB each at 2.5 
 def _scenario(spec: TrialSpec) -> Scenario:
     scenario = _SCENARIOS.get(spec.scenario_key)
     if scenario is None:
-        scenario = Scenario.model_validate({**spec.scenario_data, "base_dir": spec.base_dir})
+        # The parent validated it: rebuild the typed values without the checks that need the
+        # parent's filesystem (a dask worker may not see the frames path).
+        scenario = Scenario.model_validate({**spec.scenario_data, "base_dir": spec.base_dir},
+                                           context={VALIDATED_BY_PARENT: True})
         _SCENARIOS[spec.scenario_key] = scenario
     return scenario
 

@@ -49,3 +49,26 @@ def test_stuck_trial_times_out_on_an_existing_cluster(tmp_path):
     assert err[["method", "trial"]].values.tolist() == [["slow", "1"]]
     assert err.message.tolist() == ["timed out after 3 s"]
     assert summary.exit_code == 1
+
+
+class FramesVanishAfterPreparation(fakes.FakePlumes):
+    """The parent prepares the plume, then the frames leave this filesystem: what a dask worker
+    on another machine sees."""
+
+    def ensure(self, scenario, plumes_dir):
+        path = super().ensure(scenario, plumes_dir)
+        frames = scenario.frames_path()
+        if frames is not None and frames.exists():
+            frames.rename(frames.with_suffix(".gone"))
+        return path
+
+
+def test_frames_scenario_runs_on_workers_that_cannot_see_the_frames(tmp_path):
+    frames = tmp_path / "frames.tar.xz"
+    frames.write_bytes(b"not read by the fake plume provider")
+    sc = fakes.scenario("fr", starts=1, plume={"solver": "frames", "frames": str(frames)})
+    summary = study(tmp_path, scenarios=[sc], methods=["all"], backend="dask", jobs=2,
+                    plumes=FramesVanishAfterPreparation())
+    assert not frames.exists()
+    df = read(summary.trials_csv)
+    assert len(df) == 4 and (df.status == "ok").all(), df.message.tolist()
