@@ -14,7 +14,7 @@ from typing import Annotated
 
 import typer
 
-from sourcetrack.errors import InputError
+from sourcetrack.errors import InputError, renamed
 
 app = typer.Typer(
     add_completion=False,
@@ -100,7 +100,10 @@ def trial(
 
     (sc,) = _load([scenario], set_)
     _check_dirs(out=out, plumes=plumes)
-    sc.start(start)
+    try:
+        sc.start(start)
+    except InputError as exc:
+        raise renamed(exc, {"start": (None, "--start")}) from None
     if method not in available_methods():
         raise InputError(
             f"unknown method {method!r}; valid methods: {', '.join(available_methods())}",
@@ -176,7 +179,6 @@ def compare(
     set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
 ) -> None:
     """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
-    from sourcetrack.campaign import run_study
 
     loaded = _load(scenarios, set_)
     _check_dirs(out=out, plumes=plumes)
@@ -196,7 +198,29 @@ def compare(
         if methods is not None
         else list(study.methods)
     )
-    summary = run_study(
+    first = str(scenarios[0])
+    given = {"methods": methods, "starts": starts, "backend": backend, "scheduler": scheduler,
+             "jobs": jobs, "seed": seed, "min_trials": min_trials,
+             "min_successes": min_successes, "max_trials": max_trials}
+    names = {k: (None, "--" + k.replace("_", "-")) if v is not None or k in _FLAG_ONLY
+             else (first, f"study.{k}") for k, v in given.items()}
+    try:
+        summary = _run_compare(loaded, method_list, starts, out, plumes, jobs, backend,
+                               scheduler, study, seed, min_trials, min_successes, max_trials)
+    except InputError as exc:
+        raise renamed(exc, names) from None
+    _print_compare(summary)
+
+
+#: compare options that have no scenario field behind them
+_FLAG_ONLY = frozenset({"backend", "scheduler", "jobs", "starts"})
+
+
+def _run_compare(loaded, method_list, starts, out, plumes, jobs, backend, scheduler, study,
+                 seed, min_trials, min_successes, max_trials):
+    from sourcetrack.campaign import run_study
+
+    return run_study(
         loaded,
         methods=method_list,
         starts=_int_list(starts, "--starts"),
@@ -211,6 +235,9 @@ def compare(
         max_trials=study.max_trials if max_trials is None else max_trials,
         progress=None,
     )
+
+
+def _print_compare(summary) -> None:
     for cell in summary.cells:
         typer.echo(
             f"{cell.variant:>6} {cell.method:<9} {cell.successes}/{cell.ok} successes, "
@@ -260,10 +287,10 @@ def report(
 @app.command()
 def methods() -> None:
     """List the search methods and their scenario parameters (``tracker.<method>``)."""
-    from sourcetrack.config import Tracker
+    from sourcetrack.config import TrackerSettings
     from sourcetrack.trackers import available_methods
 
-    defaults = Tracker().model_dump()
+    defaults = TrackerSettings().model_dump()
     for name in available_methods():
         params = defaults.get(name)
         typer.echo(f"{name}: {json.dumps(params) if params is not None else '(no parameters)'}")

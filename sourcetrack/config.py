@@ -121,7 +121,7 @@ class Plume(_Model):
         return self.eddy_diffusivity + self.molecular_diffusivity
 
 
-class Vehicle(_Model):
+class VehicleSettings(_Model):
     """BlueBoat-class USV under ArduPilot guided mode (a kinematic stand-in)."""
 
     model: str = Field("blueboat", description="vehicle model, by registered name")
@@ -155,7 +155,7 @@ class Vehicle(_Model):
         return v
 
     @model_validator(mode="after")
-    def _ordered(self) -> Vehicle:
+    def _ordered(self) -> VehicleSettings:
         lo, hi = self.arming_delay
         if lo > hi:
             raise ValueError("arming_delay must be [min, max] with min <= max")
@@ -185,7 +185,7 @@ class Guidance(_Model):
         return v
 
 
-class Sonde(_Model):
+class SondeSettings(_Model):
     interval: PositiveFloat = Field(1.0, description="s, between probes / tracker updates")
     threshold: PositiveFloat = Field(0.1, description="kg/m³, hit when concentration >= this")
     noise_std: NonNegFloat = Field(0.0, description="kg/m³, additive Gaussian noise")
@@ -194,7 +194,7 @@ class Sonde(_Model):
     )
 
 
-class Tracker(_Model):
+class TrackerSettings(_Model):
     """Settings shared by every method, plus one section per registered method
     (``tracker.<method>``), each validated by that method's own parameter model."""
 
@@ -291,10 +291,10 @@ class Scenario(_Model):
     flow: Flow
     plume: Plume = Plume()
     starts: Annotated[list[Vec2], Field(min_length=1)]
-    vehicle: Vehicle = Vehicle()
+    vehicle: VehicleSettings = VehicleSettings()
     guidance: Guidance = Guidance()
-    sonde: Sonde = Sonde()
-    tracker: Tracker = Tracker()
+    sonde: SondeSettings = SondeSettings()
+    tracker: TrackerSettings = TrackerSettings()
     scoring: Scoring = Scoring()
     study: Study = Study()
     # Directory the YAML was read from, for relative paths (not part of the content).
@@ -357,7 +357,7 @@ class Scenario(_Model):
         if not 1 <= k <= len(self.starts):
             raise InputError(
                 f"start index {k} is out of range (this scenario has starts 1..{len(self.starts)})",
-                field="--start",
+                field="start",
             )
         return self.starts[k - 1]
 

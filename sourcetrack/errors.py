@@ -9,6 +9,7 @@ class InputError(Exception):
     exit_code = 2
 
     def __init__(self, message: str, *, path: str | None = None, field: str | None = None):
+        self.message = message
         self.path = path
         self.field = field
         where = ""
@@ -20,3 +21,12 @@ class InputError(Exception):
         elif field:
             where = f"{field}: "
         super().__init__(f"{where}{message}")
+
+
+def renamed(exc: InputError, names: dict[str, tuple[str | None, str]]) -> InputError:
+    """The same error with its field renamed by the caller: ``names`` maps a domain field to
+    (path, field) as the user wrote it (a CLI flag, or the scenario field it came from)."""
+    if exc.field not in names:
+        return exc
+    path, field = names[exc.field]
+    return InputError(exc.message, path=path, field=field)

@@ -136,3 +136,13 @@ def test_compare_rejects_differing_study_sections(tmp_path):
     assert proc.returncode == 2
     assert "study.seed" in proc.stderr and "b2.yaml" in proc.stderr
     assert not (tmp_path / "s").exists()
+
+
+def test_compare_names_the_flag_or_the_scenario_field(tmp_path):
+    """A bad sampling value is reported where the user set it: a flag, or the YAML field."""
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--max-trials", "2", "--out",
+                str(tmp_path / "s"), "--plumes", str(tmp_path / "p"))
+    assert proc.returncode == 2 and "--max-trials: " in proc.stderr, proc.stderr
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--set", "study.max_trials=2", "--out",
+                str(tmp_path / "s"), "--plumes", str(tmp_path / "p"))
+    assert proc.returncode == 2 and "a.yaml: study.max_trials: " in proc.stderr, proc.stderr

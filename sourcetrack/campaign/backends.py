@@ -434,7 +434,7 @@ class DaskRunner:
             import distributed
         except ImportError:
             raise InputError(
-                "needs dask.distributed: pip install 'sourcetrack[dask]'", field="--backend"
+                "needs dask.distributed: pip install 'sourcetrack[dask]'", field="backend"
             ) from None
         self._distributed = distributed
         self.trial_fn = trial_fn
@@ -449,7 +449,7 @@ class DaskRunner:
             except (OSError, TimeoutError) as exc:
                 raise InputError(
                     f"cannot reach the dask scheduler at {scheduler} ({_one_line(exc)})",
-                    field="--scheduler",
+                    field="scheduler",
                 ) from None
         else:
             import logging

@@ -35,13 +35,13 @@ class SamplingRule:
 
     def __post_init__(self) -> None:
         if self.min_trials < 1:
-            raise InputError(f"must be >= 1, got {self.min_trials}", field="--min-trials")
+            raise InputError(f"must be >= 1, got {self.min_trials}", field="min_trials")
         if self.min_successes < 0:
-            raise InputError(f"must be >= 0, got {self.min_successes}", field="--min-successes")
+            raise InputError(f"must be >= 0, got {self.min_successes}", field="min_successes")
         if self.max_trials < self.min_trials:
             raise InputError(
                 f"must be >= --min-trials ({self.min_trials}), got {self.max_trials}",
-                field="--max-trials",
+                field="max_trials",
             )
 
     def wants_more(self, attempts: int, successes: int) -> bool:

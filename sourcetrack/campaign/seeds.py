@@ -27,7 +27,7 @@ def variant_code(variant: str) -> int:
 def trial_seed(root_seed: int, variant: str, trial: int) -> int:
     """Seed of trial ``trial`` (1-based) of ``variant`` under ``root_seed``; a 63-bit int."""
     if root_seed < 0:
-        raise InputError(f"must be >= 0, got {root_seed}", field="--seed")
+        raise InputError(f"must be >= 0, got {root_seed}", field="seed")
     if trial < 1:
         raise ValueError(f"trial indices are 1-based, got {trial}")
     ss = np.random.SeedSequence([int(root_seed), variant_code(variant), int(trial)])

@@ -181,7 +181,7 @@ def _validate(
         names[s.name] = 1
     methods = list(methods)
     if not methods:
-        raise InputError("no method given", field="--methods")
+        raise InputError("no method given", field="methods")
     valid = sorted(known_methods) if known_methods is not None else None
     if valid is None:
         from sourcetrack.trackers import available_methods
@@ -191,30 +191,30 @@ def _validate(
         if m not in valid:
             raise InputError(
                 f"unknown method {m!r}; valid methods: {', '.join(valid) or '(none registered)'}",
-                field="--methods",
+                field="methods",
             )
     if len(set(methods)) != len(methods):
-        raise InputError("a method is listed twice", field="--methods")
+        raise InputError("a method is listed twice", field="methods")
     if starts is not None:
         if not starts:
-            raise InputError("no start given", field="--starts")
+            raise InputError("no start given", field="starts")
         if len(set(starts)) != len(starts):
-            raise InputError("a start is listed twice", field="--starts")
+            raise InputError("a start is listed twice", field="starts")
         for s in scenarios:
             for k in starts:
                 s.start(k)  # raises InputError when out of range
     if backend not in BACKENDS:
         raise InputError(
-            f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}", field="--backend"
+            f"unknown backend {backend!r}; valid: {', '.join(BACKENDS)}", field="backend"
         )
     if scheduler and backend != "dask":
-        raise InputError("--scheduler needs --backend dask", field="--scheduler")
+        raise InputError("a scheduler needs the dask backend", field="scheduler")
     if jobs is not None and jobs < 1:
-        raise InputError(f"must be >= 1, got {jobs}", field="--jobs")
+        raise InputError(f"must be >= 1, got {jobs}", field="jobs")
     if seed < 0:
-        raise InputError(f"must be >= 0, got {seed}", field="--seed")
+        raise InputError(f"must be >= 0, got {seed}", field="seed")
     if trial_timeout_s is not None and not trial_timeout_s > 0:
-        raise InputError(f"must be > 0, got {trial_timeout_s}", field="--trial-timeout")
+        raise InputError(f"must be > 0, got {trial_timeout_s}", field="trial_timeout_s")
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("exists and is not a directory", path=str(out_dir))
 

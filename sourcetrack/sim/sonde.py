@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sourcetrack.config import Sonde as SondeConfig
+from sourcetrack.config import SondeSettings as SondeConfig
 from sourcetrack.sim.plume import PlumeField
 
 

@@ -16,7 +16,7 @@ from typing import Protocol
 
 import numpy as np
 
-from sourcetrack.config import Vehicle as VehicleConfig
+from sourcetrack.config import VehicleSettings as VehicleConfig
 
 
 @dataclass

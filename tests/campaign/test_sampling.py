@@ -71,7 +71,7 @@ def test_sequence_too_short():
 
 @pytest.mark.parametrize(
     ("args", "field"),
-    [((0, 3, 10), "--min-trials"), ((4, -1, 10), "--min-successes"), ((4, 3, 3), "--max-trials")],
+    [((0, 3, 10), "min_trials"), ((4, -1, 10), "min_successes"), ((4, 3, 3), "max_trials")],
 )
 def test_bad_parameters(args, field):
     with pytest.raises(InputError, match=field):

@@ -60,7 +60,7 @@ def test_not_salted_by_the_interpreter():
 
 
 def test_bad_root_seed():
-    with pytest.raises(InputError, match="--seed"):
+    with pytest.raises(InputError, match="seed: "):
         trial_seed(-1, "a-1", 1)
     with pytest.raises(ValueError):
         trial_seed(0, "a-1", 0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sourcetrack.config import Sonde as SondeConfig
+from sourcetrack.config import SondeSettings as SondeConfig
 from sourcetrack.sim.plume import PlumeField
 from sourcetrack.sim.sonde import SondeReader as Sonde
 

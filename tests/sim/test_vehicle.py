@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sourcetrack.config import Vehicle as VehicleConfig
+from sourcetrack.config import VehicleSettings as VehicleConfig
 from sourcetrack.sim.vehicle import BlueBoat as Vehicle
 
 
