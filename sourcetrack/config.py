@@ -96,7 +96,8 @@ class Flow(_Model):
 
 
 class Plume(_Model):
-    solver: Literal["fv", "frames"] = "fv"
+    solver: str = Field("fv", description="plume backend: fv (our solver), frames (imported "
+                        "ParaView/OpenFOAM frames), or any registered backend")
     eddy_diffusivity: PositiveFloat = Field(0.5, description="m²/s, horizontal turbulent")
     molecular_diffusivity: NonNegFloat = Field(4.9e-10, description="m²/s (fluorescein)")
     depth: PositiveFloat = Field(1.0, description="m, mixed layer; concentration in kg/m³")
@@ -115,6 +116,15 @@ class Plume(_Model):
         None, description="internal cells per output cell and axis; null: automatic"
     )
     frames: str | None = Field(None, description="ParaView CSV frames (dir or .tar[.xz])")
+
+    @field_validator("solver")
+    @classmethod
+    def _registered(cls, v: str) -> str:
+        from sourcetrack.sim.backends import plume_backends  # the registry, lazily
+
+        if v not in plume_backends():
+            raise ValueError(f"unknown plume backend {v!r}; valid: {', '.join(plume_backends())}")
+        return v
 
     @property
     def diffusivity(self) -> float:

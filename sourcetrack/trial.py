@@ -16,6 +16,7 @@ from sourcetrack.config import Scenario
 from sourcetrack.grid import Grid
 from sourcetrack.outcome import TrialResult
 from sourcetrack.session import MaxTime, SciClosed, SearchSession, make_guidance
+from sourcetrack.sim.backends import backend_for, realise
 from sourcetrack.sim.env import SurveyEnv
 from sourcetrack.sim.plume import PlumeField
 from sourcetrack.trackers import TrackerContext, make_tracker
@@ -61,16 +62,23 @@ def run_trial(
     start: int,
     method: str,
     seed: int,
-    plume: PlumeField,
+    plume: PlumeField | None,
     log_path: Path | None = None,
 ) -> TrialResult:
     """Run one search from start ``start`` (1-based) with ``method``; optionally write its log.
 
-    The environment (plume, boat, sonde) and the session (tracker, guidance, stop rules) meet
-    only here, through observations and waypoints; the true source is used only to score.
+    ``plume`` is the cached field of a precomputed backend; a stochastic backend's field is
+    realised here from ``seed`` (pass None). The environment (plume, boat, sonde) and the
+    session (tracker, guidance, stop rules) meet only here, through observations and
+    waypoints; the true source is used only to score.
     """
     start_xy = scenario.start(start)
     step_s = update_interval_s(scenario)
+    backend = backend_for(scenario)
+    if backend.stochastic:  # realised from the trial's seed: the same for every method
+        plume = realise(scenario, seed)
+    elif plume is None:
+        raise ValueError("a precomputed plume backend needs its field (sim.store.load_plume)")
     env = SurveyEnv(scenario, plume, step_s)
     session = build_session(scenario, start_xy, method)
     recorder = None
@@ -117,7 +125,7 @@ def run_trial(
             Path(log_path),
             grid=Grid.for_workspace(scenario.workspace.size, scenario.workspace.cell),
             config=scenario.resolved(), result=result.to_dict(), arming_s=launch.arming_s,
-            plume_t0_s=launch.plume_t0_s, plume_key=str(plume.attrs.get("key", "")),
+            plume_t0_s=launch.plume_t0_s, plume_key=str(getattr(plume, "attrs", {}).get("key", "")),
         )
     return result
 

@@ -18,7 +18,7 @@ import numpy as np
 
 from sourcetrack.config import Scenario
 from sourcetrack.observation import Observation
-from sourcetrack.sim.plume import PlumeField
+from sourcetrack.sim.backends import ConcentrationField
 from sourcetrack.sim.sonde import SondeReader
 from sourcetrack.sim.vehicle import VehicleModel, make_vehicle
 
@@ -32,7 +32,7 @@ class LaunchInfo:
 
 
 class SurveyEnv:
-    def __init__(self, scenario: Scenario, field: PlumeField, step_s: float) -> None:
+    def __init__(self, scenario: Scenario, field: ConcentrationField, step_s: float) -> None:
         self.scenario = scenario
         self.field = field
         self.step_s = float(step_s)

@@ -5,13 +5,14 @@ from __future__ import annotations
 import numpy as np
 
 from sourcetrack.config import SondeSettings as SondeConfig
-from sourcetrack.sim.plume import PlumeField
+from sourcetrack.sim.backends import ConcentrationField
 
 
 class SondeReader:
     """Reads the field at the boat, adds optional noise, clips at 0."""
 
-    def __init__(self, config: SondeConfig, plume: PlumeField, rng: np.random.Generator) -> None:
+    def __init__(self, config: SondeConfig, plume: ConcentrationField,
+                 rng: np.random.Generator) -> None:
         self.cfg = config
         self.plume = plume
         self.rng = rng

@@ -11,7 +11,6 @@ Layout of ``<name>.h5``:
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
@@ -25,55 +24,13 @@ from sourcetrack.atomic import atomic_path
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
 from sourcetrack.hashing import content_hash
+from sourcetrack.sim.backends import backend_for
 from sourcetrack.sim.plume import PlumeField
-
-# Bump when a change of the solver or importer changes the fields it produces.
-SOLVER_REVISION = 2
-FRAMES_REVISION = 1
-
-
-def _frames_fingerprint(path: Path) -> dict[str, Any]:
-    """Identify the imported data by content (file bytes, or names and sizes in a directory)."""
-    if not path.exists():
-        raise InputError(f"frames path {path} does not exist", field="plume.frames")
-    h = hashlib.sha256()
-    if path.is_dir():
-        for f in sorted(path.iterdir()):
-            if f.is_file():
-                st = f.stat()
-                h.update(f"{f.name}:{st.st_size}:{int(st.st_mtime)}\n".encode())
-    else:
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-    return {"frames_digest": h.hexdigest()[:16], "frames_revision": FRAMES_REVISION}
 
 
 def plume_config(scenario: Scenario) -> dict[str, Any]:
     """The resolved configuration that determines the plume field (and nothing else)."""
-    data = scenario.resolved()
-    plume = dict(data["plume"])
-    cfg: dict[str, Any] = {
-        "workspace": {"size": data["workspace"]["size"]},
-        "source": data["source"],
-        "flow": data["flow"],
-        "plume": plume,
-    }
-    if scenario.plume.solver == "frames":
-        frames = scenario.frames_path()
-        assert frames is not None
-        # The import grid is the paper's 5 m tracker grid; solver settings do not apply.
-        for k in ("eddy_diffusivity", "molecular_diffusivity", "resolution", "limiter", "scheme",
-                  "refinement"):
-            plume.pop(k, None)
-        plume["frames"] = str(frames)
-        cfg["workspace"]["cell"] = data["workspace"]["cell"]
-        cfg.update(_frames_fingerprint(frames))
-        cfg["source"] = {}  # the data are what they are; the source is only metadata
-    else:
-        plume.pop("frames", None)
-        cfg["solver_revision"] = SOLVER_REVISION
-    return cfg
+    return backend_for(scenario).key_config(scenario)
 
 
 def plume_key(scenario: Scenario) -> str:
@@ -85,38 +42,12 @@ def _key_of(config: dict[str, Any]) -> str:
 
 
 def compute_plume(scenario: Scenario) -> PlumeField:
-    """Run the solver, or import the frames, as the scenario says."""
-    p = scenario.plume
-    if p.solver == "frames":
-        from sourcetrack.sim.frames import import_frames
-
-        frames = scenario.frames_path()
-        assert frames is not None
-        if not frames.exists():
-            raise InputError(f"frames path {frames} does not exist", field="plume.frames")
-        field = import_frames(
-            frames, size_m=scenario.workspace.size, cell_m=scenario.workspace.cell
-        )
-        n_keep = int(np.floor(p.duration / p.output_interval + 1e-9)) + 1
-        if field.t[-1] > p.duration + 1e-9:
-            field = PlumeField(field.concentration[:n_keep], field.t[:n_keep], field.x, field.y)
-        return field
-    from sourcetrack.sim.solver import solve_plume
-
-    return solve_plume(
-        size_m=scenario.workspace.size,
-        resolution_m=p.resolution,
-        source_xy=scenario.source.position,
-        rate_kg_s=scenario.source.rate,
-        depth_m=p.depth,
-        diffusivity_m2_s=p.diffusivity,
-        velocity_m_s=scenario.flow.velocity,
-        duration_s=p.duration,
-        output_interval_s=p.output_interval,
-        limiter=p.limiter,
-        scheme=p.scheme,
-        refinement=p.refinement,
-    )
+    """Build the scenario's field with its backend (a precomputed, deterministic one)."""
+    backend = backend_for(scenario)
+    if backend.stochastic:
+        raise InputError(f"plume backend {backend.name!r} is realised per trial, not cached",
+                         field="plume.solver")
+    return backend.build(scenario, None)
 
 
 def write_plume(
