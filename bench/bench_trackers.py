@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from sourcetrack.config import load_scenario
+from sourcetrack.session.factory import tracker_context
 from sourcetrack.trackers import kernel as K
 from sourcetrack.trackers.base import make_tracker
 from sourcetrack.trackers.categorical import KernelTracker, fill_candidates, prepare_regions
-from sourcetrack.trial import tracker_context
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -15,46 +15,13 @@ from pathlib import Path
 from sourcetrack.config import Scenario
 from sourcetrack.grid import Grid
 from sourcetrack.outcome import TrialResult
-from sourcetrack.session import MaxTime, SciClosed, SearchSession, make_guidance
+from sourcetrack.session import MaxTime
+from sourcetrack.session.factory import build_session, update_interval_s
 from sourcetrack.sim.backends import backend_for, realise
 from sourcetrack.sim.env import SurveyEnv
 from sourcetrack.sim.plume import PlumeField
 from sourcetrack.trackers import TrackerContext, make_tracker
 from sourcetrack.triallog import TrialLogRecorder
-
-
-def tracker_context(scenario: Scenario, start_xy: tuple[float, float]) -> TrackerContext:
-    """The public information a tracker is built from (never the true source)."""
-    t = scenario.tracker
-    return TrackerContext(
-        grid=Grid.for_workspace(scenario.workspace.size, scenario.workspace.cell),
-        flow_velocity=tuple(scenario.flow.velocity),
-        start_xy=(float(start_xy[0]), float(start_xy[1])),
-        threshold=scenario.sonde.threshold,
-        sonde_interval_s=scenario.sonde.interval,
-        candidate_window=t.candidate_window,
-        sci_mass=t.sci_mass,
-        sci_threshold_m=t.sci_threshold,
-        plume_diffusivity_m2_s=scenario.plume.diffusivity,
-    )
-
-
-def build_session(scenario: Scenario, start_xy: tuple[float, float], method: str
-                  ) -> SearchSession:
-    """The decision side of a trial: tracker, guidance policy and stop rules from a scenario."""
-    cfg = scenario.tracker
-    tracker = make_tracker(method, tracker_context(scenario, start_xy),
-                           scenario.tracker.params_for(method))
-    guidance = make_guidance(scenario.guidance.policy, timeout_s=scenario.guidance.timeout)
-    stops = [SciClosed(cfg.sci_threshold, cfg.min_hits),
-             MaxTime(cfg.max_time, update_interval_s(scenario))]
-    return SearchSession(tracker, guidance, stops, threshold=scenario.sonde.threshold)
-
-
-def update_interval_s(scenario: Scenario) -> float:
-    """Time between tracker updates: every probe, or the authors' compute-bound cycle."""
-    cfg = scenario.tracker
-    return scenario.sonde.interval if cfg.update_mode == "fixed_interval" else cfg.compute_time
 
 
 def run_trial(

@@ -201,7 +201,7 @@ def test_initial_last_hit_is_the_configured_start_not_the_drifted_position(plume
         instances.append(t)
         return t
 
-    import sourcetrack.trial as trial_mod
+    import sourcetrack.session.factory as trial_mod
 
     try:
         trial_mod.make_tracker = spy

@@ -21,7 +21,7 @@ import numpy as np
 from sourcetrack.atomic import write_text_atomic
 from sourcetrack.campaign.seeds import trial_seed
 from sourcetrack.config import Scenario, parse_scenario
-from sourcetrack.trial import TrialResult
+from sourcetrack.outcome import TrialResult
 
 PATTERNS = {
     "all": "SSSSSSSSSS",  # 4 successes: stop at 4

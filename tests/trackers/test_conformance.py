@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from sourcetrack.config import load_scenario
+from sourcetrack.session.factory import tracker_context
 from sourcetrack.trackers.base import available_methods, make_tracker, tracker_class
-from sourcetrack.trial import tracker_context
 from tests.conftest import SCENARIOS
 
 PLUGIN = Path(__file__).resolve().parents[1] / "plugins" / "surge_cast.py"
