@@ -107,7 +107,8 @@ class Plume(_Model):
     scheme: Literal["alternating", "strang"] = Field(
         "alternating",
         description="alternating = sweep order alternates, solved on cells <= 1.25 m and "
-        "block-averaged; strang = classic Strang split on the output grid",
+        "block-averaged; strang = the legacy classic Strang split on the output grid, frozen "
+        "(kept only to reproduce earlier comparisons; 8-18 % off the closed forms)",
     )
     limiter: Literal["superbee", "mc", "van_leer", "upwind"] | None = Field(
         None, description="flux limiter; null: superbee (alternating) or van_leer (strang)"
