@@ -33,7 +33,8 @@ in the paper's diagonal flows at 2.5 m; this one is 2–4 %, bench/bench_plume.p
 
 Legacy scheme, "strang" (``scheme="strang"``; frozen: kept bit-for-bit so that earlier
 comparisons can be reproduced, not developed further, 8-18 % off the closed forms where the
-default is 2-5 %; van Leer or upwind, refinement 1 by default, the first solver): X(h/2) · S(h/2) · Y(h) · S(h/2) · X(h/2), consecutive X half
+default is 2-5 %; van Leer or upwind, refinement 1 by default, the first solver):
+X(h/2) · S(h/2) · Y(h) · S(h/2) · X(h/2), consecutive X half
 steps merged; advection and diffusion share one flux pass with C + 2d ≤ 0.9 and the van Leer
 slope capped at α·(upwind difference), α = min(2, 2(1 − 2d − C)/(C(1 − C))).
 

@@ -40,8 +40,8 @@ from scipy.special import k0e
 from sourcetrack.config import PositiveFloat, Section
 from sourcetrack.errors import InputError
 from sourcetrack.grid import Grid
-from sourcetrack.trackers.base import SCI, TrackerContext, register
-from sourcetrack.trackers.sci import credible_intervals, posterior_mean
+from sourcetrack.trackers.base import TrackerContext, register
+from sourcetrack.trackers.belief import GridBelief
 
 # --- calibration -----------------------------------------------------------------------------
 # Emission rate used when ``BesselParams.emission_rate`` is null. It is the result of ONE rule,
@@ -556,7 +556,7 @@ class BesselParams(Section):
 
 
 @register
-class BesselTracker:
+class BesselTracker(GridBelief):
     """Infotaxis with the K0 plume model, binary sonde, and the shared SCI stop.
 
     Parameters that the scenario leaves null are resolved once, in a documented way:
@@ -617,7 +617,7 @@ class BesselTracker:
         self.zero_visited = params.zero_visited
         self.move_set = params.move_set
         self.tables = offset_tables(grid, self.model, context.sonde_interval_s)
-        self._p = np.empty(grid.shape, dtype=np.float64)
+        self._belief = np.empty(grid.shape, dtype=np.float64)
         self._work = np.empty(grid.shape, dtype=np.float64)
         w = context.candidate_window
         self._dS = np.empty(max(w * w, len(NEIGHBOUR_OFFSETS)), dtype=np.float64)
@@ -629,7 +629,7 @@ class BesselTracker:
     # -- protocol --------------------------------------------------------------------------
     def reset(self, start_xy: tuple[float, float]) -> None:
         """Uniform prior; the boat is at ``start_xy``; no hit seen yet."""
-        self._p.fill(1.0 / self._p.size)
+        self._belief.fill(1.0 / self._belief.size)
         self._rng = np.random.default_rng(self.seed)
         self._position = (float(start_xy[0]), float(start_xy[1]))
         self.last_hit_xy = self._position
@@ -648,11 +648,11 @@ class BesselTracker:
         """
         x, y = float(position_xy[0]), float(position_xy[1])
         iy, ix = self.grid.cell_of(x, y)
-        hit = bool(concentration >= self.context.threshold)
+        hit = self.is_hit(concentration)
         t = self.tables
         log_lik = t.window(t.log_p_hit if hit else t.log_p_miss, iy, ix)
         zero = (self.zero_visited and not hit) or self.move_set != "window"
-        _bayes_update(self._p, log_lik, iy, ix, zero)
+        _bayes_update(self._belief, log_lik, iy, ix, zero)
         self._position = (x, y)
         self.n_updates += 1
         if hit:
@@ -667,7 +667,7 @@ class BesselTracker:
         else:
             cy, cx = neighbour_cells(self.grid, iy, ix, 4 if self.move_set == "neighbours4" else 8)
         ds = expected_entropy_change(
-            self._p,
+            self._belief,
             self.tables,
             cy,
             cx,
@@ -680,19 +680,7 @@ class BesselTracker:
         self.last_delta_s = ds[: len(cy)].copy()
         return float(xy[k, 0]), float(xy[k, 1])
 
-    def estimate(self) -> tuple[float, float]:
-        return posterior_mean(self._p, self.grid)
-
-    def sci(self) -> SCI:
-        return credible_intervals(self._p, self.grid, self.context.sci_mass)
-
-    @property
-    def belief(self) -> np.ndarray:
-        view = self._p.view()
-        view.flags.writeable = False
-        return view
-
     def entropy(self) -> float:
         """Shannon entropy of the belief (nats)."""
-        p = self._p[self._p > 0]
+        p = self._belief[self._belief > 0]
         return float(-(p * np.log(p)).sum())

@@ -37,8 +37,8 @@ from pydantic import Field
 
 from sourcetrack.config import PositiveFloat, Section
 from sourcetrack.trackers import kernel as K
-from sourcetrack.trackers.base import SCI, TrackerContext
-from sourcetrack.trackers.sci import credible_intervals, posterior_mean
+from sourcetrack.trackers.base import TrackerContext
+from sourcetrack.trackers.belief import GridBelief
 
 EDGE_RULES = ("authors", "symmetric")
 DEFAULT_EDGE_RULE = "authors"
@@ -467,7 +467,7 @@ class KernelParams(Section):
     )
 
 
-class KernelTracker:
+class KernelTracker(GridBelief):
     """Tracker protocol for the kernel-update methods; subclasses pick the ``divergence``.
 
     Built from public information only (``TrackerContext``): never the true source. Usable step
@@ -556,7 +556,7 @@ class KernelTracker:
         """Fold in one probe: hit when concentration ≥ threshold (docs/method.md §4)."""
         x, y = float(position_xy[0]), float(position_xy[1])
         self.position_xy = (x, y)
-        hit = bool(concentration >= self.threshold)
+        hit = self.is_hit(concentration)
         if hit:
             self.last_hit_xy = (x, y)
             ideal, sigma = self.ideal_hit_rad, self.sigma_hit
@@ -574,18 +574,6 @@ class KernelTracker:
         if k < 0:
             raise RuntimeError("information gain is not finite for any candidate")
         return self.grid.centre(int(self._cand_iy[k]), int(self._cand_ix[k]))
-
-    def estimate(self) -> tuple[float, float]:
-        return posterior_mean(self._belief, self.grid)
-
-    def sci(self) -> SCI:
-        return credible_intervals(self._belief, self.grid, self.context.sci_mass)
-
-    @property
-    def belief(self) -> np.ndarray:
-        v = self._belief.view()
-        v.flags.writeable = False
-        return v
 
     def set_state(
         self,

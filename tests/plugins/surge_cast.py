@@ -14,8 +14,8 @@ import numpy as np
 from pydantic import Field
 
 from sourcetrack.config import PositiveFloat, Section
-from sourcetrack.trackers.base import SCI, TrackerContext, register
-from sourcetrack.trackers.sci import credible_intervals, posterior_mean
+from sourcetrack.trackers.base import TrackerContext, register
+from sourcetrack.trackers.belief import GridBelief
 
 
 class SurgeParams(Section):
@@ -25,13 +25,14 @@ class SurgeParams(Section):
 
 
 @register
-class SurgeCast:
+class SurgeCast(GridBelief):
     name: ClassVar[str] = "surge"
     label: ClassVar[str] = "Surge-cast"
     Params: ClassVar[type[Section]] = SurgeParams
 
     def __init__(self, context: TrackerContext, params: SurgeParams | None = None) -> None:
         self.context = context
+        self.grid = context.grid
         self.params = params or SurgeParams()
         g = context.grid
         self._xx, self._yy = np.meshgrid(g.x, g.y)
@@ -42,7 +43,7 @@ class SurgeCast:
 
     def reset(self, start_xy: tuple[float, float]) -> None:
         g = self.context.grid
-        self._p = np.full(g.shape, 1.0 / (g.nx * g.ny))
+        self._belief = np.full(g.shape, 1.0 / (g.nx * g.ny))
         self._hits: list[tuple[float, float]] = []
         self._last_hit = (float(start_xy[0]), float(start_xy[1]))
         self._position = self._last_hit
@@ -51,14 +52,14 @@ class SurgeCast:
 
     def update(self, position_xy: tuple[float, float], concentration: float) -> None:
         self._position = (float(position_xy[0]), float(position_xy[1]))
-        self._hit_now = concentration >= self.context.threshold
+        self._hit_now = self.is_hit(concentration)
         if self._hit_now:
             self._hits.append(self._position)
             self._last_hit = self._position
             mx, my = np.mean(self._hits, axis=0)
             s = self.params.spread_m
             p = np.exp(-((self._xx - mx) ** 2 + (self._yy - my) ** 2) / (2 * s * s))
-            self._p = p / p.sum()
+            self._belief = p / p.sum()
 
     def next_waypoint(self) -> tuple[float, float]:
         if self._hit_now:
@@ -72,15 +73,4 @@ class SurgeCast:
         hx, hy = self._half
         return (float(min(max(x, -hx), hx)), float(min(max(y, -hy), hy)))
 
-    def estimate(self) -> tuple[float, float]:
-        return posterior_mean(self._p, self.context.grid)
-
-    def sci(self) -> SCI:
-        return credible_intervals(self._p, self.context.grid, self.context.sci_mass)
-
-    @property
-    def belief(self) -> np.ndarray:
-        view = self._p.view()
-        view.flags.writeable = False
-        return view
 

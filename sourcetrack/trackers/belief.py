@@ -1,0 +1,40 @@
+"""What every grid-belief method shares: the hit rule, the estimate and the stopping statistic.
+
+A subclass keeps its belief in ``self._belief`` (shape ``grid.shape``, sums to 1) and its
+``self.context``/``self.grid``; the rest of the protocol's read side comes from here, so the
+posterior mean and the smallest credible intervals (docs/method.md §7) are computed one way for
+every method.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sourcetrack.grid import Grid
+from sourcetrack.trackers.base import SCI, TrackerContext
+from sourcetrack.trackers.sci import credible_intervals, posterior_mean
+
+
+class GridBelief:
+    context: TrackerContext
+    grid: Grid
+    _belief: np.ndarray
+
+    def is_hit(self, concentration: float) -> bool:
+        """The sonde threshold rule (docs/method.md §3): a hit at or above it."""
+        return bool(concentration >= self.context.threshold)
+
+    def estimate(self) -> tuple[float, float]:
+        """Posterior-mean source position (m)."""
+        return posterior_mean(self._belief, self.grid)
+
+    def sci(self) -> SCI:
+        """Smallest credible intervals of the belief's x and y marginals."""
+        return credible_intervals(self._belief, self.grid, self.context.sci_mass)
+
+    @property
+    def belief(self) -> np.ndarray:
+        """The belief as a read-only view."""
+        view = self._belief.view()
+        view.flags.writeable = False
+        return view
