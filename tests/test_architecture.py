@@ -27,9 +27,11 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
     # the campaign may use the trackers' public face (registry, labels), not their modules
     "campaign": ("sourcetrack.trackers.", "sourcetrack.session", "sourcetrack.report"),
 }
-#: the ground floor: these import nothing of ours but errors
+#: the ground floor: these import nothing of ours but errors (the registries: plug-ins)
 GROUND = ("observation.py", "grid.py", "errors.py", "atomic.py", "hashing.py", "plugins.py",
-          "outcome.py")
+          "outcome.py", "registry.py")
+#: what the ground floor may import of ours
+GROUND_ALLOWED = ("sourcetrack.errors", "sourcetrack.plugins")
 
 
 def _imports(path: Path) -> list[str]:
@@ -53,7 +55,7 @@ def test_layers_import_downwards_only(place):
 
 
 @pytest.mark.parametrize("module", GROUND)
-def test_ground_floor_imports_nothing_of_ours_but_errors(module):
+def test_ground_floor_imports_only_errors_and_plugins(module):
     names = [n for n in _imports(PKG / module)
-             if n.startswith("sourcetrack") and n != "sourcetrack.errors"]
+             if n.startswith("sourcetrack") and n not in GROUND_ALLOWED]
     assert not names, f"{module} imports {names}"

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from typing import Protocol
 
-from sourcetrack.errors import InputError
 from sourcetrack.observation import Observation
+from sourcetrack.registry import Registry
 
 
 class GuidancePolicy(Protocol):
@@ -19,14 +19,8 @@ class GuidancePolicy(Protocol):
         """Ask for a new waypoint now? ``waypoint_age_s`` is None before the first one."""
 
 
-_GUIDANCE: dict[str, type] = {}
-
-
-def register_guidance(cls: type) -> type:
-    if cls.name in _GUIDANCE:
-        raise ValueError(f"guidance policy {cls.name!r} is already registered")
-    _GUIDANCE[cls.name] = cls
-    return cls
+_GUIDANCE = Registry("guidance policy", "guidance policies", field="guidance.policy")
+register_guidance = _GUIDANCE.register
 
 
 @register_guidance
@@ -56,14 +50,8 @@ class OnArrival:
 
 
 def guidance_policies() -> list[str]:
-    from sourcetrack.plugins import load_plugins
-
-    load_plugins()
-    return sorted(_GUIDANCE)
+    return _GUIDANCE.names()
 
 
 def make_guidance(name: str, *, timeout_s: float) -> GuidancePolicy:
-    if name not in guidance_policies():
-        raise InputError(f"unknown guidance policy {name!r}; valid: "
-                         f"{', '.join(guidance_policies())}", field="guidance.policy")
-    return _GUIDANCE[name](timeout_s=timeout_s)
+    return _GUIDANCE.lookup(name)(timeout_s=timeout_s)

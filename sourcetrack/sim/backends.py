@@ -18,6 +18,7 @@ import numpy as np
 
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
+from sourcetrack.registry import Registry
 from sourcetrack.sim.plume import PlumeField
 
 # Bump when a change of the solver or importer changes the fields it produces.
@@ -48,29 +49,16 @@ class PlumeBackend(Protocol):
         """The field; ``rng`` is given (and only then used) for a stochastic backend."""
 
 
-_BACKENDS: dict[str, type] = {}
-
-
-def register_backend(cls: type) -> type:
-    if cls.name in _BACKENDS and _BACKENDS[cls.name].__qualname__ != cls.__qualname__:
-        raise ValueError(f"plume backend {cls.name!r} is already registered")
-    _BACKENDS[cls.name] = cls
-    return cls
+_BACKENDS = Registry("plume backend", "plume backends", field="plume.solver")
+register_backend = _BACKENDS.register
 
 
 def plume_backends() -> list[str]:
-    from sourcetrack.plugins import load_plugins
-
-    load_plugins()
-    return sorted(_BACKENDS)
+    return _BACKENDS.names()
 
 
 def backend_for(scenario: Scenario) -> PlumeBackend:
-    name = scenario.plume.solver
-    if name not in plume_backends():
-        raise InputError(f"unknown plume backend {name!r}; valid: {', '.join(plume_backends())}",
-                         field="plume.solver")
-    return _BACKENDS[name]()
+    return _BACKENDS.lookup(scenario.plume.solver)()
 
 
 def realise(scenario: Scenario, trial_seed: int) -> PlumeField:

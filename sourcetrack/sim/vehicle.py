@@ -17,6 +17,7 @@ from typing import Protocol
 import numpy as np
 
 from sourcetrack.config import VehicleSettings as VehicleConfig
+from sourcetrack.registry import Registry
 
 
 @dataclass
@@ -46,27 +47,17 @@ class VehicleModel(Protocol):
     def position(self) -> tuple[float, float]: ...
 
 
-_VEHICLES: dict[str, type] = {}
-
-
-def register_vehicle(cls: type) -> type:
-    """Class decorator: make a vehicle model available as ``vehicle.model: <cls.name>``."""
-    if cls.name in _VEHICLES:
-        raise ValueError(f"vehicle model {cls.name!r} is already registered")
-    _VEHICLES[cls.name] = cls
-    return cls
+_VEHICLES = Registry("vehicle model", "vehicle models", field="vehicle.model")
+register_vehicle = _VEHICLES.register
 
 
 def vehicle_models() -> list[str]:
-    from sourcetrack.plugins import load_plugins
-
-    load_plugins()
-    return sorted(_VEHICLES)
+    return _VEHICLES.names()
 
 
 def make_vehicle(config: VehicleConfig, flow_velocity: tuple[float, float],
                  half_size_m: tuple[float, float], rng: np.random.Generator) -> VehicleModel:
-    return _VEHICLES[config.model](config, flow_velocity, half_size_m, rng)
+    return _VEHICLES.lookup(config.model)(config, flow_velocity, half_size_m, rng)
 
 
 @register_vehicle

@@ -19,6 +19,7 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 
 from sourcetrack.grid import Grid
+from sourcetrack.registry import Registry
 
 
 @dataclass(frozen=True)
@@ -85,67 +86,6 @@ class Tracker(Protocol):
         """Current belief over the grid, shape ``(ny, nx)``, sums to 1 (read-only view)."""
 
 
-_REGISTRY: dict[str, type] = {}
-
-
-def register(cls: type) -> type:
-    """Class decorator: make a tracker available under ``cls.name``; a name is taken once."""
-    if not cls.__module__.startswith("sourcetrack.trackers."):
-        _import_builtin()  # a plug-in cannot take a built-in's name by registering first
-    for attr in ("name", "label"):
-        if not isinstance(getattr(cls, attr, None), str):
-            raise TypeError(f"tracker class {cls.__name__} needs a class attribute {attr!r}")
-    other = _REGISTRY.get(cls.name)
-    if other is not None and other.__qualname__ != cls.__qualname__:
-        raise ValueError(f"tracker name {cls.name!r} is already registered by {other!r}")
-    _REGISTRY[cls.name] = cls
-    return cls
-
-
-def available_methods() -> list[str]:
-    _load_builtin()
-    return sorted(_REGISTRY)
-
-
-def tracker_class(method: str) -> type:
-    _load_builtin()
-    try:
-        return _REGISTRY[method]
-    except KeyError:
-        from sourcetrack.errors import InputError
-
-        raise InputError(
-            f"unknown method {method!r}; valid methods: {', '.join(available_methods())}",
-            field="method",
-        ) from None
-
-
-def parameter_models() -> dict[str, type]:
-    """``tracker.<name>`` section models of the registered methods that have parameters."""
-    _load_builtin()
-    return {n: c.Params for n, c in _REGISTRY.items() if getattr(c, "Params", None) is not None}
-
-
-def method_label(method: str) -> str:
-    """Display label of a registered method (its name when unknown)."""
-    _load_builtin()
-    cls = _REGISTRY.get(method)
-    return cls.label if cls is not None else method
-
-
-def make_tracker(method: str, context: TrackerContext, params: Any = None) -> Tracker:
-    """Build the tracker registered as ``method``; ``params``: its parameter model instance, a
-    mapping validated by that model, or None for the defaults."""
-    cls = tracker_class(method)
-    model = getattr(cls, "Params", None)
-    if model is not None and not isinstance(params, model):
-        params = model.model_validate(params or {})
-    return cls(context, params)
-
-
-_BUILTIN_IMPORTED = False
-
-
 def _import_builtin() -> None:
     """Import the built-in methods once (their ``@register`` decorators run)."""
     global _BUILTIN_IMPORTED
@@ -158,13 +98,49 @@ def _import_builtin() -> None:
     import sourcetrack.trackers as pkg
 
     for mod in pkgutil.iter_modules(pkg.__path__):
-        if not mod.name.startswith("_") and mod.name != "base":
+        if not mod.name.startswith("_") and mod.name not in ("base", "belief"):
             importlib.import_module(f"sourcetrack.trackers.{mod.name}")
 
 
-def _load_builtin() -> None:
-    """The built-in methods and any plug-ins (``SOURCETRACK_PLUGINS``)."""
-    from sourcetrack.plugins import load_plugins
+_BUILTIN_IMPORTED = False
+_REGISTRY = Registry("method", "methods", field="method", preload=_import_builtin)
 
-    _import_builtin()
-    load_plugins()
+
+def register(cls: type) -> type:
+    """Class decorator: make a tracker available under ``cls.name``; a name is taken once."""
+    if not cls.__module__.startswith("sourcetrack.trackers."):
+        _import_builtin()  # a plug-in cannot take a built-in's name by registering first
+    if not isinstance(getattr(cls, "label", None), str):
+        raise TypeError(f"tracker class {cls.__name__} needs a class attribute 'label'")
+    return _REGISTRY.register(cls)
+
+
+def available_methods() -> list[str]:
+    return _REGISTRY.names()
+
+
+def tracker_class(method: str) -> type:
+    return _REGISTRY.lookup(method)
+
+
+def parameter_models() -> dict[str, type]:
+    """``tracker.<name>`` section models of the registered methods that have parameters."""
+    _REGISTRY.load()
+    return {n: c.Params for n, c in _REGISTRY.items() if getattr(c, "Params", None) is not None}
+
+
+def method_label(method: str) -> str:
+    """Display label of a registered method (its name when unknown)."""
+    _REGISTRY.load()
+    cls = _REGISTRY.get(method)
+    return cls.label if cls is not None else method
+
+
+def make_tracker(method: str, context: TrackerContext, params: Any = None) -> Tracker:
+    """Build the tracker registered as ``method``; ``params``: its parameter model instance, a
+    mapping validated by that model, or None for the defaults."""
+    cls = tracker_class(method)
+    model = getattr(cls, "Params", None)
+    if model is not None and not isinstance(params, model):
+        params = model.model_validate(params or {})
+    return cls(context, params)
