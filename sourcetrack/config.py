@@ -49,6 +49,17 @@ class Section(BaseModel):
 _Model = Section
 
 
+def _registered_name(name: str, module: str, registry: str) -> str:
+    """``name`` if the plug-in registry ``module.registry`` has it (imported lazily: config sits
+    below the plug-ins, and only validation needs them)."""
+    import importlib
+
+    reg = getattr(importlib.import_module(module), registry)
+    if name not in reg.names():
+        raise ValueError(f"unknown {reg.kind} {name!r}; valid: {', '.join(reg.names())}")
+    return name
+
+
 class Workspace(_Model):
     """Rectangular workspace centred on the origin, and the tracker's grid cell."""
 
@@ -121,11 +132,7 @@ class Plume(_Model):
     @field_validator("solver")
     @classmethod
     def _registered(cls, v: str) -> str:
-        from sourcetrack.sim.backends import plume_backends  # the registry, lazily
-
-        if v not in plume_backends():
-            raise ValueError(f"unknown plume backend {v!r}; valid: {', '.join(plume_backends())}")
-        return v
+        return _registered_name(v, "sourcetrack.sim.backends", "_BACKENDS")
 
     @property
     def diffusivity(self) -> float:
@@ -159,11 +166,7 @@ class VehicleSettings(_Model):
     @field_validator("model")
     @classmethod
     def _registered(cls, v: str) -> str:
-        from sourcetrack.sim.vehicle import vehicle_models  # the registry; imported lazily
-
-        if v not in vehicle_models():
-            raise ValueError(f"unknown vehicle model {v!r}; valid: {', '.join(vehicle_models())}")
-        return v
+        return _registered_name(v, "sourcetrack.sim.vehicle", "_VEHICLES")
 
     @model_validator(mode="after")
     def _ordered(self) -> VehicleSettings:
@@ -188,12 +191,7 @@ class Guidance(_Model):
     @field_validator("policy")
     @classmethod
     def _registered(cls, v: str) -> str:
-        from sourcetrack.session.guidance import guidance_policies  # the registry, lazily
-
-        if v not in guidance_policies():
-            raise ValueError(f"unknown guidance policy {v!r}; valid: "
-                             f"{', '.join(guidance_policies())}")
-        return v
+        return _registered_name(v, "sourcetrack.session.guidance", "_GUIDANCE")
 
 
 class SondeSettings(_Model):
