@@ -320,7 +320,13 @@ def main() -> None:
     """Console entry point: user errors become one line and exit code 2, never a traceback."""
     usage_errors = _usage_error_types()
     try:
-        app(standalone_mode=False)
+        # Without standalone mode click *returns* the code of an Exit raised in a command (and
+        # typer turns Ctrl-C into Exit(130)): it must reach the shell.
+        code = app(standalone_mode=False)
+        if isinstance(code, int) and code:
+            if code == 130:
+                typer.echo("sourcetrack: interrupted", err=True)
+            sys.exit(code)
     except InputError as exc:
         typer.echo(f"sourcetrack: error: {exc}", err=True)
         sys.exit(2)

@@ -108,13 +108,16 @@ def warm_up(methods: list[str]) -> None:
         context = TrackerContext(grid=grid, flow_velocity=(1.0, 1.0), start_xy=(0.0, 0.0),
                                  threshold=0.1, sonde_interval_s=1.0,
                                  plume_diffusivity_m2_s=0.5)
-        tracker = make_tracker(method, context)
-        tracker.reset((0.0, 0.0))
-        for xy, c in (((0.0, 0.0), 1.0), ((5.0, 5.0), 0.0), ((55.0, 25.0), 0.0)):
-            tracker.update(xy, c)
-            tracker.next_waypoint()
-            tracker.sci()
-            tracker.estimate()
+        try:
+            tracker = make_tracker(method, context)
+            tracker.reset((0.0, 0.0))
+            for xy, c in (((0.0, 0.0), 1.0), ((5.0, 5.0), 0.0), ((55.0, 25.0), 0.0)):
+                tracker.update(xy, c)
+                tracker.next_waypoint()
+                tracker.sci()
+                tracker.estimate()
+        except Exception:  # noqa: BLE001 - only a speed-up: the trials report the error
+            continue
 
 
 #: The campaign layer calls ``trial_fn.warm_up(methods)`` in the parent when it exists.

@@ -2,8 +2,13 @@
 
 from __future__ import annotations
 
+import json
+import os
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -146,3 +151,42 @@ def test_compare_names_the_flag_or_the_scenario_field(tmp_path):
     proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--set", "study.max_trials=2", "--out",
                 str(tmp_path / "s"), "--plumes", str(tmp_path / "p"))
     assert proc.returncode == 2 and "a.yaml: study.max_trials: " in proc.stderr, proc.stderr
+
+
+MISBEHAVING = Path(__file__).resolve().parent / "plugins" / "misbehaving.py"
+
+
+def test_compare_with_errored_trials_exits_1(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, "-m", "sourcetrack.cli", "compare", str(SCENARIOS / "a.yaml"),
+         "--methods", "raises", "--starts", "1", "--jobs", "1", "--out", str(tmp_path / "s"),
+         "--plumes", str(tmp_path / "p")],
+        capture_output=True, text=True, timeout=600, cwd=REPO,
+        env={**os.environ, "SOURCETRACK_PLUGINS": str(MISBEHAVING)})
+    assert proc.returncode == 1, proc.stderr
+    assert "this method always fails" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_ctrl_c_during_compare_exits_130_and_marks_the_study_interrupted(tmp_path):
+    started = tmp_path / "started"
+    args = [sys.executable, "-m", "sourcetrack.cli", "compare", str(SCENARIOS / "a.yaml"),
+            "--methods", "sleepy", "--starts", "1", "--jobs", "1", "--out", str(tmp_path / "s"),
+            "--plumes", str(tmp_path / "p")]
+    env = {**os.environ, "SOURCETRACK_PLUGINS": str(MISBEHAVING),
+           "SLEEPY_STARTED": str(started)}
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO, env=env)
+    deadline = time.monotonic() + 300
+    running = tmp_path / "s" / "study.json"  # written when the trials start
+    while not (started.exists() and running.exists()) and time.monotonic() < deadline \
+            and proc.poll() is None:
+        time.sleep(0.1)
+    time.sleep(0.5)
+    assert running.exists(), proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    study = json.loads((tmp_path / "s" / "study.json").read_text())
+    assert study["status"] == "interrupted"
