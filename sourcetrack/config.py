@@ -49,12 +49,18 @@ class Section(BaseModel):
 _Model = Section
 
 
+def _plugin_registry(module: str, attribute: str) -> Any:
+    """A plug-in registry (or its accessor), imported when validation first needs it: config
+    sits below the plug-ins, and only validation consults them."""
+    import importlib
+
+    return getattr(importlib.import_module(module), attribute)
+
+
 def _registered_name(name: str, module: str, registry: str) -> str:
     """``name`` if the plug-in registry ``module.registry`` has it (imported lazily: config sits
     below the plug-ins, and only validation needs them)."""
-    import importlib
-
-    reg = getattr(importlib.import_module(module), registry)
+    reg = _plugin_registry(module, registry)
     if name not in reg.names():
         raise ValueError(f"unknown {reg.kind} {name!r}; valid: {', '.join(reg.names())}")
     return name
@@ -238,11 +244,9 @@ class TrackerSettings(_Model):
     def _method_sections(cls, data: Any) -> Any:
         """Validate each ``tracker.<method>`` against the method's registered parameter model
         and fill in the defaults of every registered method that has parameters."""
-        from sourcetrack.trackers.base import parameter_models  # the registry, lazily
-
         if not isinstance(data, dict):
             return data
-        models = parameter_models()
+        models = _plugin_registry("sourcetrack.trackers.base", "parameter_models")()
         out = dict(data)
         for key, value in data.items():
             if key in cls.model_fields:
