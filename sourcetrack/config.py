@@ -15,6 +15,7 @@ from typing import Annotated, Any, Literal
 import yaml
 from pydantic import (
     BaseModel,
+    BeforeValidator,
     ConfigDict,
     Field,
     ValidationError,
@@ -26,9 +27,18 @@ from pydantic import (
 from sourcetrack.errors import InputError
 from sourcetrack.hashing import content_hash
 
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
+
+def _refuse_bool(value: Any) -> Any:
+    """YAML reads ``yes``/``true`` as booleans, which pydantic would take as 1: not a number."""
+    if isinstance(value, bool):
+        raise ValueError(f"expected a number, got {str(value).lower()}")
+    return value
+
+
+NotBool = BeforeValidator(_refuse_bool)
+PositiveFloat = Annotated[float, NotBool, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, NotBool, Field(ge=0, allow_inf_nan=False)]
+FiniteFloat = Annotated[float, NotBool, Field(allow_inf_nan=False)]
 Vec2 = tuple[FiniteFloat, FiniteFloat]
 
 
@@ -130,7 +140,7 @@ class Plume(_Model):
     limiter: Literal["superbee", "mc", "van_leer", "upwind"] | None = Field(
         None, description="flux limiter; null: superbee (alternating) or van_leer (strang)"
     )
-    refinement: Annotated[int, Field(ge=1, le=16)] | None = Field(
+    refinement: Annotated[int, NotBool, Field(ge=1, le=16)] | None = Field(
         None, description="internal cells per output cell and axis; null: automatic"
     )
     frames: str | None = Field(None, description="ParaView CSV frames (dir or .tar[.xz])")
@@ -215,11 +225,11 @@ class TrackerSettings(_Model):
 
     model_config = ConfigDict(extra="allow", frozen=True, strict=False)
 
-    candidate_window: Annotated[int, Field(ge=1)] = Field(11, description="cells, odd")
-    sci_mass: Annotated[float, Field(gt=0, lt=1)] = Field(0.99, description="γ")
+    candidate_window: Annotated[int, NotBool, Field(ge=1)] = Field(11, description="cells, odd")
+    sci_mass: Annotated[float, NotBool, Field(gt=0, lt=1)] = Field(0.99, description="γ")
     sci_threshold: PositiveFloat = Field(10.0, description="m, τ")
     max_time: PositiveFloat = Field(600.0, description="s, a trial fails after this")
-    min_hits: Annotated[int, Field(ge=0)] = Field(
+    min_hits: Annotated[int, NotBool, Field(ge=0)] = Field(
         0, description="hits needed before the SCI may stop a search (0: the paper's rule)"
     )
     update_mode: Literal["fixed_interval", "newest_probe"] = Field(
@@ -291,10 +301,10 @@ class Scoring(_Model):
 
 class Study(_Model):
     methods: tuple[str, ...] = ("proposed", "cimb", "bessel")
-    min_trials: Annotated[int, Field(ge=1)] = 4
-    min_successes: Annotated[int, Field(ge=0)] = 3
-    max_trials: Annotated[int, Field(ge=1)] = 10
-    seed: Annotated[int, Field(ge=0)] = 0
+    min_trials: Annotated[int, NotBool, Field(ge=1)] = 4
+    min_successes: Annotated[int, NotBool, Field(ge=0)] = 3
+    max_trials: Annotated[int, NotBool, Field(ge=1)] = 10
+    seed: Annotated[int, NotBool, Field(ge=0)] = 0
 
 
 class Scenario(_Model):
@@ -398,8 +408,50 @@ class _FieldError(ValueError):
         super().__init__(message)
 
 
+#: Most YAML nodes a scenario may expand to (aliases counted each time they are used): a
+#: scenario has a few hundred; a "billion laughs" file of 1 KB would expand to 10^9.
+MAX_YAML_NODES = 100_000
+
+
 class _NoObjectsLoader(yaml.SafeLoader):
-    """safe_load, plus: duplicate keys are errors (a silent override is a typo)."""
+    """safe_load, plus: duplicate keys are errors (a silent override is a typo), and aliases may
+    not expand the document beyond ``MAX_YAML_NODES`` nodes."""
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        _check_expanded_size(node)
+        return super().construct_document(node)
+
+
+def _check_expanded_size(root: yaml.Node) -> None:
+    """Count the nodes of the document with every alias expanded, in time linear in the
+    distinct nodes (sizes are memoised per node), and refuse a document that is too large."""
+    sizes: dict[int, int] = {}
+    stack = [root]
+    seen: set[int] = set()
+    while stack:  # post-order without recursion (a deep document cannot overflow the stack)
+        node = stack.pop()
+        if id(node) in seen:
+            continue
+        children = _children(node)
+        if all(id(c) in sizes for c in children):
+            sizes[id(node)] = 1 + sum(sizes[id(c)] for c in children)
+            seen.add(id(node))
+            if sizes[id(node)] > MAX_YAML_NODES:
+                mark = node.start_mark
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"the document expands to more than {MAX_YAML_NODES} nodes "
+                    "(aliases repeated too often)", mark)
+            continue
+        stack.append(node)
+        stack.extend(c for c in children if id(c) not in sizes)
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    return []
 
 
 def _construct_mapping(loader: _NoObjectsLoader, node: yaml.MappingNode, deep: bool = False):

@@ -157,3 +157,32 @@ def test_cli_exit_code_2_no_traceback_nothing_written(tmp_path, case):
     assert "Traceback" not in proc.stderr
     assert "bad.yaml" in lines[0]
     assert not out.exists() or not any(out.iterdir())
+
+
+def _laughs(levels: int) -> str:
+    head = yaml.safe_dump({k: v for k, v in GOOD.items() if k != "starts"})
+    lines = ["x0: &l0 [[0.0, 1.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0], [0.0, 1.0]]"]
+    for i in range(1, levels):
+        lines.append(f"x{i}: &l{i} [" + ", ".join([f"*l{i - 1}"] * 9) + "]")
+    return head + "\n".join(lines) + f"\nstarts: *l{levels - 1}\n"
+
+
+def test_billion_laughs_is_refused_before_it_expands(tmp_path):
+    # 9 levels of 9-fold aliases: 2 * 9^8 (about 8.6e7) nodes if expanded
+    with pytest.raises(InputError, match="expands to more than"):
+        load_scenario(_write(tmp_path, _laughs(9)))
+
+
+def test_anchors_of_ordinary_size_still_work(tmp_path):
+    text = yaml.safe_dump({k: v for k, v in GOOD.items() if k != "starts"})
+    text += "s: &s [60.0, 60.0]\nstarts: [*s, [120.0, 120.0]]\n"
+    with pytest.raises(InputError, match="s: is not a known field"):
+        load_scenario(_write(tmp_path, text))  # the anchor parsed; the extra key is refused
+
+
+@pytest.mark.parametrize("field", ["source.rate", "tracker.candidate_window", "sonde.interval"])
+def test_booleans_are_not_numbers(tmp_path, field):
+    data = _with(field, True) if field.split(".")[0] in GOOD else {
+        **GOOD, field.split(".")[0]: {field.split(".")[1]: True}}
+    with pytest.raises(InputError, match=f"{field}.*expected a number"):
+        load_scenario(_write(tmp_path, data))
