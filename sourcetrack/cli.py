@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -182,6 +183,10 @@ def compare(
 
     loaded = _load(scenarios, set_)
     _check_dirs(out=out, plumes=plumes)
+    cores = os.cpu_count() or 1
+    if jobs is not None and jobs > cores and backend == "loky":
+        typer.echo(f"sourcetrack: warning: --jobs {jobs} is more than this machine's {cores} "
+                   "cores; trials will compete for them", err=True)
     study = loaded[0].study
     for path, sc in zip(scenarios[1:], loaded[1:], strict=True):
         if sc.study != study:

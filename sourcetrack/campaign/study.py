@@ -496,6 +496,9 @@ def run_study(
         out_dir.mkdir(parents=True, exist_ok=True)
         write_outputs("running")
         if pending_scenarios:
+            # No more workers than trials can run at once: the first round is the widest.
+            jobs = min(jobs, max(1, sum(len(p.todo) for _, p in initial)))
+            meta["run"]["jobs"] = jobs
             if backend == "dask":
                 runner = DaskRunner(scheduler, jobs, trial_fn, plumes, write_logs, trial_timeout_s)
             else:

@@ -310,3 +310,11 @@ def test_a_changed_plume_gets_new_trials(tmp_path):
     first = study(tmp_path, methods=["all"])
     again = study(tmp_path, methods=["all"], plumes=_RevisedPlumes())
     assert again.reused == 0 and again.executed == first.executed
+
+
+def test_workers_are_capped_at_the_trials_that_can_run(tmp_path):
+    """--jobs 1000 for 8 trials starts at most 8 workers (recorded in study.json)."""
+    summary = study(tmp_path, scenarios=[fakes.scenario("t", starts=1)], methods=["all", "coin"],
+                    jobs=1000)
+    run = json.loads(summary.study_json.read_text())["run"]
+    assert run["jobs"] == 8
