@@ -48,6 +48,7 @@ from sourcetrack.campaign.backends import (
     StorePlumes,
     TrialSpec,
 )
+from sourcetrack.campaign.lock import StudyLock
 from sourcetrack.campaign.sampling import Outcome, SamplingRule, plan_cell
 from sourcetrack.campaign.seeds import trial_seed
 from sourcetrack.campaign.store import (
@@ -480,6 +481,8 @@ def run_study(
         write_text_atomic(study_json, json_dumps(meta))
 
     status = "interrupted"
+    lock = StudyLock(out_dir)
+    lock.acquire()
     try:
         plume_paths: dict[str, Path] = {}
         if pending_scenarios:
@@ -558,6 +561,7 @@ def run_study(
             runner.close()
         if status != "complete" and out_dir.is_dir():
             write_outputs(status)
+        lock.release()
 
     rows = current_rows()
     cell_summaries = []
