@@ -321,8 +321,16 @@ def _usage_error_types() -> tuple[type[BaseException], ...]:
     return tuple(types)
 
 
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    text = " ".join(str(message).split())
+    print(f"sourcetrack: warning: {text}", file=sys.stderr)
+
+
 def main() -> None:
     """Console entry point: user errors become one line and exit code 2, never a traceback."""
+    import warnings
+
+    warnings.showwarning = _one_line_warning  # our warnings (and libraries') as one line each
     usage_errors = _usage_error_types()
     try:
         # Without standalone mode click *returns* the code of an Exit raised in a command (and

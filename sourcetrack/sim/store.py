@@ -11,8 +11,10 @@ Layout of ``<name>.h5``:
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -70,9 +72,26 @@ def write_plume(
             h5.create_dataset("y", data=np.asarray(field.y, dtype=np.float64))
             h5.attrs["config"] = json.dumps(config, sort_keys=True)
             h5.attrs["key"] = key
+            h5.attrs["data_sha256"] = _data_digest(field.concentration)
             h5.attrs["solver"] = solver
             h5.attrs["sourcetrack_version"] = __version__
             h5.attrs["units"] = "concentration: kg/m^3; t: s; x, y: m (local frame)"
+
+
+def _data_digest(concentration: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(concentration, dtype=np.float32)).hexdigest()
+
+
+def is_intact(path: Path) -> bool:
+    """The file reads in full and its concentration matches the digest stored with it (a file
+    from before digests were stored only has to read in full)."""
+    try:
+        with h5py.File(path, "r") as h5:
+            data = h5["concentration"][...]
+            digest = h5.attrs.get("data_sha256")
+    except Exception:  # noqa: BLE001 - any failure to read means: not intact
+        return False
+    return digest is None or str(digest) == _data_digest(data)
 
 
 def read_key(path: Path) -> str | None:
@@ -125,7 +144,9 @@ def ensure_plume_status(
     config = plume_config(scenario)
     key = _key_of(config)
     if not force and path.exists() and read_key(path) == key:
-        return path, True
+        if is_intact(path):
+            return path, True
+        warnings.warn(f"{path}: the cached plume is damaged; recomputing it", stacklevel=2)
     field = compute_plume(scenario)
     write_plume(path, field, config=config, key=key, solver=scenario.plume.solver)
     return path, False

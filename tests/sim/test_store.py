@@ -110,3 +110,26 @@ def test_cli_simulate_reports_cache(tmp_path):
     assert second.returncode == 0, second.stderr
     assert "cached" in second.stdout
     assert (tmp_path / "p" / "small.png").stat().st_size > 1000
+
+
+def test_a_damaged_cache_is_recomputed_not_reused(tmp_path):
+    import warnings as _w
+
+    from sourcetrack.config import load_scenario
+    from sourcetrack.sim.store import ensure_plume_status, load_plume
+    from tests.conftest import SCENARIOS
+
+    sc = load_scenario(SCENARIOS / "b.yaml")
+    path, cached = ensure_plume_status(sc, tmp_path)
+    assert not cached
+    good = load_plume(path).concentration.copy()
+    raw = bytearray(path.read_bytes())
+    mid = len(raw) // 2
+    raw[mid:mid + 4096] = bytes(4096)  # 4 KB overwritten in the middle
+    path.write_bytes(bytes(raw))
+    with _w.catch_warnings(record=True) as caught:
+        _w.simplefilter("always")
+        path2, cached = ensure_plume_status(sc, tmp_path)
+    assert not cached and any("damaged" in str(w.message) for w in caught)
+    assert (load_plume(path2).concentration == good).all()
+    assert ensure_plume_status(sc, tmp_path)[1]  # intact now: reused
