@@ -286,6 +286,10 @@ def report(
     from sourcetrack.report import build_report
 
     out_dir = build_report(results, out, reference, alternatives or None)
+    status = _study_status(results)
+    if status not in (None, "complete"):
+        typer.echo(f"sourcetrack: warning: the study's status is {status!r}, not 'complete': "
+                   "its trials may be incomplete (rerun the same compare to finish it)", err=True)
     typer.echo(f"report: {out_dir / 'report.html'} (and report.md, tables, figures in {out_dir})")
 
 
@@ -319,6 +323,15 @@ def _usage_error_types() -> tuple[type[BaseException], ...]:
     except ImportError:
         pass
     return tuple(types)
+
+
+def _study_status(results: Path) -> str | None:
+    study_json = (results if results.is_dir() else results.parent) / "study.json"
+    try:
+        status = json.loads(study_json.read_text()).get("status")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return status if isinstance(status, str) else None
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:

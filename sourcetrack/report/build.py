@@ -179,6 +179,18 @@ def load_config(study_dir: Path) -> dict[str, Any] | None:
     return cfg if isinstance(cfg, dict) else {"study": cfg}
 
 
+def check_complete(csv: Path, n_rows: int, config: dict[str, Any] | None) -> None:
+    """Refuse a trials.csv with fewer rows than its study.json records (a cut or edited file
+    would otherwise be reported as if it were the whole study)."""
+    summary = (config or {}).get("summary")
+    if not isinstance(summary, dict) or not isinstance(summary.get("rows"), int):
+        return
+    if n_rows != summary["rows"]:
+        raise InputError(
+            f"has {n_rows} trial rows but study.json records {summary['rows']}: the file is "
+            "incomplete or was edited (rerun the same compare to regenerate it)", path=str(csv))
+
+
 def max_time_from_config(cfg: dict[str, Any] | None) -> tuple[float, str]:
     """The trial time limit: every ``max_time``/``max_time_s`` in study.json, else 600 s."""
     found: list[float] = []
@@ -514,6 +526,7 @@ def build_report(
     csv, study_dir = resolve_input(Path(results))
     trials, errored, scen = load_trials(csv)
     config = load_config(study_dir)
+    check_complete(csv, len(trials) + len(errored), config)
     add_method_labels((config or {}).get("method_labels") or {})
     data = StudyData(csv, study_dir, trials, errored, scen, config)
     methods = order_methods(trials["method"])

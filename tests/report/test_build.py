@@ -274,3 +274,26 @@ def test_old_csv_without_localised_says_so(unbalanced_report: Path) -> None:
     md = (unbalanced_report / "report.md").read_text()
     assert "do not record 'localised'" in md
     assert not (unbalanced_report / "anova_localised.csv").exists()
+
+
+def test_a_cut_trials_csv_is_refused(tmp_path: Path) -> None:
+    from tests.campaign.test_study import study
+
+    summary = study(tmp_path)
+    text = summary.trials_csv.read_text()
+    cut = text[: len(text) // 3]
+    cut = cut[: cut.rfind("\n") + 1]  # whole rows only: the subtler cut
+    summary.trials_csv.write_text(cut)
+    with pytest.raises(InputError, match="study.json records"):
+        build_report(summary.out_dir)
+
+
+def test_cli_says_an_interrupted_study_on_the_console(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    d = _study(tmp_path / "study", "unbalanced", STUDY_JSON)  # status: interrupted
+    proc = subprocess.run([sys.executable, "-m", "sourcetrack.cli", "report", str(d)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "warning: the study's status is 'interrupted'" in proc.stderr
