@@ -25,6 +25,22 @@ app = typer.Typer(
 )
 
 
+def _version(value: bool) -> None:
+    if value:
+        from sourcetrack import __version__
+
+        typer.echo(f"sourcetrack {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _options(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """Batch experiment runner for active marine-pollution source tracking with a USV."""
+
+
 SET_HELP = (
     "Override a scenario field for this run, FIELD=VALUE (repeatable), e.g. "
     "guidance.policy=every_update."
@@ -112,6 +128,8 @@ def trial(
         )
     if seed < 0:
         raise InputError("must be >= 0", field="--seed")
+    if seed >= 2**63:
+        raise InputError("must be below 2^63", field="--seed")
     plume = load_plume(ensure_plume(sc, plumes))
     variant = f"{sc.name}-{start}"
     # An override run gets its own log name rather than overwriting the plain run's.
@@ -209,6 +227,7 @@ def compare(
              "min_successes": min_successes, "max_trials": max_trials}
     names = {k: (None, "--" + k.replace("_", "-")) if v is not None or k in _FLAG_ONLY
              else (first, f"study.{k}") for k, v in given.items()}
+    names["start"] = (None, "--starts")
     try:
         summary = _run_compare(loaded, method_list, starts, out, plumes, jobs, backend,
                                scheduler, study, seed, min_trials, min_successes, max_trials)

@@ -308,7 +308,9 @@ class Study(_Model):
 
 
 class Scenario(_Model):
-    name: Annotated[str, Field(min_length=1, pattern=r"^[A-Za-z0-9_.]+$")]
+    # It names files (plumes, logs): letters, digits, '_' and '.', not starting with '.'.
+    name: Annotated[str, Field(min_length=1, max_length=64,
+                               pattern=r"^[A-Za-z0-9_][A-Za-z0-9_.]*$")]
     workspace: Workspace
     source: Source
     flow: Flow
@@ -469,6 +471,11 @@ def _construct_mapping(loader: _NoObjectsLoader, node: yaml.MappingNode, deep: b
 _NoObjectsLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
 
+def _cut(text: str, limit: int = 80) -> str:
+    """An echoed input value, cut: an error line never repeats megabytes of input."""
+    return text if len(text) <= limit else text[: limit - 15] + f"... ({len(text)} chars)"
+
+
 def _fmt_loc(loc: tuple[Any, ...]) -> str:
     return ".".join(str(p) for p in loc) or "(top level)"
 
@@ -497,7 +504,7 @@ def parse_scenario(data: Any, *, path: str = "<scenario>", base_dir: str = ".") 
         else:
             msg = msg[0].lower() + msg[1:] if msg else msg
             if "input" in err and err["type"] != "value_error":
-                msg += f" (got {err['input']!r})"
+                msg += f" (got {_cut(repr(err['input']))})"
         more = len(exc.errors()) - 1
         if more:
             msg += f" (and {more} more problem{'s' if more > 1 else ''})"

@@ -190,3 +190,19 @@ def test_ctrl_c_during_compare_exits_130_and_marks_the_study_interrupted(tmp_pat
     assert "interrupted" in err and "Traceback" not in err
     study = json.loads((tmp_path / "s" / "study.json").read_text())
     assert study["status"] == "interrupted"
+
+
+@pytest.mark.parametrize(("args", "needle"), [
+    (["trial", str(SCENARIOS / "a.yaml"), "--seed", str(2**70)], "--seed: must be below 2^63"),
+    (["compare", str(SCENARIOS / "a.yaml"), "--starts", "3"], "--starts: start index 3"),
+])
+def test_more_bad_arguments_are_one_line(tmp_path, args, needle):
+    proc = _cli(*args, "--plumes", str(tmp_path / "p"), "--out", str(tmp_path / "o"))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], proc.stderr
+
+
+def test_version():
+    proc = _cli("--version")
+    assert proc.returncode == 0 and proc.stdout.startswith("sourcetrack ")

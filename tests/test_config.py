@@ -186,3 +186,15 @@ def test_booleans_are_not_numbers(tmp_path, field):
         **GOOD, field.split(".")[0]: {field.split(".")[1]: True}}
     with pytest.raises(InputError, match=f"{field}.*expected a number"):
         load_scenario(_write(tmp_path, data))
+
+
+@pytest.mark.parametrize("name", ["..", ".hidden", "x" * 65, "a/b"])
+def test_names_that_would_make_odd_files_are_refused(tmp_path, name):
+    with pytest.raises(InputError, match="name"):
+        load_scenario(_write(tmp_path, {**GOOD, "name": name}))
+
+
+def test_echoed_input_is_cut(tmp_path):
+    with pytest.raises(InputError) as exc:
+        load_scenario(_write(tmp_path, {**GOOD, "starts": "x" * 100_000}))
+    assert len(str(exc.value)) < 400
