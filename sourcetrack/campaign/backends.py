@@ -203,6 +203,22 @@ def error_outcome(spec: TrialSpec, message: str, wall_s: float = 0.0, tb: str = 
     }
 
 
+#: How much a loky worker may grow past its size after the first trial before loky restarts it
+#: as a "memory leak": its plume cache (up to ``PLUME_CACHE_SIZE`` plumes) is meant to grow.
+WORKER_GROWTH_BYTES = 2 * 1024**3
+
+
+def _allow_plume_cache_growth() -> None:
+    """Raise loky's leak threshold (300 MB by default, read in the worker after each task), so
+    a healthy study is not interrupted by worker restarts that reload every plume."""
+    try:
+        from joblib.externals.loky import process_executor
+    except ImportError:  # pragma: no cover - joblib always vendors loky
+        return
+    if process_executor._MAX_MEMORY_LEAK_SIZE < WORKER_GROWTH_BYTES:
+        process_executor._MAX_MEMORY_LEAK_SIZE = WORKER_GROWTH_BYTES
+
+
 def execute_trial(
     spec: TrialSpec,
     plume_ref: Any,
@@ -217,6 +233,7 @@ def execute_trial(
     temporary name), and a ``.<key>.running`` marker tells the parent what was running if
     the process dies. Without it the log is returned as bytes.
     """
+    _allow_plume_cache_growth()
     t0 = time.perf_counter()
     marker = Path(trials_dir) / f".{spec.key}.running" if trials_dir else None
     tmp_dir: str | None = None
