@@ -196,6 +196,9 @@ def compare(
         None
     ),
     set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
+    force: Annotated[bool, typer.Option(
+        help="Allow a run covering fewer scenarios, methods or starts than the study in --out "
+             "(its trials.csv then describes only this run's set).")] = False,
 ) -> None:
     """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
 
@@ -228,9 +231,11 @@ def compare(
     names = {k: (None, "--" + k.replace("_", "-")) if v is not None or k in _FLAG_ONLY
              else (first, f"study.{k}") for k, v in given.items()}
     names["start"] = (None, "--starts")
+    names["replace"] = (str(out), "--force")
     try:
         summary = _run_compare(loaded, method_list, starts, out, plumes, jobs, backend,
-                               scheduler, study, seed, min_trials, min_successes, max_trials)
+                               scheduler, study, seed, min_trials, min_successes, max_trials,
+                               force)
     except InputError as exc:
         raise renamed(exc, names) from None
     _print_compare(summary)
@@ -241,7 +246,7 @@ _FLAG_ONLY = frozenset({"backend", "scheduler", "jobs", "starts"})
 
 
 def _run_compare(loaded, method_list, starts, out, plumes, jobs, backend, scheduler, study,
-                 seed, min_trials, min_successes, max_trials):
+                 seed, min_trials, min_successes, max_trials, force):
     from sourcetrack.campaign import run_study
 
     return run_study(
@@ -258,6 +263,7 @@ def _run_compare(loaded, method_list, starts, out, plumes, jobs, backend, schedu
         min_successes=study.min_successes if min_successes is None else min_successes,
         max_trials=study.max_trials if max_trials is None else max_trials,
         progress=None,
+        replace=force,
     )
 
 

@@ -29,6 +29,7 @@ One study directory serves one study process at a time.
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import os
 import platform
 import socket
@@ -157,6 +158,33 @@ def _versions(backend: str) -> dict[str, str]:
 
 def _utc_now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
+
+
+def _refuse_narrowing(study_json: Path, scenarios: Sequence[Scenario], methods: Sequence[str],
+                      starts: Sequence[int] | None) -> None:
+    """A run into an existing study must cover what it covered: otherwise trials.csv would be
+    silently rewritten for a subset, and the report would take the subset for the study."""
+    try:
+        before = json.loads(study_json.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    if not isinstance(before, dict):
+        return
+    lost: list[str] = []
+    old_methods = set(before.get("methods") or [])
+    if old_methods - set(methods):
+        lost.append("methods " + ", ".join(sorted(old_methods - set(methods))))
+    old_variants = {str(v) for e in before.get("scenarios") or [] if isinstance(e, dict)
+                    for v in e.get("variants") or []}
+    new_variants = {f"{sc.name}-{k}" for sc in scenarios
+                    for k in (starts if starts is not None else range(1, len(sc.starts) + 1))}
+    if old_variants - new_variants:
+        lost.append("variants " + ", ".join(sorted(old_variants - new_variants)))
+    if lost:
+        raise InputError(
+            f"this study also holds {'; '.join(lost)}: this run would rewrite its trials.csv "
+            "for a subset (use another directory, or allow replacing it)",
+            path=str(study_json.parent), field="replace")
 
 
 def _validate(
@@ -324,6 +352,7 @@ def run_study(
     retry_errors: bool = True,
     write_logs: bool = True,
     trial_timeout_s: float | None = DEFAULT_TRIAL_TIMEOUT_S,
+    replace: bool = False,
 ) -> StudySummary:
     """Run (or resume) the study; return counts so the caller can exit non-zero on errors.
 
@@ -331,6 +360,9 @@ def run_study(
     registry) exist for tests and alternative trial functions. ``trial_timeout_s`` bounds one
     trial's running time (dask: per trial; loky: a round with no result for that long is
     aborted and its running trials rerun alone; not enforced with ``jobs=1``).
+    ``replace``: allow a run that covers fewer scenarios, methods or starts than the study
+    already in ``out_dir`` (its trials.csv and study.json then describe the new, smaller set;
+    the stored trials stay on disk). Without it such a run is refused.
     """
     t_start = time.perf_counter()
     out_dir = Path(out_dir)
@@ -349,6 +381,8 @@ def run_study(
         trial_timeout_s,
         out_dir,
     )
+    if not replace:
+        _refuse_narrowing(out_dir / "study.json", scenarios, methods, starts)
     if trial_fn is None:
         from sourcetrack.trial import run_trial
 

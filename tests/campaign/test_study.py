@@ -318,3 +318,15 @@ def test_workers_are_capped_at_the_trials_that_can_run(tmp_path):
                     jobs=1000)
     run = json.loads(summary.study_json.read_text())["run"]
     assert run["jobs"] == 8
+
+
+def test_a_narrower_run_into_a_study_is_refused_unless_replacing(tmp_path):
+    study(tmp_path, methods=["all", "coin"])
+    with pytest.raises(InputError, match="also holds methods coin"):
+        study(tmp_path, methods=["all"])
+    with pytest.raises(InputError, match="also holds variants t-2"):
+        study(tmp_path, methods=["all", "coin"], starts=[1])
+    wider = study(tmp_path, methods=["all", "coin", "never"])  # covering more is fine
+    assert {c.method for c in wider.cells} == {"all", "coin", "never"}
+    narrow = study(tmp_path, methods=["all"], replace=True)
+    assert {c.method for c in narrow.cells} == {"all"}
