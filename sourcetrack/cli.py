@@ -48,12 +48,25 @@ SET_HELP = (
 
 
 def _check_dirs(**dirs: Path | None) -> None:
-    """Output directories must be directories (or not exist yet): checked before any work."""
+    """Output directories must be directories (or not exist yet) we can write in: checked
+    before any work, by creating a file where the directory is or would be created."""
+    import tempfile
+
     for option, path in dirs.items():
-        if path is not None and path.exists() and not path.is_dir():
-            raise InputError(
-                f"{path} exists and is not a directory", field=f"--{option.replace('_', '-')}"
-            )
+        if path is None:
+            continue
+        flag = f"--{option.replace('_', '-')}"
+        if path.exists() and not path.is_dir():
+            raise InputError(f"{path} exists and is not a directory", field=flag)
+        probe = path
+        while not probe.exists() and probe != probe.parent:
+            probe = probe.parent
+        try:
+            with tempfile.NamedTemporaryFile(dir=probe, prefix=".sourcetrack-probe-"):
+                pass
+        except OSError as exc:
+            raise InputError(f"cannot write in {probe} ({exc.strerror or exc})",
+                             field=flag) from None
 
 
 def _load(paths: list[Path], overrides: list[str] | None = None):

@@ -206,3 +206,13 @@ def test_more_bad_arguments_are_one_line(tmp_path, args, needle):
 def test_version():
     proc = _cli("--version")
     assert proc.returncode == 0 and proc.stdout.startswith("sourcetrack ")
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs a read-only /proc")
+def test_an_unwritable_output_directory_is_refused_before_any_work(tmp_path):
+    proc = _cli("trial", str(SCENARIOS / "a.yaml"), "--plumes", str(tmp_path / "p"), "--out",
+                "/proc/sourcetrack-out")
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--out: cannot write in /proc" in lines[0], proc.stderr
+    assert not (tmp_path / "p").exists()  # nothing computed
