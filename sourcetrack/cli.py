@@ -332,17 +332,36 @@ def report(
 
 
 @app.command()
-def methods() -> None:
-    """List the search methods and their scenario parameters (``tracker.<method>``)."""
+def methods(
+    as_json: Annotated[bool, typer.Option("--json", help="Machine-readable output.")] = False,
+) -> None:
+    """List the search methods and their scenario parameters (tracker.<method>.<param>)."""
     from sourcetrack.config import TrackerSettings
-    from sourcetrack.trackers import available_methods
+    from sourcetrack.trackers.base import available_methods, tracker_class
 
-    defaults = TrackerSettings().model_dump()
+    listing = {}
     for name in available_methods():
-        params = defaults.get(name)
-        typer.echo(f"{name}: {json.dumps(params) if params is not None else '(no parameters)'}")
-    common = {k: v for k, v in defaults.items() if not isinstance(v, dict)}
-    typer.echo(f"common (tracker.*): {json.dumps(common)}")
+        cls = tracker_class(name)
+        model = getattr(cls, "Params", None)
+        doc = (cls.__doc__ or "").strip().splitlines()
+        params = {} if model is None else {
+            k: {"default": f.default, "description": f.description or ""}
+            for k, f in model.model_fields.items()}
+        listing[name] = {"label": cls.label, "summary": doc[0] if doc else "", "parameters": params}
+    common = {k: {"default": f.default, "description": f.description or ""}
+              for k, f in TrackerSettings.model_fields.items()}
+    if as_json:
+        typer.echo(json.dumps({"methods": listing, "common": common}, indent=1, default=str))
+        return
+    for name, info in listing.items():
+        typer.echo(f"{name} ({info['label']}): {info['summary']}")
+        for k, p in info["parameters"].items():
+            typer.echo(f"    tracker.{name}.{k} = {p['default']!r:<10} {p['description']}")
+        if not info["parameters"]:
+            typer.echo("    (no parameters)")
+    typer.echo("common to every method:")
+    for k, p in common.items():
+        typer.echo(f"    tracker.{k} = {p['default']!r:<10} {p['description']}")
 
 
 def _usage_error_types() -> tuple[type[BaseException], ...]:

@@ -216,3 +216,12 @@ def test_an_unwritable_output_directory_is_refused_before_any_work(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "--out: cannot write in /proc" in lines[0], proc.stderr
     assert not (tmp_path / "p").exists()  # nothing computed
+
+
+def test_methods_json_lists_parameters_with_defaults():
+    proc = _cli("methods", "--json")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert data["methods"]["proposed"]["parameters"]["sigma_hit"]["default"] == 1.0
+    assert data["methods"]["bessel"]["label"] == "Bessel"
+    assert data["common"]["max_time"]["default"] == 600.0
