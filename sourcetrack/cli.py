@@ -155,19 +155,19 @@ def trial(
         status = "success, localised"
     else:
         status = "success by the SCI rule, but a false convergence (estimate off the source)"
-    typer.echo(
+    _say(
         f"{variant} {method} seed {seed}: {status} after {result.runtime_s:.0f} s "
         f"({result.updates} updates, {result.hits} hits, {result.wall_s:.3f} s wall); "
         f"estimate ({result.estimate[0]:.1f}, {result.estimate[1]:.1f}) m, "
         f"error {result.error_m:.2f} m, SCI {result.sci_m:.1f} m"
     )
-    typer.echo(f"log: {log_path}")
+    _say(f"log: {log_path}")
     if plot:
         from sourcetrack.plotting import plot_trial
 
         for png in plot_trial(log_path, plume, sc):
-            typer.echo(f"figure: {png}")
-    typer.echo(json.dumps(result.to_dict()))
+            _say(f"figure: {png}")
+    _say(json.dumps(result.to_dict()))
 
 
 def _int_list(text: str | None, option: str) -> list[int] | None:
@@ -380,6 +380,16 @@ def _usage_error_types() -> tuple[type[BaseException], ...]:
     except ImportError:
         pass
     return tuple(types)
+
+
+def _say(text: str) -> None:
+    """Print a line; if the reader has gone (``| head -1``), say nothing more but finish the
+    work (the log and figures are still written)."""
+    try:
+        typer.echo(text)
+    except BrokenPipeError:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # later writes, and the exit flush, go nowhere
 
 
 def _study_status(results: Path) -> str | None:

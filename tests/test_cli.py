@@ -225,3 +225,16 @@ def test_methods_json_lists_parameters_with_defaults():
     assert data["methods"]["proposed"]["parameters"]["sigma_hit"]["default"] == 1.0
     assert data["methods"]["bessel"]["label"] == "Bessel"
     assert data["common"]["max_time"]["default"] == 600.0
+
+
+def test_trial_into_a_closed_pipe_still_writes_its_log_and_figures(tmp_path):
+    """``sourcetrack trial … --plot | head -1``: the reader goes, the work is still done."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sourcetrack.cli", "trial", str(SCENARIOS / "a.yaml"), "--plot",
+         "--plumes", str(tmp_path / "p"), "--out", str(tmp_path / "t")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO)
+    proc.stdout.close()  # the reader is gone before the first line
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err.decode()
+    assert (tmp_path / "t" / "a-1_proposed_seed0.h5").exists()
+    assert (tmp_path / "t" / "a-1_proposed_seed0_trajectory.png").exists()
