@@ -261,9 +261,11 @@ _FLAG_ONLY = frozenset({"backend", "scheduler", "jobs", "starts"})
 def _run_compare(loaded, method_list, starts, out, plumes, jobs, backend, scheduler, study,
                  seed, min_trials, min_successes, max_trials, force):
     from sourcetrack.campaign import run_study
+    from sourcetrack.trial import SimulatedTrials
 
     return run_study(
         loaded,
+        runner=SimulatedTrials(),
         methods=method_list,
         starts=_int_list(starts, "--starts"),
         out_dir=out,

@@ -20,6 +20,7 @@ from sourcetrack.session.factory import build_session, update_interval_s
 from sourcetrack.sim.backends import backend_for, realise
 from sourcetrack.sim.env import SurveyEnv
 from sourcetrack.sim.plume import PlumeField
+from sourcetrack.sim.store import ensure_plume, load_plume, plume_key
 from sourcetrack.trackers import TrackerContext, make_tracker
 from sourcetrack.triallog import TrialLogRecorder
 
@@ -120,5 +121,33 @@ def warm_up(methods: list[str]) -> None:
             continue
 
 
-#: The campaign layer calls ``trial_fn.warm_up(methods)`` in the parent when it exists.
-run_trial.warm_up = warm_up  # type: ignore[attr-defined]
+class StorePlumes:
+    """The simulator's fields for a campaign: ``sourcetrack.sim.store`` (computed once, cached
+    as HDF5, content-keyed)."""
+
+    def key(self, scenario: Scenario) -> str:
+        return plume_key(scenario)
+
+    def ensure(self, scenario: Scenario, plumes_dir: Path) -> Path:
+        return Path(ensure_plume(scenario, plumes_dir))
+
+    def load(self, path: Path) -> PlumeField:
+        return load_plume(Path(path))
+
+
+class SimulatedTrials:
+    """The campaign's runner for simulated searches: ``run_trial`` on cached plumes, with the
+    numba kernels compiled once in the parent (``warm_up``) before workers start."""
+
+    #: enters every trial key (the same name the trial function always had)
+    name = "sourcetrack.trial.run_trial"
+
+    def __init__(self) -> None:
+        self.plumes = StorePlumes()
+
+    def run(self, scenario: Scenario, start: int, method: str, seed: int,
+            plume: PlumeField | None, log_path: Path | None = None) -> TrialResult:
+        return run_trial(scenario, start, method, seed, plume, log_path=log_path)
+
+    def prepare(self, methods: list[str]) -> None:
+        warm_up(methods)

@@ -24,8 +24,10 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
             "sourcetrack.report", "sourcetrack.trial", "sourcetrack.cli"),
     "report": ("sourcetrack.sim", "sourcetrack.trackers", "sourcetrack.session",
                "sourcetrack.campaign", "sourcetrack.trial"),
-    # the campaign may use the trackers' public face (registry, labels), not their modules
-    "campaign": ("sourcetrack.trackers.", "sourcetrack.session", "sourcetrack.report"),
+    # the campaign runs a TrialRunner: it knows neither the simulator nor the trial; it may use
+    # the trackers' public face (registry, labels), not their modules
+    "campaign": ("sourcetrack.trackers.", "sourcetrack.session", "sourcetrack.report",
+                 "sourcetrack.sim", "sourcetrack.trial", "numba"),
 }
 #: the ground floor: these import nothing of ours but errors (the registries: plug-ins)
 GROUND = ("observation.py", "grid.py", "errors.py", "atomic.py", "hashing.py", "plugins.py",

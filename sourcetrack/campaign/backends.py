@@ -115,23 +115,40 @@ class PlumeProvider(Protocol):
     def load(self, path: Path) -> Any: ...
 
 
-class StorePlumes:
-    """The real plumes: ``sourcetrack.sim.store`` (simulated once, cached as HDF5)."""
+class TrialRunner(Protocol):
+    """What a campaign runs, and all it knows of it (picklable; workers receive it).
 
-    def key(self, scenario: Scenario) -> str:
-        from sourcetrack.sim.store import plume_key
+    ``name`` enters every trial key; ``plumes`` makes fields in the parent and reads them in
+    workers; ``run`` is the trial itself; ``prepare`` runs once in the parent before workers
+    start (e.g. compiling JIT kernels into the on-disk cache). ``sourcetrack.trial.
+    SimulatedTrials`` is the simulator's runner; tests bring their own.
+    """
 
-        return plume_key(scenario)
+    name: str
+    plumes: PlumeProvider
 
-    def ensure(self, scenario: Scenario, plumes_dir: Path) -> Path:
-        from sourcetrack.sim.store import ensure_plume
+    def run(self, scenario: Scenario, start: int, method: str, seed: int, plume: Any,
+            log_path: Path | None = None) -> Any: ...
 
-        return Path(ensure_plume(scenario, plumes_dir))
+    def prepare(self, methods: list[str]) -> None: ...
 
-    def load(self, path: Path) -> Any:
-        from sourcetrack.sim.store import load_plume
 
-        return load_plume(Path(path))
+class FunctionTrials:
+    """A runner from a plain trial function and a plume provider (nothing to prepare)."""
+
+    def __init__(self, trial_fn: TrialFn, plumes: PlumeProvider) -> None:
+        self.trial_fn = trial_fn
+        self.plumes = plumes
+        module = getattr(trial_fn, "__module__", None) or "?"
+        qual = getattr(trial_fn, "__qualname__", None) or type(trial_fn).__qualname__
+        self.name = f"{module}.{qual}"
+
+    def run(self, scenario: Scenario, start: int, method: str, seed: int, plume: Any,
+            log_path: Path | None = None) -> Any:
+        return self.trial_fn(scenario, start, method, seed, plume, log_path=log_path)
+
+    def prepare(self, methods: list[str]) -> None:
+        return None
 
 
 # --- worker side --------------------------------------------------------------------------
@@ -222,8 +239,7 @@ def _allow_plume_cache_growth() -> None:
 def execute_trial(
     spec: TrialSpec,
     plume_ref: Any,
-    trial_fn: TrialFn,
-    plumes: PlumeProvider | None,
+    runner: TrialRunner,
     trials_dir: str | None,
     write_log: bool,
 ) -> dict[str, Any]:
@@ -250,8 +266,9 @@ def execute_trial(
                 log_tmp = Path(tmp_dir) / f"{spec.key}.h5"
         try:
             scenario = _scenario(spec)
-            plume = _plume(plume_ref, plumes)
-            result = trial_fn(scenario, spec.start, spec.method, spec.seed, plume, log_path=log_tmp)
+            plume = _plume(plume_ref, runner.plumes)
+            result = runner.run(scenario, spec.start, spec.method, spec.seed, plume,
+                                log_path=log_tmp)
             measured = _measurements(result)
         except (Exception, SystemExit) as exc:  # a trial must not end the study
             return error_outcome(
@@ -317,15 +334,13 @@ class LokyRunner:
     def __init__(
         self,
         jobs: int,
-        trial_fn: TrialFn,
-        plumes: PlumeProvider,
+        runner: TrialRunner,
         trials_dir: Path,
         write_log: bool,
         timeout_s: float | None,
     ):
         self.jobs = jobs
-        self.trial_fn = trial_fn
-        self.plumes = plumes
+        self.runner = runner
         self.trials_dir = Path(trials_dir)
         self.write_log = write_log
         self.timeout_s = timeout_s
@@ -352,8 +367,7 @@ class LokyRunner:
         return (
             spec,
             self._refs[spec.scenario_key],
-            self.trial_fn,
-            self.plumes,
+            self.runner,
             str(self.trials_dir),
             self.write_log,
         )
@@ -442,8 +456,7 @@ class DaskRunner:
         self,
         scheduler: str | None,
         jobs: int,
-        trial_fn: TrialFn,
-        plumes: PlumeProvider,
+        runner: TrialRunner,
         write_log: bool,
         timeout_s: float | None,
     ):
@@ -454,8 +467,7 @@ class DaskRunner:
                 "needs dask.distributed: pip install 'sourcetrack[dask]'", field="backend"
             ) from None
         self._distributed = distributed
-        self.trial_fn = trial_fn
-        self.plumes = plumes
+        self.runner = runner
         self.write_log = write_log
         self.timeout_s = timeout_s
         self.scheduler = scheduler
@@ -504,7 +516,7 @@ class DaskRunner:
         # One name per study run, so concurrent studies on one cluster never share a plugin.
         cache_key = hashlib.sha256(ident.encode()).hexdigest()[:16] + "-" + self._nonce
         if cache_key not in self._plugins:
-            plugin = PlumeInstaller(cache_key, self.plumes.load(path))
+            plugin = PlumeInstaller(cache_key, self.runner.plumes.load(path))
             self.client.register_plugin(plugin, name=plugin.name)
             self._plugins[cache_key] = plugin.name
         self._refs[scenario_key] = InstalledPlume(cache_key)
@@ -523,8 +535,7 @@ class DaskRunner:
                 execute_trial,
                 spec,
                 self._refs[spec.scenario_key],
-                self.trial_fn,
-                None,
+                self.runner,
                 None,
                 self.write_log,
                 key=f"trial-{spec.variant}-{spec.method}-{spec.trial}-{spec.key}-{time.time_ns()}",

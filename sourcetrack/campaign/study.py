@@ -1,8 +1,9 @@
 """The comparative study: methods × variants under the dynamic sampling rule (docs/method.md §9).
 
 ``run_study`` is the entry point of ``sourcetrack compare``. It knows nothing of a method's
-internals; it calls a trial function ``fn(scenario, start, method, seed, plume, log_path=...)``
-(default ``sourcetrack.trial.run_trial``) and stores what comes back.
+internals, of the simulator or of numba: it runs a ``TrialRunner`` (``backends.py``: a name
+for the trial keys, a plume provider, ``prepare`` in the parent, ``run`` in the workers; the
+simulator's is ``sourcetrack.trial.SimulatedTrials``) and stores what comes back.
 
 Order of work, and why:
 1. Validate every argument before anything is written (bad input: ``InputError``, nothing on
@@ -43,10 +44,11 @@ from typing import Any
 from sourcetrack.atomic import write_text_atomic
 from sourcetrack.campaign.backends import (
     DaskRunner,
+    FunctionTrials,
     LokyRunner,
     PlumeProvider,
     Runner,
-    StorePlumes,
+    TrialRunner,
     TrialSpec,
 )
 from sourcetrack.campaign.lock import StudyLock
@@ -127,12 +129,6 @@ class _Cell:
     keys: list[str]
     known: dict[int, Outcome] = field(default_factory=dict)
     records: dict[int, dict[str, Any]] = field(default_factory=dict)
-
-
-def _fn_name(fn: Any) -> str:
-    module = getattr(fn, "__module__", None) or "?"
-    qual = getattr(fn, "__qualname__", None) or type(fn).__qualname__
-    return f"{module}.{qual}"
 
 
 def _versions(backend: str) -> dict[str, str]:
@@ -346,6 +342,7 @@ def run_study(
     min_successes: int = 3,
     max_trials: int = 10,
     progress: bool | None = None,
+    runner: TrialRunner | None = None,
     trial_fn: Callable[..., Any] | None = None,
     plumes: PlumeProvider | None = None,
     known_methods: Iterable[str] | None = None,
@@ -356,8 +353,9 @@ def run_study(
 ) -> StudySummary:
     """Run (or resume) the study; return counts so the caller can exit non-zero on errors.
 
-    ``plumes`` (default: ``sourcetrack.sim.store``) and ``known_methods`` (default: the tracker
-    registry) exist for tests and alternative trial functions. ``trial_timeout_s`` bounds one
+    ``runner`` runs the trials (``trial_fn`` with ``plumes`` makes one, for tests and simple
+    alternatives); ``known_methods`` (default: the tracker registry) is for runners whose
+    methods are not trackers. ``trial_timeout_s`` bounds one
     trial's running time (dask: per trial; loky: a round with no result for that long is
     aborted and its running trials rerun alone; not enforced with ``jobs=1``).
     ``replace``: allow a run that covers fewer scenarios, methods or starts than the study
@@ -383,16 +381,17 @@ def run_study(
     )
     if not replace:
         _refuse_narrowing(out_dir / "study.json", scenarios, methods, starts)
-    if trial_fn is None:
-        from sourcetrack.trial import run_trial
-
-        trial_fn = run_trial
-    plumes = plumes if plumes is not None else StorePlumes()
+    if runner is None:
+        if trial_fn is None or plumes is None:
+            raise TypeError("run_study needs a runner (sourcetrack.trial.SimulatedTrials()) "
+                            "or a trial_fn with its plumes")
+        runner = FunctionTrials(trial_fn, plumes)
+    plumes = runner.plumes
     if jobs is None:
         from joblib import cpu_count
 
         jobs = max(1, cpu_count())
-    fn_name = _fn_name(trial_fn)
+    fn_name = runner.name
     store = TrialStore(out_dir)
 
     # Cells, their seeds and content keys; what the store already holds.
@@ -452,7 +451,7 @@ def run_study(
         first = next(c for c, p in initial if not p.complete)
         _check_picklable(
             {
-                "the trial function": trial_fn,
+                "the trial runner": runner,
                 "the plume provider": plumes,
                 "a trial specification": spec_of(first, 1),
             }
@@ -460,7 +459,7 @@ def run_study(
 
     show = sys.stderr.isatty() if progress is None else progress
     bar = _Progress(show)
-    runner: Runner | None = None
+    pool: Runner | None = None
     executed = 0
     errors_seen: list[str] = []
     started_utc = _utc_now()
@@ -527,9 +526,7 @@ def run_study(
             )
             meta["plumes"] = {name: str(p) for name, p in plume_paths.items()}
             meta["run"]["plumes_s"] = round(time.perf_counter() - t_plumes, 3)
-            warm_up = getattr(trial_fn, "warm_up", None)
-            if callable(warm_up):  # e.g. compile JIT kernels once instead of once per worker
-                warm_up(list(methods))
+            runner.prepare(list(methods))  # e.g. JIT kernels compiled once, not per worker
         out_dir.mkdir(parents=True, exist_ok=True)
         write_outputs("running")
         if pending_scenarios:
@@ -537,18 +534,16 @@ def run_study(
             jobs = min(jobs, max(1, sum(len(p.todo) for _, p in initial)))
             meta["run"]["jobs"] = jobs
             if backend == "dask":
-                runner = DaskRunner(scheduler, jobs, trial_fn, plumes, write_logs, trial_timeout_s)
+                pool = DaskRunner(scheduler, jobs, runner, write_logs, trial_timeout_s)
             else:
                 store.trials_dir.mkdir(parents=True, exist_ok=True)
-                runner = LokyRunner(
-                    jobs, trial_fn, plumes, store.trials_dir, write_logs, trial_timeout_s
-                )
-            meta["run"].update(runner.describe())
+                pool = LokyRunner(jobs, runner, store.trials_dir, write_logs, trial_timeout_s)
+            meta["run"].update(pool.describe())
             seen_keys: set[str] = set()
             for c in cells:
                 if c.scenario.name in plume_paths and c.scenario_key not in seen_keys:
                     seen_keys.add(c.scenario_key)
-                    runner.add_plume(c.scenario_key, plume_paths[c.scenario.name])
+                    pool.add_plume(c.scenario_key, plume_paths[c.scenario.name])
             inflight: set[str] = set()
 
             def dispatch() -> tuple[int, int]:
@@ -562,14 +557,14 @@ def run_study(
                         if key not in inflight:
                             inflight.add(key)
                             new.append(spec_of(c, j))
-                runner.submit(new)
+                pool.submit(new)
                 return done, total
 
             done, total = dispatch()
             bar.update(done, total, 0)
             last_csv = time.perf_counter()
-            while runner.busy():
-                arrived = runner.results()
+            while pool.busy():
+                arrived = pool.results()
                 for spec, out in arrived:
                     cell, j = where[spec.key]
                     record = _make_record(spec, out, fn_name, cell.scenario_key)
@@ -591,8 +586,8 @@ def run_study(
         status = "complete"
     finally:
         bar.close()
-        if runner is not None:
-            runner.close()
+        if pool is not None:
+            pool.close()
         if status != "complete" and out_dir.is_dir():
             write_outputs(status)
         lock.release()

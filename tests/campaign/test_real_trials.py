@@ -6,6 +6,7 @@ import pandas as pd
 
 from sourcetrack.campaign import run_study
 from sourcetrack.config import load_scenario, with_overrides
+from sourcetrack.trial import SimulatedTrials
 from tests.conftest import SCENARIOS
 
 
@@ -17,7 +18,7 @@ def test_real_trials_identical_for_jobs_1_and_2(tmp_path):
         summary = run_study(
             [sc], methods=["proposed", "bessel"], starts=[1], out_dir=tmp_path / f"j{jobs}",
             plumes_dir=tmp_path / "plumes", jobs=jobs, seed=4, min_trials=2, min_successes=0,
-            max_trials=2, progress=False,
+            max_trials=2, progress=False, runner=SimulatedTrials(),
         )
         assert summary.errors == 0
         frames.append(pd.read_csv(summary.trials_csv).drop(columns=["wall_s", "log"]))

@@ -7,11 +7,13 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import ClassVar
 
 import pandas as pd
 import pytest
 
 from sourcetrack.campaign import CSV_COLUMNS, run_study, trial_seed
+from sourcetrack.campaign.backends import FunctionTrials
 from sourcetrack.campaign.sampling import SamplingRule, sequential_trials
 from sourcetrack.errors import InputError
 from tests.campaign import fakes
@@ -273,30 +275,27 @@ def test_registry_is_the_default_method_check(tmp_path, monkeypatch):
         study(tmp_path, methods=["all"], known_methods=None)
 
 
-class _WarmTrial:
-    """A trial function with a warm-up hook, picklable by reference to its module function."""
+class _PreparingRunner(FunctionTrials):
+    calls: ClassVar[list] = []
 
-    calls: list[list[str]] = []
-
-    @staticmethod
-    def warm_up(methods):
-        _WarmTrial.calls.append(list(methods))
+    def prepare(self, methods):
+        self.calls.append(list(methods))
 
 
-def test_warm_up_hook_runs_once_in_the_parent(tmp_path, monkeypatch):
-    _WarmTrial.calls.clear()
-    monkeypatch.setattr(fakes.fake_trial, "warm_up", _WarmTrial.warm_up, raising=False)
-    study(tmp_path, methods=["all", "never"])
-    assert _WarmTrial.calls == [["all", "never"]]
-    study(tmp_path, methods=["all", "never"])  # nothing pending: no warm-up needed
-    assert len(_WarmTrial.calls) == 1
+def test_the_runner_is_prepared_once_in_the_parent(tmp_path):
+    _PreparingRunner.calls.clear()
+    runner = _PreparingRunner(fakes.fake_trial, fakes.FakePlumes())
+    study(tmp_path, methods=["all", "never"], runner=runner, trial_fn=None, plumes=None)
+    assert _PreparingRunner.calls == [["all", "never"]]
+    study(tmp_path, methods=["all", "never"], runner=runner, trial_fn=None, plumes=None)
+    assert len(_PreparingRunner.calls) == 1  # nothing pending: nothing to prepare
 
 
-def test_run_trial_warm_up_builds_every_method():
+def test_simulated_trials_prepare_builds_every_method():
     from sourcetrack.trackers import available_methods
-    from sourcetrack.trial import run_trial
+    from sourcetrack.trial import SimulatedTrials
 
-    run_trial.warm_up(available_methods())  # must not raise for any registered method
+    SimulatedTrials().prepare(available_methods())  # must not raise for any registered method
 
 
 class _RevisedPlumes(fakes.FakePlumes):
