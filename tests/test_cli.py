@@ -238,3 +238,24 @@ def test_trial_into_a_closed_pipe_still_writes_its_log_and_figures(tmp_path):
     assert proc.returncode == 0, err.decode()
     assert (tmp_path / "t" / "a-1_proposed_seed0.h5").exists()
     assert (tmp_path / "t" / "a-1_proposed_seed0_trajectory.png").exists()
+
+
+def test_ctrl_c_during_a_plume_solve_exits_130_and_writes_no_plume(tmp_path):
+    """The solve runs in compiled chunks: an interrupt is seen between them, not at the end."""
+    out = tmp_path / "plumes"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sourcetrack.cli", "simulate", str(SCENARIOS / "a.yaml"),
+         "--out", str(out), "--set", "plume.resolution=0.5", "--set", "plume.duration=8000",
+         "--set", "plume.output_interval=20"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    time.sleep(15.0)  # imports and a first compilation done, well inside a solve of a minute
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise AssertionError("the solve did not stop within 20 s of Ctrl-C") from None
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    assert not list(out.glob("*.h5"))

@@ -66,6 +66,9 @@ from sourcetrack.sim.plume import PlumeField
 Velocity = tuple[float, float] | Callable[[float], tuple[float, float]]
 
 SCHEMES = ("alternating", "strang")
+#: Output intervals marched per compiled call: one, so a Ctrl-C is seen within one interval's
+#: compute (the call costs microseconds against milliseconds of marching).
+SOLVE_CHUNK_FRAMES = 1
 LIMITERS = ("superbee", "mc", "van_leer", "upwind")
 STRANG_LIMITERS = ("van_leer", "upwind")  # the old scheme's positivity cap is van Leer's
 _LIM_VAN_LEER = 0
@@ -291,6 +294,7 @@ def _run(
                 total += crow[_NG + i]
         out_conc[m + 1] = outflow
         mass_conc[m + 1] = total
+    return step, outflow
 
 
 # ------------------------------------------------- alternating scheme (split advection/diffusion)
@@ -453,8 +457,14 @@ def _run_alternating(
     gx,
     g3,
     rowbuf,
+    m0,
+    m1,
+    step,
+    outflow,
 ):  # pragma: no cover - compiled
-    """March all output intervals on the internal grid; frames get fac × fac block means.
+    """March output intervals m0 .. m1-1 on the internal grid; frames get fac × fac block
+    means. Returns (step, outflow) to continue from: the caller marches in chunks, so a
+    Ctrl-C is seen between chunks instead of after the whole solve.
 
     Step k is S(h/2) [X Y] S(h/2) for even k and S(h/2) [Y X] S(h/2) for odd k, each sweep
     advection then diffusion (reversed in odd steps), so two steps form a symmetric
@@ -463,9 +473,7 @@ def _run_alternating(
     nyc = frames.shape[1]
     nxc = frames.shape[2]
     inv = 1.0 / (fac * fac)
-    step = 0
-    outflow = 0.0
-    for m in range(nsub.shape[0]):
+    for m in range(m0, m1):
         n = nsub[m]
         h = hstep[m]
         nd = ndiff[m]
@@ -503,6 +511,7 @@ def _run_alternating(
                 total += rowbuf[i]
         out_conc[m + 1] = outflow
         mass_conc[m + 1] = total
+    return step, outflow
 
 
 # --------------------------------------------------------------------------- python side
@@ -693,30 +702,13 @@ def solve_plume_with_budget(
     if scheme == "alternating":
         ndiff = np.ceil(diffusivity_m2_s * hstep / (cell_m * cell_m) / _DMAX - 1e-12)
         ndiff = np.maximum(ndiff, 1 if diffusivity_m2_s > 0 else 0).astype(np.int64)
-        _run_alternating(
-            c,
-            frames,
-            out_conc,
-            mass_conc,
-            nsub,
-            hstep,
-            ndiff,
-            vx,
-            vy,
-            float(cell_m),
-            float(diffusivity_m2_s),
-            _LIM_CODE[limiter],
-            corr,
-            iys + _NG,
-            ixs + _NG,
-            w,
-            src_conc_rate,
-            tiny,
-            fac,
-            gx,
-            g3,
-            np.empty(grid.nx),
-        )
+        args = (c, frames, out_conc, mass_conc, nsub, hstep, ndiff, vx, vy, float(cell_m),
+                float(diffusivity_m2_s), _LIM_CODE[limiter], corr, iys + _NG, ixs + _NG, w,
+                src_conc_rate, tiny, fac, gx, g3, np.empty(grid.nx))
+        step, outflow = 0, 0.0
+        for m0 in range(0, n_out, SOLVE_CHUNK_FRAMES):  # a Ctrl-C lands between chunks
+            step, outflow = _run_alternating(*args, m0, min(m0 + SOLVE_CHUNK_FRAMES, n_out),
+                                             step, outflow)
         attrs["diffusion_passes_per_step"] = int(ndiff.max())
     else:
         if fac == 1:
