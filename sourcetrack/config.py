@@ -47,6 +47,10 @@ VALIDATED_BY_PARENT = "validated_by_parent"
 
 #: Largest plume (float32 frames held in memory by the solver and by every trial worker).
 MAX_PLUME_GB = 4.0
+#: Bounds that keep one small file from taking the machine (each refusal gives the estimate).
+MAX_TRACKER_CELLS = 1_000_000  # a belief per cell, and per candidate for the kernel methods
+MAX_SOLVER_CELLS = 20_000_000  # plume solver cells (about 160 MB per field copy)
+MAX_UPDATES = 1_000_000  # tracker updates in one trial (the log holds 16 values per update)
 
 
 class Section(BaseModel):
@@ -333,7 +337,25 @@ class Scenario(_Model):
         for i, start in enumerate(self.starts):
             if not ws.contains(start):
                 raise _FieldError(f"starts.{i}", "is outside the workspace")
+        nx, ny = (round(length / ws.cell) for length in ws.size)
+        if nx * ny > MAX_TRACKER_CELLS:
+            raise _FieldError("workspace.cell", f"gives a {nx} x {ny} tracker grid "
+                              f"({nx * ny:,} cells; limit {MAX_TRACKER_CELLS:,}): use larger "
+                              "cells or a smaller workspace")
+        t = self.tracker
+        if t.candidate_window > 2 * max(nx, ny) + 1:
+            raise _FieldError("tracker.candidate_window", f"is {t.candidate_window} cells, wider "
+                              f"than twice the {max(nx, ny)}-cell grid")
+        interval = self.sonde.interval if t.update_mode == "fixed_interval" else t.compute_time
+        updates = t.max_time / interval
+        if updates > MAX_UPDATES:
+            raise _FieldError("tracker.max_time", f"makes {updates:,.0f} tracker updates per trial "
+                              f"at {interval:g} s each (limit {MAX_UPDATES:,})")
         p = self.plume
+        solver_cells = (ws.size[0] / p.resolution) * (ws.size[1] / p.resolution)
+        if p.solver == "fv" and solver_cells > MAX_SOLVER_CELLS:
+            raise _FieldError("plume.resolution", f"gives {solver_cells:,.0f} solver cells "
+                              f"(limit {MAX_SOLVER_CELLS:,}): use coarser cells")
         for axis, length in zip("xy", ws.size, strict=True):
             n = length / p.resolution
             if abs(n - round(n)) > 1e-6:

@@ -198,3 +198,20 @@ def test_echoed_input_is_cut(tmp_path):
     with pytest.raises(InputError) as exc:
         load_scenario(_write(tmp_path, {**GOOD, "starts": "x" * 100_000}))
     assert len(str(exc.value)) < 400
+
+
+@pytest.mark.parametrize(("field", "value", "needle"), [
+    ("workspace.size", [40000.0, 40000.0], "tracker grid"),
+    ("tracker.candidate_window", 100001, "wider than twice"),
+    ("tracker.max_time", 1e9, "tracker updates per trial"),
+    ("plume.resolution", 0.05, "solver cells"),
+])
+def test_inputs_that_would_take_the_machine_are_refused_with_the_estimate(tmp_path, field,
+                                                                          value, needle):
+    top, key = field.split(".")
+    data = {**GOOD, top: {**GOOD.get(top, {}), key: value}}
+    if field == "workspace.size":  # keep the plume solvable so the grid is what is refused
+        data["plume"] = {**GOOD["plume"], "resolution": 5.0}
+    with pytest.raises(InputError, match=needle) as exc:
+        load_scenario(_write(tmp_path, data))
+    assert field.split(".")[0] in str(exc.value)
