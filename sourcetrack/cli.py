@@ -222,6 +222,12 @@ def compare(
         typer.echo(f"sourcetrack: warning: --jobs {jobs} is more than this machine's {cores} "
                    "cores; trials will compete for them", err=True)
     study = loaded[0].study
+    first_with_name: dict[str, Path] = {}
+    for path, sc in zip(scenarios, loaded, strict=True):
+        if sc.name in first_with_name:
+            raise InputError(f"is {sc.name!r}, as in {first_with_name[sc.name]}: variant names "
+                             "would clash", path=str(path), field="name")
+        first_with_name[sc.name] = path
     for path, sc in zip(scenarios[1:], loaded[1:], strict=True):
         if sc.study != study:
             differing = [

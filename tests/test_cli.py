@@ -259,3 +259,11 @@ def test_ctrl_c_during_a_plume_solve_exits_130_and_writes_no_plume(tmp_path):
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert not list(out.glob("*.h5"))
+
+
+def test_duplicate_scenario_names_name_the_file(tmp_path):
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), str(SCENARIOS / "a.yaml"), "--out",
+                str(tmp_path / "s"), "--plumes", str(tmp_path / "p"))
+    assert proc.returncode == 2
+    line = proc.stderr.strip().splitlines()
+    assert len(line) == 1 and "a.yaml: name: is 'a', as in" in line[0], proc.stderr
