@@ -346,7 +346,7 @@ class Scenario(_Model):
         if t.candidate_window > 2 * max(nx, ny) + 1:
             raise _FieldError("tracker.candidate_window", f"is {t.candidate_window} cells, wider "
                               f"than twice the {max(nx, ny)}-cell grid")
-        interval = self.sonde.interval if t.update_mode == "fixed_interval" else t.compute_time
+        interval = self.update_interval_s
         updates = t.max_time / interval
         if updates > MAX_UPDATES:
             raise _FieldError("tracker.max_time", f"makes {updates:,.0f} tracker updates per trial "
@@ -408,6 +408,12 @@ class Scenario(_Model):
             )
         return self.starts[k - 1]
 
+    @property
+    def update_interval_s(self) -> float:
+        """Time between tracker updates: every probe, or the authors' compute-bound cycle."""
+        t = self.tracker
+        return self.sonde.interval if t.update_mode == "fixed_interval" else t.compute_time
+
     def frames_path(self) -> Path | None:
         if self.plume.frames is None:
             return None
@@ -451,15 +457,13 @@ def _check_expanded_size(root: yaml.Node) -> None:
     distinct nodes (sizes are memoised per node), and refuse a document that is too large."""
     sizes: dict[int, int] = {}
     stack = [root]
-    seen: set[int] = set()
     while stack:  # post-order without recursion (a deep document cannot overflow the stack)
         node = stack.pop()
-        if id(node) in seen:
+        if id(node) in sizes:
             continue
         children = _children(node)
         if all(id(c) in sizes for c in children):
             sizes[id(node)] = 1 + sum(sizes[id(c)] for c in children)
-            seen.add(id(node))
             if sizes[id(node)] > MAX_YAML_NODES:
                 mark = node.start_mark
                 raise yaml.constructor.ConstructorError(

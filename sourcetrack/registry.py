@@ -42,7 +42,8 @@ class Registry(dict[str, type]):
 
     def lookup(self, name: str) -> type:
         """The class registered as ``name``; an unknown name is an input error naming the field."""
-        if name not in self.names():
+        names = self.names()
+        if name not in names:
             raise InputError(f"unknown {self.kind} {name!r}; valid {self.plural}: "
-                             f"{', '.join(self.names())}", field=self.field)
+                             f"{', '.join(names)}", field=self.field)
         return self[name]

@@ -16,7 +16,7 @@ from sourcetrack.config import Scenario
 from sourcetrack.grid import Grid
 from sourcetrack.outcome import TrialResult
 from sourcetrack.session import MaxTime
-from sourcetrack.session.factory import build_session, update_interval_s
+from sourcetrack.session.factory import build_session
 from sourcetrack.sim.backends import backend_for, realise
 from sourcetrack.sim.env import SurveyEnv
 from sourcetrack.sim.plume import PlumeField
@@ -41,7 +41,7 @@ def run_trial(
     waypoints; the true source is used only to score.
     """
     start_xy = scenario.start(start)
-    step_s = update_interval_s(scenario)
+    step_s = scenario.update_interval_s
     backend = backend_for(scenario)
     if backend.stochastic:  # realised from the trial's seed: the same for every method
         plume = realise(scenario, seed)

@@ -35,11 +35,6 @@ def build_session(scenario: Scenario, start_xy: tuple[float, float], method: str
                            scenario.tracker.params_for(method))
     guidance = make_guidance(scenario.guidance.policy, timeout_s=scenario.guidance.timeout)
     stops = [SciClosed(cfg.sci_threshold, cfg.min_hits),
-             MaxTime(cfg.max_time, update_interval_s(scenario))]
+             MaxTime(cfg.max_time, scenario.update_interval_s)]
     return SearchSession(tracker, guidance, stops, threshold=scenario.sonde.threshold)
 
-
-def update_interval_s(scenario: Scenario) -> float:
-    """Time between tracker updates: every probe, or the authors' compute-bound cycle."""
-    cfg = scenario.tracker
-    return scenario.sonde.interval if cfg.update_mode == "fixed_interval" else cfg.compute_time

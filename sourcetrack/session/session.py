@@ -21,7 +21,7 @@ import numpy as np
 from sourcetrack.observation import Observation
 from sourcetrack.session.guidance import GuidancePolicy
 from sourcetrack.session.stopping import Progress, Stop, StopRule
-from sourcetrack.trackers.base import SCI, Tracker
+from sourcetrack.trackers.base import SCI, Tracker, is_hit
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class SearchSession:
         self._waypoint_set_s = 0.0
 
     def is_hit(self, concentration: float) -> bool:
-        return concentration >= self.threshold
+        return is_hit(concentration, self.threshold)
 
     def observe(self, obs: Observation) -> Decision:
         """Fold in the newest probe, then decide: stop, a new waypoint, or keep going."""

@@ -37,6 +37,11 @@ class TrackerContext:
     plume_diffusivity_m2_s: float | None = None  # the site's eddy diffusivity, if estimated
 
 
+def is_hit(concentration: float, threshold: float) -> bool:
+    """The sonde threshold rule (docs/method.md §3): a hit at or above the threshold."""
+    return bool(concentration >= threshold)
+
+
 @dataclass(frozen=True)
 class SCI:
     """Smallest credible intervals of the x and y marginals (bin-centre coordinates, m)."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from sourcetrack.grid import Grid
-from sourcetrack.trackers.base import SCI, TrackerContext
+from sourcetrack.trackers.base import SCI, TrackerContext, is_hit
 from sourcetrack.trackers.sci import credible_intervals, posterior_mean
 
 
@@ -21,8 +21,7 @@ class GridBelief:
     _belief: np.ndarray
 
     def is_hit(self, concentration: float) -> bool:
-        """The sonde threshold rule (docs/method.md §3): a hit at or above it."""
-        return bool(concentration >= self.context.threshold)
+        return is_hit(concentration, self.context.threshold)
 
     def estimate(self) -> tuple[float, float]:
         """Posterior-mean source position (m)."""
