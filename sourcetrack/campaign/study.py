@@ -30,16 +30,19 @@ One study directory serves one study process at a time.
 from __future__ import annotations
 
 import contextlib
+import os
 import platform
+import shutil
 import socket
 import sys
 import time
 import warnings
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from sourcetrack.atomic import atomic_path
 from sourcetrack.campaign.backends import (
     DaskRunner,
     LokyRunner,
@@ -69,7 +72,8 @@ from sourcetrack.errors import InputError
 from sourcetrack.manifest import FILE_NAME, build_manifest, read_manifest, write_manifest
 from sourcetrack.trackers import method_label
 
-__all__ = ["BACKENDS", "CellPreview", "CellSummary", "StudyPreview", "StudySummary", "run_study"]
+__all__ = ["BACKENDS", "CellPreview", "CellSummary", "StudyDir", "StudyPreview", "StudySummary",
+           "run_studies", "run_study"]
 
 DEFAULT_TRIAL_TIMEOUT_S = 3600.0
 CSV_INTERVAL_S = 0.5  # trials.csv is refreshed at most this often mid-run (records are the truth)
@@ -168,40 +172,31 @@ def _versions(backend: str) -> dict[str, str]:
 
 
 def _ensure_plumes(
-    scenarios: list[Scenario],
+    todo: list[tuple[Scenario, Path, str]],
     plumes: PlumeProvider,
-    plumes_dir: Path,
     jobs: int,
-    plume_keys: dict[str, str],
 ) -> dict[str, Path | None]:
-    """Plume file per scenario name (None: realised per trial); each distinct plume made once
-    (in parallel if several).
-
-    ``plume_keys`` (scenario name → plume content key) is computed once by the caller.
-    """
-    by_key: dict[str, Scenario] = {}
-    key_of: dict[str, str] = {}
-    for s in scenarios:
-        k = plume_keys[s.name]
-        key_of[s.name] = k
-        by_key.setdefault(k, s)
-    todo = list(by_key.items())
-    if len(todo) > 1 and jobs > 1:
+    """Plume file per plume content key (None: realised per trial); each distinct plume made
+    once (in parallel if several). ``todo``: (scenario, its plume directory, its plume key),
+    the keys computed once by the caller."""
+    by_key: dict[str, tuple[Scenario, Path]] = {}
+    for s, directory, k in todo:
+        by_key.setdefault(k, (s, directory))
+    work = list(by_key.items())
+    if len(work) > 1 and jobs > 1:
         from joblib import Parallel, delayed
 
-        start_loky_workers(min(jobs, len(todo)))
-        made = Parallel(n_jobs=min(jobs, len(todo)), backend="loky")(
-            delayed(_ensure_noting_warnings)(plumes, s, plumes_dir) for _, s in todo)
+        start_loky_workers(min(jobs, len(work)))
+        made = Parallel(n_jobs=min(jobs, len(work)), backend="loky")(
+            delayed(_ensure_noting_warnings)(plumes, s, d) for _, (s, d) in work)
         paths = []
         for path, notes in made:  # a worker's warnings would be lost with it: say them here
             for note in notes:
                 warnings.warn(note, stacklevel=2)
             paths.append(path)
     else:
-        paths = [plumes.ensure(s, plumes_dir) for _, s in todo]
-    path_of_key = {k: None if p is None else Path(p)
-                   for (k, _), p in zip(todo, paths, strict=True)}
-    return {name: path_of_key[k] for name, k in key_of.items()}
+        paths = [plumes.ensure(s, d) for _, (s, d) in work]
+    return {k: None if p is None else Path(p) for (k, _), p in zip(work, paths, strict=True)}
 
 
 def _ensure_noting_warnings(plumes: PlumeProvider, scenario: Scenario,
@@ -210,6 +205,17 @@ def _ensure_noting_warnings(plumes: PlumeProvider, scenario: Scenario,
         warnings.simplefilter("always")
         path = plumes.ensure(scenario, plumes_dir)
     return path, [str(w.message) for w in caught]
+
+
+@dataclass(frozen=True)
+class StudyDir:
+    """One study directory of a run: its scenarios, where it is stored, and the directory of
+    each scenario's plume file (by scenario name). A plain study has one; a sweep has one per
+    point, all served by one pool of workers (``run_studies``)."""
+
+    scenarios: list[Scenario]
+    out_dir: Path
+    plumes_dirs: dict[str, Path]
 
 
 def run_study(
@@ -249,15 +255,112 @@ def run_study(
     the stored trials stay on disk). Without it such a run is refused.
     ``dry_run``: check and plan only; return a ``StudyPreview`` and write nothing.
     """
+    target = StudyDir(list(scenarios), Path(out_dir),
+                      {s.name: Path(plumes_dir) for s in scenarios})
+    (result,) = run_studies(
+        [target], methods=methods, starts=starts, jobs=jobs, backend=backend,
+        scheduler=scheduler, seed=seed, min_trials=min_trials, min_successes=min_successes,
+        max_trials=max_trials, progress=progress, runner=runner, trial_fn=trial_fn,
+        plumes=plumes, known_methods=known_methods, retry_errors=retry_errors,
+        write_logs=write_logs, trial_timeout_s=trial_timeout_s, replace=replace,
+        dry_run=dry_run)
+    return result
+
+
+class _Target:
+    """The state of one study directory during a run: its plan, store, manifest data, lock."""
+
+    def __init__(self, where: StudyDir, plan: StudyPlan, store: TrialStore,
+                 retry_errors: bool) -> None:
+        self.where = where
+        self.out_dir = where.out_dir
+        self.plan = plan
+        self.store = store
+        plan.attach_stored(store, retry_errors)
+        self.initial = plan.plans()
+        self.reused = sum(1 for c, p in self.initial for j in p.needed if j in c.known)
+        self.pending: dict[str, Scenario] = {}
+        for c, p in self.initial:
+            if not p.complete:
+                self.pending.setdefault(c.scenario.name, c.scenario)
+        self.study_json = self.out_dir / FILE_NAME
+        self.trials_csv = self.out_dir / "trials.csv"
+        self.counts = _Counts()
+        self.meta: dict[str, Any] = {}
+        self.lock = StudyLock(self.out_dir)
+        self.new_dir = False
+        self.started = False  # its outputs written: from now on a failure rewrites them
+        self.plume_paths: dict[str, Path | None] = {}
+
+    def preview(self, rule: SamplingRule) -> StudyPreview:
+        return StudyPreview(tuple(
+            CellPreview(c.variant, c.method, stored=sum(j in c.known for j in p.needed),
+                        first_round=len(p.todo),
+                        at_most=0 if p.complete else rule.max_trials - len(c.known))
+            for c, p in self.initial))
+
+    def write_outputs(self, status: str, t_start: float,
+                      summary: dict[str, Any] | None = None) -> None:
+        write_trials_csv(self.trials_csv, self.plan.rows())
+        meta = self.meta
+        meta["status"] = status
+        if summary is not None:
+            meta["summary"] = summary
+        if status != "running":
+            meta["run"]["finished_utc"] = utc_now()
+            meta["run"]["wall_s"] = round(time.perf_counter() - t_start, 3)
+            meta["run"]["executed"] = self.counts.executed
+        write_manifest(self.study_json, build_manifest(meta))
+
+
+def run_studies(
+    dirs: Sequence[StudyDir],
+    *,
+    methods: list[str],
+    starts: list[int] | None,
+    jobs: int | None,
+    backend: str = "loky",
+    scheduler: str | None = None,
+    seed: int = 0,
+    min_trials: int = 4,
+    min_successes: int = 3,
+    max_trials: int = 10,
+    progress: bool | None = None,
+    runner: TrialRunner | None = None,
+    trial_fn: Callable[..., Any] | None = None,
+    plumes: PlumeProvider | None = None,
+    known_methods: Iterable[str] | None = None,
+    retry_errors: bool = True,
+    write_logs: bool = True,
+    trial_timeout_s: float | None = DEFAULT_TRIAL_TIMEOUT_S,
+    replace: bool = False,
+    dry_run: bool = False,
+    staging_dir: Path | None = None,
+) -> list[StudySummary] | list[StudyPreview]:
+    """Run (or resume) several studies with one pool of workers: each directory is a study
+    of its own (records, trials.csv, study.json, lock), exactly as ``run_study`` would leave
+    it, and the same methods, starts, seed and sampling rule apply to all (see ``run_study``
+    for the arguments). A trial whose content key appears in several directories (a setting
+    that does not reach it) runs once and is stored in each.
+
+    ``staging_dir``: where loky workers write trial logs before they are moved into their
+    directories; needed for more than one directory (one directory: its own trials/).
+    Returns one summary (or, with ``dry_run``, one preview) per directory, in order.
+    """
     t_start = time.perf_counter()
-    out_dir = Path(out_dir)
-    plumes_dir = Path(plumes_dir)
+    dirs = [StudyDir(list(d.scenarios), Path(d.out_dir), dict(d.plumes_dirs)) for d in dirs]
+    if not dirs:
+        raise InputError("no study to run")
+    if len({d.out_dir.resolve() for d in dirs}) != len(dirs):
+        raise ValueError("two studies of one run share a directory")
     methods = list(methods)
     rule = SamplingRule(min_trials, min_successes, max_trials)
-    validate_arguments(scenarios, methods, starts, backend, scheduler, jobs, seed,
-                       known_methods, trial_timeout_s, out_dir)
+    for d in dirs:
+        validate_arguments(d.scenarios, methods, starts, backend, scheduler, jobs, seed,
+                           known_methods, trial_timeout_s, d.out_dir)
     if not replace:
-        refuse_narrowing(out_dir / FILE_NAME, scenarios, methods, starts)
+        for d in dirs:
+            refuse_narrowing(d.out_dir / FILE_NAME, d.scenarios, methods, starts)
     if runner is None:
         if trial_fn is None or plumes is None:
             raise TypeError("run_study needs a runner (sourcetrack.trial.SimulatedTrials()) "
@@ -268,122 +371,134 @@ def run_study(
         from joblib import cpu_count
 
         jobs = max(1, cpu_count())
-    store = TrialStore(out_dir)
-    plume_keys = {sc.name: plumes.key(sc) for sc in scenarios}
-    plan = StudyPlan(scenarios, methods, starts, seed, rule, runner.name, plume_keys)
-    plan.attach_stored(store, retry_errors)
-    initial = plan.plans()
-    reused = sum(1 for c, p in initial for j in p.needed if j in c.known)
-    pending_scenarios: dict[str, Scenario] = {}
-    for c, p in initial:
-        if not p.complete:
-            pending_scenarios.setdefault(c.scenario.name, c.scenario)
+    if len(dirs) == 1:
+        staging = dirs[0].out_dir / "trials"
+    elif staging_dir is None:
+        raise TypeError("run_studies needs a staging_dir for more than one study")
+    else:
+        staging = Path(staging_dir)
+    targets: list[_Target] = []
+    key_memo: dict[str, str] = {}  # scenario content key -> plume key (imported frames: slow)
+    plume_keys_of: list[dict[str, str]] = []
+    for d in dirs:
+        keys = {}
+        for sc in d.scenarios:
+            ck = f"{sc.content_key()}@{sc.base_dir}"
+            if ck not in key_memo:
+                key_memo[ck] = plumes.key(sc)
+            keys[sc.name] = key_memo[ck]
+        plume_keys_of.append(keys)
+        plan = StudyPlan(d.scenarios, methods, starts, seed, rule, runner.name, keys)
+        targets.append(_Target(d, plan, TrialStore(d.out_dir), retry_errors))
     if dry_run:
-        return StudyPreview(tuple(
-            CellPreview(c.variant, c.method, stored=sum(j in c.known for j in p.needed),
-                        first_round=len(p.todo),
-                        at_most=0 if p.complete else rule.max_trials - len(c.known))
-            for c, p in initial))
-    if pending_scenarios:
-        first = next(c for c, p in initial if not p.complete)
+        return [t.preview(rule) for t in targets]
+    first_pending = next(((t, c) for t in targets for c, p in t.initial if not p.complete),
+                         None)
+    if first_pending is not None:
+        t, c = first_pending
         check_picklable({"the trial runner": runner, "the plume provider": plumes,
-                         "a trial specification": plan.spec(first, 1)})
+                         "a trial specification": t.plan.spec(c, 1)})
 
     bar = ProgressBar(sys.stderr.isatty() if progress is None else progress)
-    study_json = out_dir / FILE_NAME
-    trials_csv = out_dir / "trials.csv"
-    meta: dict[str, Any] = {
-        "schema": RECORD_SCHEMA,
-        "status": "running",
-        "seed": seed,
-        "methods": methods,
-        "method_labels": {m: method_label(m) for m in methods},
-        "starts": list(starts) if starts is not None else None,
-        "sampling": asdict(rule),
-        "retry_errors": retry_errors,
-        "trial_fn": runner.name,
-        "versions": _versions(backend),
-        "scenarios": [
-            {"name": s.name, "content_key": s.content_key(), "base_dir": s.base_dir,
-             "variants": plan.variants_of(s), "resolved": s.resolved()}
-            for s in scenarios
-        ],
-        "run": {"host": socket.gethostname(), "started_utc": utc_now(), "backend": backend,
-                "jobs": jobs, "scheduler": scheduler},
-        "earlier_runs": _earlier_runs(study_json),
-    }
-    counts = _Counts()
-
-    def write_outputs(status: str, summary: dict[str, Any] | None = None) -> None:
-        write_trials_csv(trials_csv, plan.rows())
-        meta["status"] = status
-        if summary is not None:
-            meta["summary"] = summary
-        if status != "running":
-            meta["run"]["finished_utc"] = utc_now()
-            meta["run"]["wall_s"] = round(time.perf_counter() - t_start, 3)
-            meta["run"]["executed"] = counts.executed
-        write_manifest(study_json, build_manifest(meta))
+    versions = _versions(backend)
+    for t in targets:
+        t.meta = {
+            "schema": RECORD_SCHEMA,
+            "status": "running",
+            "seed": seed,
+            "methods": methods,
+            "method_labels": {m: method_label(m) for m in methods},
+            "starts": list(starts) if starts is not None else None,
+            "sampling": asdict(rule),
+            "retry_errors": retry_errors,
+            "trial_fn": runner.name,
+            "versions": versions,
+            "scenarios": [
+                {"name": s.name, "content_key": s.content_key(), "base_dir": s.base_dir,
+                 "variants": t.plan.variants_of(s), "resolved": s.resolved()}
+                for s in t.where.scenarios
+            ],
+            "run": {"host": socket.gethostname(), "started_utc": utc_now(), "backend": backend,
+                    "jobs": jobs, "scheduler": scheduler},
+            "earlier_runs": _earlier_runs(t.study_json),
+        }
 
     status = "interrupted"
-    trials_started = False  # before that, a failure (bad plume input, Ctrl-C) rewrites nothing
     pool: Runner | None = None
-    new_dir = not out_dir.exists()
-    lock = StudyLock(out_dir)
-    lock.acquire()
+    locked: list[_Target] = []
     try:
-        plume_paths: dict[str, Path | None] = {}
-        if pending_scenarios:
-            bar.note(f"plumes: {len(pending_scenarios)} scenario(s) -> {plumes_dir}")
+        for t in targets:
+            t.new_dir = not t.out_dir.exists()
+            t.lock.acquire()
+            locked.append(t)
+        todo = [(sc, t.where.plumes_dirs[name], keys[name])
+                for t, keys in zip(targets, plume_keys_of, strict=True)
+                for name, sc in t.pending.items()]
+        if todo:
+            where = sorted({str(d) for _, d, _ in todo})
+            bar.note(f"plumes: {len({k for *_, k in todo})} plume(s) for {len(todo)} "
+                     f"scenario(s) -> {', '.join(where[:3])}{' ...' if len(where) > 3 else ''}")
             t_plumes = time.perf_counter()
-            plume_paths = _ensure_plumes(
-                list(pending_scenarios.values()), plumes, plumes_dir, jobs, plume_keys
-            )
-            # null: the field is realised per trial (a stochastic backend)
-            meta["plumes"] = {name: None if p is None else str(p)
-                              for name, p in plume_paths.items()}
-            meta["run"]["plumes_s"] = round(time.perf_counter() - t_plumes, 3)
+            by_key = _ensure_plumes(todo, plumes, jobs)
+            plumes_s = round(time.perf_counter() - t_plumes, 3)
+            for t, keys in zip(targets, plume_keys_of, strict=True):
+                if not t.pending:
+                    continue
+                t.plume_paths = {name: by_key[keys[name]] for name in t.pending}
+                # null: the field is realised per trial (a stochastic backend)
+                t.meta["plumes"] = {name: None if p is None else str(p)
+                                    for name, p in t.plume_paths.items()}
+                t.meta["run"]["plumes_s"] = plumes_s
             runner.prepare(list(methods))  # e.g. JIT kernels compiled once, not per worker
-        out_dir.mkdir(parents=True, exist_ok=True)
-        trials_started = True
-        write_outputs("running")
-        if pending_scenarios:
+        for t in targets:
+            t.out_dir.mkdir(parents=True, exist_ok=True)
+            t.started = True
+            t.write_outputs("running", t_start)
+        if todo:
             # No more workers than trials can run at once: the first round is the widest.
-            jobs = min(jobs, max(1, sum(len(p.todo) for _, p in initial)))
-            meta["run"]["jobs"] = jobs
+            first_round = {c.keys[j - 1] for t in targets for c, p in t.initial for j in p.todo}
+            jobs = min(jobs, max(1, len(first_round)))
             if backend == "dask":
                 pool = DaskRunner(scheduler, jobs, runner, write_logs, trial_timeout_s)
             else:
-                store.trials_dir.mkdir(parents=True, exist_ok=True)
-                pool = LokyRunner(jobs, runner, store.trials_dir, write_logs, trial_timeout_s)
-            meta["run"].update(pool.describe())
+                staging.mkdir(parents=True, exist_ok=True)
+                pool = LokyRunner(jobs, runner, staging, write_logs, trial_timeout_s)
+            described = pool.describe()
+            for t in targets:
+                t.meta["run"]["jobs"] = jobs
+                t.meta["run"].update(described)
             seen_keys: set[str] = set()
-            for c in plan.cells:
-                if c.scenario.name in plume_paths and c.scenario_key not in seen_keys:
-                    seen_keys.add(c.scenario_key)
-                    pool.add_plume(c.scenario_key, plume_paths[c.scenario.name])
-            _execute(plan, pool, store, bar, trials_csv, runner.name, counts)
+            for t in targets:
+                for c in t.plan.cells:
+                    if c.scenario.name in t.plume_paths and c.scenario_key not in seen_keys:
+                        seen_keys.add(c.scenario_key)
+                        pool.add_plume(c.scenario_key, t.plume_paths[c.scenario.name])
+            _execute(targets, pool, staging, bar, runner.name, t_start)
         status = "complete"
     finally:
         bar.close()
         if pool is not None:
             pool.close()
-        if status != "complete" and trials_started:
-            write_outputs(status)
-        lock.release()
-        if new_dir and not trials_started:
-            with contextlib.suppress(OSError):
-                out_dir.rmdir()  # the lock made it; leave no empty study behind
+        for t in locked:
+            if status != "complete" and t.started:
+                t.write_outputs(status, t_start)
+            t.lock.release()
+            if t.new_dir and not t.started:
+                with contextlib.suppress(OSError):
+                    t.out_dir.rmdir()  # the lock made it; leave no empty study behind
 
-    summary = _summarise(plan, out_dir, trials_csv, study_json, counts.executed, reused,
-                         time.perf_counter() - t_start)
-    write_outputs("complete", {
-        "rows": summary.rows, "ok": summary.ok, "errors": summary.errors,
-        "successes": summary.successes,
-        "localised": sum(cs.localised for cs in summary.cells),
-        "executed": summary.executed, "reused": summary.reused,
-    })
-    return summary
+    summaries = []
+    for t in targets:
+        summary = _summarise(t.plan, t.out_dir, t.trials_csv, t.study_json,
+                             t.counts.executed, t.reused, time.perf_counter() - t_start)
+        t.write_outputs("complete", t_start, {
+            "rows": summary.rows, "ok": summary.ok, "errors": summary.errors,
+            "successes": summary.successes,
+            "localised": sum(cs.localised for cs in summary.cells),
+            "executed": summary.executed, "reused": summary.reused,
+        })
+        summaries.append(summary)
+    return summaries
 
 
 @dataclass
@@ -392,37 +507,80 @@ class _Counts:
     errors: int = 0
 
 
-def _execute(plan: StudyPlan, pool: Runner, store: TrialStore, bar: ProgressBar,
-             trials_csv: Path, runner_name: str, counts: _Counts) -> None:
-    """Dispatch what is due, store each result as it arrives, re-plan."""
+def _place_log(source: Path, dest: Path, move: bool) -> None:
+    """A trial's log from the staging directory into a study's trials/ (atomically)."""
+    if source == dest:
+        return
+    if move:
+        os.replace(source, dest)
+        return
+    with atomic_path(dest) as tmp:
+        tmp.unlink()
+        try:
+            os.link(source, tmp)
+        except OSError:
+            shutil.copyfile(source, tmp)
+
+
+def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressBar,
+             runner_name: str, t_start: float) -> None:
+    """Dispatch what is due in every study, store each result (in every study that has its
+    key) as it arrives, re-plan."""
     inflight: set[str] = set()
+    owners: dict[str, list[tuple[_Target, Any, int]]] = {}
+    for t in targets:
+        for cell in t.plan.cells:
+            for j, key in enumerate(cell.keys, start=1):
+                owners.setdefault(key, []).append((t, cell, j))
+    errors = 0
 
     def dispatch() -> PlanStatus:
-        new, status = plan.due(inflight)
-        inflight.update(spec.key for spec in new)
+        new = []
+        done = total = successes = at_most = 0
+        for t in targets:
+            specs, st = t.plan.due(inflight)
+            for spec in specs:
+                if spec.key not in inflight:  # another study may have asked for it already
+                    inflight.add(spec.key)
+                    new.append(spec)
+            done, total = done + st.done, total + st.total
+            successes, at_most = successes + st.successes, at_most + st.at_most
         pool.submit(new)
-        return status
+        return PlanStatus(done, total, successes, at_most)
 
     status = dispatch()
     bar.update(status.done, status.total, 0, status.successes, status.at_most)
     last_csv = time.perf_counter()
+    dirty: set[int] = set()
     while pool.busy():
         arrived = pool.results()
         for spec, out in arrived:
-            cell, j = plan.locate(spec.key)
-            record = make_record(spec, out, runner_name, cell.scenario_key)
-            record = store.put(record, out.get("log_bytes"))
+            waiting = [(t, c, j) for t, c, j in owners[spec.key] if j not in c.records
+                       or c.records[j].get("status") != "ok"]
+            log_name = out.get("log") or ""
+            source = staging / log_name if log_name else None
+            for i, (t, cell, j) in enumerate(waiting):
+                if source is not None:
+                    _place_log(source, t.store.log_path(spec.key), move=i == len(waiting) - 1)
+                record = make_record(spec, out, runner_name, cell.scenario_key)
+                record = t.store.put(record, out.get("log_bytes"))
+                t.plan.record(cell, j, record)
+                t.counts.executed += 1
+                t.counts.errors += record["status"] != "ok"
+                dirty.add(id(t))
+            if source is not None and not waiting:  # nobody wants it (cannot happen): no orphan
+                source.unlink(missing_ok=True)
+            errors += out["status"] != "ok"
             inflight.discard(spec.key)
-            plan.record(cell, j, record)
-            counts.executed += 1
-            counts.errors += record["status"] != "ok"
         if arrived:
             if time.perf_counter() - last_csv > CSV_INTERVAL_S:
-                write_trials_csv(trials_csv, plan.rows())
+                for t in targets:
+                    if id(t) in dirty:
+                        write_trials_csv(t.trials_csv, t.plan.rows())
+                dirty.clear()
                 last_csv = time.perf_counter()
             status = dispatch()
-            bar.update(status.done, status.total, counts.errors, status.successes,
-                       status.at_most)
+            bar.update(status.done, status.total, errors, status.successes, status.at_most)
 
 
 def _summarise(plan: StudyPlan, out_dir: Path, trials_csv: Path, study_json: Path,
