@@ -11,6 +11,7 @@ import json
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
@@ -294,43 +295,44 @@ def _int_list(text: str | None, option: str) -> list[int] | None:
         ) from None
 
 
-@app.command()
-def compare(
-    scenarios: Annotated[list[Path], typer.Argument(help="Scenario YAML files.")],
-    methods: Annotated[
-        str | None,
-        typer.Option(help="Comma-separated methods (default: the scenario's study.methods)."),
-    ] = None,
-    starts: Annotated[
-        str | None, typer.Option(help="Comma-separated 1-based starts (default: all).")
-    ] = None,
-    out: Annotated[Path, typer.Option(help="Study directory.")] = Path("results/study"),
-    plumes: Annotated[Path, typer.Option(help="Plume cache directory.")] = Path("results/plumes"),
-    jobs: Annotated[int | None, typer.Option(help="Parallel workers (default: all cores).")] = (
-        None
-    ),
-    backend: Annotated[str, typer.Option(help="loky (this machine) or dask.")] = "loky",
-    scheduler: Annotated[
-        str | None, typer.Option(help="dask scheduler, tcp://host:port; none: a local cluster.")
-    ] = None,
-    seed: Annotated[int | None, typer.Option(help="Root seed (default: study.seed).")] = None,
-    min_trials: Annotated[int | None, typer.Option(help="Trials first run per cell (4).")] = None,
-    min_successes: Annotated[int | None, typer.Option(help="Successes wanted per cell (3).")] = (
-        None
-    ),
-    max_trials: Annotated[int | None, typer.Option(help="Attempts at most per cell (10).")] = (
-        None
-    ),
-    set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
-    force: Annotated[bool, typer.Option(
-        help="Allow a run covering fewer scenarios, methods or starts than the study in --out "
-             "(its trials.csv then describes only this run's set).")] = False,
-    dry_run: Annotated[bool, typer.Option(
-        help="Print the resolved scenarios and the planned trials; run and write nothing.")
-    ] = False,
-) -> None:
-    """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
+# The options ``compare`` and ``sweep`` share (a sweep is a study per grid point).
+ScenariosArg = Annotated[list[Path], typer.Argument(help="Scenario YAML files.")]
+MethodsOpt = Annotated[str | None, typer.Option(
+    help="Comma-separated methods (default: the scenario's study.methods).")]
+StartsOpt = Annotated[str | None, typer.Option(
+    help="Comma-separated 1-based starts (default: all).")]
+PlumesOpt = Annotated[Path, typer.Option(help="Plume cache directory.")]
+JobsOpt = Annotated[int | None, typer.Option(help="Parallel workers (default: all cores).")]
+BackendOpt = Annotated[str, typer.Option(help="loky (this machine) or dask.")]
+SchedulerOpt = Annotated[str | None, typer.Option(
+    help="dask scheduler, tcp://host:port; none: a local cluster.")]
+SeedOpt = Annotated[int | None, typer.Option(help="Root seed (default: study.seed).")]
+MinTrialsOpt = Annotated[int | None, typer.Option(help="Trials first run per cell (4).")]
+MinSuccessesOpt = Annotated[int | None, typer.Option(help="Successes wanted per cell (3).")]
+MaxTrialsOpt = Annotated[int | None, typer.Option(help="Attempts at most per cell (10).")]
+SetOpt = Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)]
+ForceOpt = Annotated[bool, typer.Option(
+    help="Allow a run covering fewer scenarios, methods or starts (a sweep: grid points) than "
+         "the one in --out (its trials.csv then describes only this run's set).")]
+DryRunOpt = Annotated[bool, typer.Option(
+    help="Print the resolved scenarios and the planned trials; run and write nothing.")]
 
+
+@dataclass(frozen=True)
+class _StudyArgs:
+    """What ``compare`` and ``sweep`` read from their shared options, checked."""
+
+    paths: list[Path]
+    loaded: list
+    study: object
+    methods: list[str]
+    names: dict[str, tuple[str | None, str]]  # domain field -> (path, flag or field) for errors
+    run: dict[str, object]  # the run_study keywords the options give
+
+
+def _study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
+                min_trials, min_successes, max_trials, set_, force, dry_run) -> _StudyArgs:
+    """Load and check the scenarios and the shared options (nothing written)."""
     loaded = _load(scenarios, set_)
     _check_dirs(out=out, plumes=plumes)
     cores = os.cpu_count() or 1
@@ -367,48 +369,9 @@ def compare(
              else (first, f"study.{k}") for k, v in given.items()}
     names["start"] = (None, "--starts")
     names["replace"] = (str(out), "--force")
-    try:
-        summary = _run_compare(loaded, method_list, starts, out, plumes, jobs, backend,
-                               scheduler, study, seed, min_trials, min_successes, max_trials,
-                               force, dry_run)
-    except InputError as exc:
-        raise renamed(exc, names) from None
-    if dry_run:
-        _print_preview(loaded, scenarios, summary)
-    else:
-        _print_compare(summary)
-
-
-def _print_preview(loaded, paths, preview) -> None:
-    import yaml
-
-    for path, sc in zip(paths, loaded, strict=True):
-        _say(f"# {path}: resolved")
-        _say(yaml.safe_dump(sc.resolved(), sort_keys=False, width=100).rstrip())
-    _say("# planned trials (stored: reused; now: started at once; at most: new trials the "
-         "sampling rule could still need)")
-    for c in preview.cells:
-        _say(f"{c.variant:14s} {c.method:12s} stored {c.stored:3d}  now {c.first_round:3d}  "
-             f"at most {c.at_most:3d}")
-    _say(f"{preview.first_round} trials now, at most {preview.at_most} in all; nothing was run "
-         "or written (--dry-run)")
-
-
-#: compare options that have no scenario field behind them
-_FLAG_ONLY = frozenset({"backend", "scheduler", "jobs", "starts"})
-
-
-def _run_compare(loaded, method_list, starts, out, plumes, jobs, backend, scheduler, study,
-                 seed, min_trials, min_successes, max_trials, force, dry_run=False):
-    from sourcetrack.campaign import run_study
-    from sourcetrack.trial import SimulatedTrials
-
-    return run_study(
-        loaded,
-        runner=SimulatedTrials(on_compile=note),
+    run = dict(
         methods=method_list,
         starts=_int_list(starts, "--starts"),
-        out_dir=out,
         plumes_dir=plumes,
         jobs=jobs,
         backend=backend,
@@ -421,15 +384,148 @@ def _run_compare(loaded, method_list, starts, out, plumes, jobs, backend, schedu
         replace=force,
         dry_run=dry_run,
     )
+    return _StudyArgs(list(scenarios), loaded, study, method_list, names, run)
 
 
-def _print_compare(summary) -> None:
+@app.command()
+def compare(
+    scenarios: ScenariosArg,
+    methods: MethodsOpt = None,
+    starts: StartsOpt = None,
+    out: Annotated[Path, typer.Option(help="Study directory.")] = Path("results/study"),
+    plumes: PlumesOpt = Path("results/plumes"),
+    jobs: JobsOpt = None,
+    backend: BackendOpt = "loky",
+    scheduler: SchedulerOpt = None,
+    seed: SeedOpt = None,
+    min_trials: MinTrialsOpt = None,
+    min_successes: MinSuccessesOpt = None,
+    max_trials: MaxTrialsOpt = None,
+    set_: SetOpt = None,
+    force: ForceOpt = False,
+    dry_run: DryRunOpt = False,
+) -> None:
+    """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
+    args = _study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
+                       min_trials, min_successes, max_trials, set_, force, dry_run)
+    try:
+        summary = _run_compare(args.loaded, out, args.run)
+    except InputError as exc:
+        raise renamed(exc, args.names) from None
+    if dry_run:
+        _print_preview(args.loaded, scenarios, summary)
+    else:
+        _print_compare(summary)
+
+
+@app.command()
+def sweep(
+    scenarios: ScenariosArg,
+    grid: Annotated[list[str], typer.Option(
+        metavar="FIELD=V1,V2,...",
+        help="A scenario field and its values (repeatable; values read like --set values), "
+             "e.g. sonde.interval=0.5,1,2. The sweep runs the product of every --grid.")],
+    methods: MethodsOpt = None,
+    starts: StartsOpt = None,
+    out: Annotated[Path, typer.Option(
+        help="Sweep directory: sweep.json and one study directory per point.")] = Path(
+        "results/sweep"),
+    plumes: PlumesOpt = Path("results/plumes"),
+    jobs: JobsOpt = None,
+    backend: BackendOpt = "loky",
+    scheduler: SchedulerOpt = None,
+    seed: SeedOpt = None,
+    min_trials: MinTrialsOpt = None,
+    min_successes: MinSuccessesOpt = None,
+    max_trials: MaxTrialsOpt = None,
+    set_: SetOpt = None,
+    force: ForceOpt = False,
+    dry_run: DryRunOpt = False,
+) -> None:
+    """Run the study at every point of a grid of settings, one study directory per point, on
+    one pool of workers, resumably; the same seeds at every point (paired)."""
+    from sourcetrack.campaign.sweep import grid_points, parse_grid, run_sweep
+    from sourcetrack.config import parse_overrides
+    from sourcetrack.trial import SimulatedTrials
+
+    args = _study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
+                       min_trials, min_successes, max_trials, set_, force, dry_run)
+    axes = parse_grid(grid, parse_overrides(set_ or []))
+    points = grid_points(axes, args.loaded, [str(p) for p in scenarios])
+    try:
+        summary = run_sweep(args.loaded, axes, points, out_dir=out,
+                            runner=SimulatedTrials(on_compile=note),
+                            scenario_paths=[str(p) for p in scenarios], overrides=set_ or [],
+                            **args.run)
+    except InputError as exc:
+        raise renamed(exc, args.names) from None
+    if dry_run:
+        _print_preview(args.loaded, scenarios, None)
+        for point, preview in summary.points:
+            _say(f"# point {point.name}")
+            _print_planned(preview)
+        total = sum(p.first_round for _, p in summary.points)
+        at_most = sum(p.at_most for _, p in summary.points)
+        _say(f"{len(summary.points)} points: {total} trials now, at most {at_most} in all; "
+             "nothing was run or written (--dry-run)")
+        return
+    executed = reused = rows = 0
+    for point, s in summary.points:
+        typer.echo(f"# {point.name}: {out / point.name}")
+        _print_cells(s)
+        executed, reused, rows = executed + s.executed, reused + s.reused, rows + s.rows
+    errors = [m for _, s in summary.points for m in s.error_messages]
+    typer.echo(f"{len(summary.points)} points, {rows} trial rows ({executed} stored now, "
+               f"{reused} reused), {summary.wall_s:.1f} s; sweep: {summary.sweep_json}")
+    for msg in errors[:10]:
+        typer.echo(f"error: {msg}", err=True)
+    if summary.exit_code:
+        raise typer.Exit(summary.exit_code)
+
+
+def _print_preview(loaded, paths, preview) -> None:
+    import yaml
+
+    for path, sc in zip(paths, loaded, strict=True):
+        _say(f"# {path}: resolved")
+        _say(yaml.safe_dump(sc.resolved(), sort_keys=False, width=100).rstrip())
+    if preview is None:
+        return
+    _print_planned(preview)
+    _say(f"{preview.first_round} trials now, at most {preview.at_most} in all; nothing was run "
+         "or written (--dry-run)")
+
+
+def _print_planned(preview) -> None:
+    _say("# planned trials (stored: reused; now: started at once; at most: new trials the "
+         "sampling rule could still need)")
+    for c in preview.cells:
+        _say(f"{c.variant:14s} {c.method:12s} stored {c.stored:3d}  now {c.first_round:3d}  "
+             f"at most {c.at_most:3d}")
+
+
+#: compare options that have no scenario field behind them
+_FLAG_ONLY = frozenset({"backend", "scheduler", "jobs", "starts"})
+
+
+def _run_compare(loaded, out, run):
+    from sourcetrack.campaign import run_study
+    from sourcetrack.trial import SimulatedTrials
+
+    return run_study(loaded, runner=SimulatedTrials(on_compile=note), out_dir=out, **run)
+
+
+def _print_cells(summary) -> None:
     for cell in summary.cells:
         typer.echo(
             f"{cell.variant:>6} {cell.method:<9} {cell.successes}/{cell.ok} successes, "
             f"{cell.localised} localised, {cell.false_convergences} false convergences"
             + (f", {cell.errors} errored" if cell.errors else "")
         )
+
+
+def _print_compare(summary) -> None:
+    _print_cells(summary)
     typer.echo(
         f"{summary.rows} trials ({summary.executed} run now, {summary.reused} reused), "
         f"{summary.successes} successes, {summary.errors} errors, {summary.wall_s:.1f} s; "

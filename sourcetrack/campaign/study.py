@@ -336,6 +336,7 @@ def run_studies(
     replace: bool = False,
     dry_run: bool = False,
     staging_dir: Path | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> list[StudySummary] | list[StudyPreview]:
     """Run (or resume) several studies with one pool of workers: each directory is a study
     of its own (records, trials.csv, study.json, lock), exactly as ``run_study`` would leave
@@ -345,6 +346,8 @@ def run_studies(
 
     ``staging_dir``: where loky workers write trial logs before they are moved into their
     directories; needed for more than one directory (one directory: its own trials/).
+    ``on_start``: called once the plumes are ready, just before the first directory is
+    written (nothing is written before it: a failure until then leaves no trace).
     Returns one summary (or, with ``dry_run``, one preview) per directory, in order.
     """
     t_start = time.perf_counter()
@@ -450,6 +453,8 @@ def run_studies(
                                     for name, p in t.plume_paths.items()}
                 t.meta["run"]["plumes_s"] = plumes_s
             runner.prepare(list(methods))  # e.g. JIT kernels compiled once, not per worker
+        if on_start is not None:
+            on_start()
         for t in targets:
             t.out_dir.mkdir(parents=True, exist_ok=True)
             t.started = True
@@ -512,6 +517,7 @@ def _place_log(source: Path, dest: Path, move: bool) -> None:
     if source == dest:
         return
     if move:
+        dest.parent.mkdir(parents=True, exist_ok=True)
         os.replace(source, dest)
         return
     with atomic_path(dest) as tmp:
