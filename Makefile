@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 
-.PHONY: install test lint bench reproduce extended methods clean
+.PHONY: install test lint bench reproduce extended methods sweep clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -101,6 +101,18 @@ methods: $(STAMP)
 	$(BIN)/python bench/methods_summary.py laminar=$(STUDY)-methods \
 		turbulent=$(STUDY)-methods-turbulent hard=$(STUDY)-methods-hard \
 		| tee $(STUDY)-methods/summary.md
+
+# A sweep (docs/sweeps.md): the sonde's threshold (the paper's 0.1 kg/m^3 and a decade either
+# side) x its interval (0.5, 1, 2 s, as the sonde alternatives above) x the three methods on
+# a, b, c; one study per point under $(SWEEP), the same seeds at every point, then its report.
+SWEEP ?= results/sweep
+SWEEP_GRID := --grid sonde.threshold=0.01,0.1,1 --grid sonde.interval=0.5,1,2
+
+sweep: $(STAMP)
+	$(BIN)/sourcetrack sweep $(SCENARIOS) $(SWEEP_GRID) --out $(SWEEP) --plumes $(PLUMES) \
+		--jobs $(JOBS)
+	$(BIN)/sourcetrack report $(SWEEP)
+	@echo "sweep: report at $(SWEEP)/report/report.html (and report.md)"
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

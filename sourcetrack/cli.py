@@ -539,7 +539,8 @@ def _print_compare(summary) -> None:
 
 @app.command()
 def report(
-    results: Annotated[Path, typer.Argument(help="A study directory or a trials.csv.")],
+    results: Annotated[Path, typer.Argument(
+        help="A study directory, a trials.csv or a sweep directory (with sweep.json).")],
     out: Annotated[Path | None, typer.Option(help="Output directory (default RESULTS/report).")] = (
         None
     ),
@@ -560,6 +561,9 @@ def report(
 
     alternatives = [parse_alternative(a) for a in alternative or []]  # fail fast, before imports
     _check_dirs(out=out)
+    if (results / "sweep.json").is_file():
+        _report_sweep(results, out, reference, alternatives)
+        return
     from sourcetrack.report import build_report
 
     out_dir = build_report(results, out, reference, alternatives or None)
@@ -567,6 +571,25 @@ def report(
     if status not in (None, "complete"):
         typer.echo(f"sourcetrack: warning: the study's status is {status!r}, not 'complete': "
                    "its trials may be incomplete (rerun the same compare to finish it)", err=True)
+    typer.echo(f"report: {out_dir / 'report.html'} (and report.md, tables, figures in {out_dir})")
+
+
+def _report_sweep(results: Path, out: Path | None, reference, alternatives) -> None:
+    """``report`` on a sweep directory: the sweep's own report (docs/sweeps.md)."""
+    if alternatives:
+        raise InputError("a sweep's report has no alternatives (report a point's directory "
+                         "to compare it with others)", field="--alternative")
+    if reference is not None:
+        raise InputError("a sweep's report compares values, not methods (report a point's "
+                         "directory for the pairwise method comparisons)", field="--reference")
+    from sourcetrack.report.sweep import build_sweep_report
+    from sourcetrack.sweep_manifest import read_sweep_manifest
+
+    out_dir = build_sweep_report(results, out)
+    status = read_sweep_manifest(results / "sweep.json").status
+    if status != "complete":
+        typer.echo(f"sourcetrack: warning: the sweep's status is {status!r}, not 'complete': "
+                   "rerun the same sweep to finish it", err=True)
     typer.echo(f"report: {out_dir / 'report.html'} (and report.md, tables, figures in {out_dir})")
 
 
