@@ -60,7 +60,7 @@ MAX_NAME = 120
 #: study section is the sweep's own options (--seed, --min-trials, ...), one for every point.
 FIXED_FIELDS = ("name", "study")
 #: Characters a point name keeps as they are; any other is %-escaped.
-_SAFE = "._-+,[]"
+_SAFE = "._-+,[]{}:"
 
 
 @dataclass(frozen=True)
@@ -159,7 +159,8 @@ def _apply(scenario: Scenario, path: str, settings: dict[str, Any],
         unknown = next((f for f in settings if exc.field == f"--set {cut(f)}"), None)
         if unknown is not None:
             raise InputError(exc.message, path=exc.path, field=f"--grid {cut(unknown)}") from None
-        where = "" if exc.field is None or exc.field in settings else f"{exc.field}: "
+        alone = len(settings) == 1 and exc.field in settings  # the message is about it
+        where = "" if exc.field is None or alone else f"{exc.field}: "
         shown = ", ".join(f"{f}={cut(t, 40)}" for f, t in texts.items())
         raise InputError(f"{'value' if len(texts) == 1 else 'values'} {shown}: {where}"
                          f"{exc.message}", path=exc.path, field=flag) from None
@@ -176,13 +177,17 @@ def _value_at(data: dict[str, Any], dotted: str, default: Any) -> Any:
 
 def value_text(value: Any) -> str:
     """A value as a point name shows it: numbers short (``0.1``, ``2``, ``1e-05``), text as
-    is, anything else as compact JSON."""
+    is, lists and mappings compact (``[5,10]``, ``{x:1}``)."""
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, float):
         return f"{value:.12g}"
     if isinstance(value, int | str):
         return str(value)
+    if isinstance(value, list | tuple):
+        return "[" + ",".join(value_text(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ",".join(f"{k}:{value_text(v)}" for k, v in sorted(value.items())) + "}"
     return json.dumps(value, separators=(",", ":"), sort_keys=True)
 
 
