@@ -378,6 +378,8 @@ def field_reading(data: SweepData, field: str, methods: Sequence[str]) -> list[s
     """One sentence per method: the rates at the field's first and last value, their
     intervals, and the paired test between the two ends."""
     values = ordered_values(data.manifest, field)
+    if len(values) < 2:
+        return [f"{field} has one value ({value_label(values[0])}): nothing to compare."]
     per = by_value(data, field, methods)
     first, last = values[0], values[-1]
     f_txt, l_txt = value_label(first), value_label(last)
