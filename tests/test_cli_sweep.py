@@ -164,10 +164,11 @@ def test_report_on_a_sweep(tmp_path, clean_sweep):
 
 
 @pytest.mark.parametrize(("args", "needle"), [
-    (["--alternative", "x=results/study"], "--alternative: a sweep's report has no"),
+    (["--alternative", "x={point}"], "--alternative: a sweep's report has no"),
     (["--reference", "bessel"], "--reference: a sweep's report compares values"),
 ])
 def test_report_options_a_sweep_does_not_take(tmp_path, clean_sweep, args, needle):
+    args = [a.replace("{point}", str(clean_sweep / POINTS[0])) for a in args]
     proc = _cli("report", str(clean_sweep), *args, "--out", str(tmp_path / "r"))
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
