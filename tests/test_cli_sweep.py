@@ -174,3 +174,33 @@ def test_report_options_a_sweep_does_not_take(tmp_path, clean_sweep, args, needl
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], proc.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_points_that_change_the_plume_get_their_own_plume_files(tmp_path):
+    """The plume-key rule with the real plume store: the sonde interval shares a plume, the
+    eddy diffusivity does not; each point's plume file holds its own content key."""
+    from sourcetrack.config import load_scenario, with_overrides
+    from sourcetrack.sim.store import plume_key, read_key
+
+    args = ["sweep", str(SCENARIOS / "a.yaml"), "--grid", "plume.eddy_diffusivity=0.5,0.6",
+            "--grid", "sonde.interval=1,2", "--starts", "1", "--methods", "bessel", "--set",
+            "tracker.max_time=30", "--min-trials", "1", "--max-trials", "1", "--min-successes",
+            "0", "--jobs", "1", "--out", str(tmp_path / "s"), "--plumes", str(tmp_path / "p")]
+    proc = _cli(*args)
+    assert proc.returncode == 0, proc.stderr
+    files = sorted((tmp_path / "p").rglob("*.h5"))
+    assert len(files) == 2  # two plumes for four points
+    base = load_scenario(SCENARIOS / "a.yaml")
+    for d in (tmp_path / "s").iterdir():
+        if not d.name.startswith("plume."):
+            continue
+        study = json.loads((d / "study.json").read_text())
+        path = Path(study["plumes"]["a"])
+        diffusivity = float(d.name.split("__")[0].split("=")[1])
+        sc = with_overrides(base, {"plume.eddy_diffusivity": diffusivity}, path="a.yaml")
+        assert read_key(path) == plume_key(sc)
+        assert (path.parent == tmp_path / "p") == (diffusivity == 0.5)  # the as-given plume
+    mtimes = [f.stat().st_mtime_ns for f in files]
+    again = _cli(*args)
+    assert again.returncode == 0 and "(0 stored now, 4 reused)" in again.stdout
+    assert [f.stat().st_mtime_ns for f in files] == mtimes
