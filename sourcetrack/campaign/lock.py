@@ -67,8 +67,8 @@ class StudyLock:
         else:
             who = "an unreadable lock"
         raise InputError(
-            f"another compare ({who}, since {owner.get('started_utc', '?')}) is using this study "
-            f"directory; wait for it, or remove {self.path} if it is not running",
+            f"another compare or sweep ({who}, since {owner.get('started_utc', '?')}) is using "
+            f"this directory; wait for it, or remove {self.path} if it is not running",
             path=str(self.path.parent),
         )
 
