@@ -263,3 +263,13 @@ def test_parallel_sweep_matches_the_sequential_one(tmp_path):
         assert read(a.trials_csv).drop(columns="wall_s").equals(
             read(b.trials_csv).drop(columns="wall_s"))
         assert not list((b.out_dir / "trials").glob(".*"))  # no markers or temporaries
+
+
+def test_a_sweep_in_use_is_refused_and_left_as_it_was(tmp_path):
+    from sourcetrack.campaign.lock import StudyLock
+
+    first = sweep(tmp_path, methods=["all"])
+    before = first.sweep_json.read_text()
+    with StudyLock(tmp_path / "sw"), pytest.raises(InputError, match="another compare or sweep"):
+        sweep(tmp_path, methods=["all"])
+    assert first.sweep_json.read_text() == before
