@@ -17,7 +17,7 @@ from typing import Annotated
 import typer
 import typer.core
 
-from sourcetrack.errors import InputError, echoed, renamed
+from sourcetrack.errors import InputError, WorkError, echoed, renamed
 
 
 def _help_type(param, ctx) -> str | None:
@@ -574,6 +574,9 @@ def main() -> None:
     except InputError as exc:
         typer.echo(f"sourcetrack: error: {exc}", err=True)
         sys.exit(2)
+    except WorkError as exc:
+        typer.echo(f"sourcetrack: error: {exc}", err=True)
+        sys.exit(1)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
     except typer.Abort:

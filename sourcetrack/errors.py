@@ -23,6 +23,13 @@ class InputError(Exception):
         super().__init__(f"{where}{message}")
 
 
+class WorkError(Exception):
+    """Work that failed through no fault of the input (an external solver's run): rendered as
+    one line, exit code 1."""
+
+    exit_code = 1
+
+
 def renamed(exc: InputError, names: dict[str, tuple[str | None, str]]) -> InputError:
     """The same error with its field renamed by the caller: ``names`` maps a domain field to
     (path, field) as the user wrote it (a CLI flag, or the scenario field it came from)."""

@@ -5,8 +5,9 @@ trial key), whether the field is a fixed precomputed one (cached as HDF5 by
 ``sourcetrack.sim.store``) or ``stochastic`` (realised per trial from the trial's seed, so every
 method in trial k of a variant faces the same realisation), and builds it. Adding a backend is
 one class with ``@register_backend``: ``fv`` (our solver), ``frames`` (imported ParaView /
-OpenFOAM exports) and ``puff`` (``sourcetrack.sim.puff``, a stochastic puff plume) are the
-built-ins.
+OpenFOAM exports), ``puff`` (``sourcetrack.sim.puff``, a stochastic puff plume) and ``openfoam``
+(``sourcetrack.sim.openfoam``, OpenFOAM's scalarTransportFoam run on a case written from the
+scenario) are the built-ins.
 """
 
 from __future__ import annotations
@@ -77,6 +78,7 @@ class PlumeBackend(Protocol):
 def _builtin_modules() -> None:
     """Built-in backends that live in their own module (imported on first use of the registry:
     they import this module)."""
+    import sourcetrack.sim.openfoam  # noqa: F401
     import sourcetrack.sim.puff  # noqa: F401
 
 

@@ -22,6 +22,7 @@ import math
 import os
 import threading
 import warnings
+from contextvars import ContextVar
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +49,17 @@ def plume_key(scenario: Scenario) -> str:
 
 def _key_of(config: dict[str, Any]) -> str:
     return content_hash(config)
+
+
+#: The plume file being built (inside ``ensure_plume``): see ``plume_target``.
+_TARGET: ContextVar[Path | None] = ContextVar("plume_target", default=None)
+
+
+def plume_target() -> Path | None:
+    """The HDF5 file the plume now being built will be written to, or None outside
+    ``ensure_plume``: a backend that keeps work files (a CFD case and its log) puts them beside
+    it (``<name>.<backend>/``)."""
+    return _TARGET.get()
 
 
 def compute_plume(scenario: Scenario) -> PlumeField:
@@ -233,7 +245,11 @@ def ensure_plume_status(
             _warn_if_implausible(scenario, _stored_peak(path))  # on every use, not only once
             return path, True
         warnings.warn(f"{path}: the cached plume is damaged; recomputing it", stacklevel=2)
-    field = compute_plume(scenario)
+    token = _TARGET.set(path)
+    try:
+        field = compute_plume(scenario)
+    finally:
+        _TARGET.reset(token)
     peak = write_plume(path, field, config=config, key=key, solver=scenario.plume.solver)
     _warn_if_implausible(scenario, peak)
     return path, False

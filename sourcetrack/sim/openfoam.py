@@ -1,0 +1,494 @@
+"""``plume.solver: openfoam``: the paper's CFD solver, run from the scenario (docs/openfoam.md).
+
+The paper's plumes come from OpenFOAM's ``scalarTransportFoam`` (paper §III-A); this backend
+writes that case from the scenario, runs it and reads the result into the usual HDF5 layout:
+
+- mesh: one ``blockMesh`` block over the workspace, cells of ``resolution``/``refinement``, one
+  cell thick (``depth`` m; front and back ``empty``: a 2-D case);
+- flow: the scenario's uniform current as a fixed ``U`` (the face flux ``phi`` follows from it);
+  the four sides are open (``inletOutlet``: nothing comes in, the plume leaves freely);
+- source: ``scalarSemiImplicitSource`` (``volumeMode absolute``) injecting ``source.rate`` kg/s
+  of tracer into the source's cells, spread over the four nearest cell centres by the same
+  cloud-in-cell weights as the fv solver (one cell when the source is a cell centre, as in the
+  paper's 5 m frames: 100 kg/s into a 1 m thick mesh, docs/calibration.md);
+- ``DT`` = ``eddy_diffusivity`` + ``molecular_diffusivity`` (the fv solver's D);
+- convection ``Gauss <convection_scheme>`` (TVD, van Leer by default), time ``time_scheme``, a
+  fixed step dividing ``output_interval`` with Courant number ≤ ``max_courant``; a frame is
+  written every output interval (ASCII) and read back from the time directories while the solver
+  runs (each read directory but the last is then deleted, so the disk holds a few frames).
+
+The case directory is kept beside the plume file, ``<plumes>/<name>.openfoam/`` (with
+``log.blockMesh`` and ``log.scalarTransportFoam``); it is built under a temporary name and
+renamed when the plume is complete, so an interrupted or failed run leaves no half case.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import shutil
+import signal
+import subprocess
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Annotated, Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import Field
+
+from sourcetrack.config import (
+    MAX_CONCENTRATION,
+    MAX_PLUME_GB,
+    FieldError,
+    NotBool,
+    PlumeSettings,
+    PositiveFloat,
+    Scenario,
+    limit_text,
+    over_limit,
+)
+from sourcetrack.errors import InputError, WorkError
+from sourcetrack.grid import Grid
+from sourcetrack.sim.backends import _base_config, register_backend
+from sourcetrack.sim.plume import PlumeField
+
+#: Bump when a change of the case this module writes changes the fields it produces.
+OPENFOAM_REVISION = 1
+#: Directory holding ``blockMesh`` and ``scalarTransportFoam``; unset: they are found on PATH.
+BIN_ENV = "SOURCETRACK_OPENFOAM_BIN"
+#: OpenFOAM's own installation directory (``etc/controlDict``), if not given as WM_PROJECT_DIR.
+DEFAULT_PROJECT_DIRS = ("/usr/share/openfoam",)
+INSTALL_HINT = ("OpenFOAM is not installed (blockMesh and scalarTransportFoam not found): "
+                "apt-get install openfoam (Debian/Ubuntu), or set "
+                f"{BIN_ENV} to the directory of its executables")
+#: Mesh cells: OpenFOAM holds about 2 kB per cell in this case (2·10⁶ cells: ~4 GB).
+MAX_OPENFOAM_CELLS = 2_000_000
+#: Cell time steps of one run (cells × steps): about 10 min on one core here.
+MAX_OPENFOAM_CELL_STEPS = 1.2e9
+#: Measured: scenario a at 1 m (125 000 cells × 2 400 steps) (bench/bench_openfoam.py).
+OPENFOAM_CELL_STEPS_PER_S = 2.0e6
+#: Seconds between looks at the running solver (new frames, Ctrl-C, its end).
+POLL_S = 0.2
+
+CONVECTION_SCHEMES = ("vanLeer", "limitedLinear 1", "SuperBee", "MUSCL", "upwind")
+TIME_SCHEMES = ("Euler", "backward", "CrankNicolson 0.9")
+
+
+class OpenfoamPlume(PlumeSettings):
+    """``plume:`` with ``solver: openfoam``: the case sourcetrack writes for scalarTransportFoam."""
+
+    solver: Literal["openfoam"] = "openfoam"
+    depth: PositiveFloat = Field(1.0, description="m, thickness of the one-cell mesh (the mixed "
+                                 "layer); concentration in kg/m³ (as the fv plume)")
+    resolution: PositiveFloat = Field(2.5, description="m, output cell (the fv solver's)")
+    refinement: Annotated[int, NotBool, Field(ge=1, le=16)] = Field(
+        1, description="mesh cells per output cell and axis (output: their block means)")
+    convection_scheme: Literal[CONVECTION_SCHEMES] = Field(  # type: ignore[valid-type]
+        "vanLeer", description="div(phi,T) Gauss <scheme>: a TVD scheme (upwind: first order)")
+    time_scheme: Literal[TIME_SCHEMES] = Field(  # type: ignore[valid-type]
+        "Euler", description="ddt scheme (OpenFOAM's scalarTransportFoam tutorials use Euler)")
+    max_courant: Annotated[float, Field(gt=0.0, le=1.0)] = Field(
+        0.5, description="largest Courant number (|u|+|v|)·Δt/Δx of the fixed time step")
+
+    def check(self, scenario: Scenario, trusted: bool) -> None:
+        super().check(scenario, trusted)
+        workspace = scenario.workspace
+        size = workspace.size
+        for axis, length in zip("xy", size, strict=True):
+            n = length / self.resolution
+            if abs(n - round(n)) > 1e-6:
+                raise FieldError("plume.resolution",
+                                 f"must divide the workspace size ({length} m along {axis})")
+            if round(n) < 10:
+                raise FieldError("plume.resolution", f"is too coarse: {length} m along {axis} "
+                                 "gives fewer than 10 cells")
+        if self.resolution > workspace.cell + 1e-9:
+            raise FieldError("plume.resolution", "must not be coarser than workspace.cell")
+        plan = plan_of(scenario, self)
+        if over_limit(plan.cells, MAX_OPENFOAM_CELLS):
+            field = "plume.refinement" if self.refinement > 1 else "plume.resolution"
+            raise FieldError(field, f"gives {plan.cells:,} OpenFOAM cells "
+                             f"({limit_text(f'{MAX_OPENFOAM_CELLS:,}')}): use coarser cells")
+        gigabytes = plan.n_frames * plan.out_cells * 4 / 1e9
+        if over_limit(gigabytes, MAX_PLUME_GB):
+            raise FieldError(
+                "plume.output_interval",
+                f"with plume.resolution and plume.duration makes a {gigabytes:.1f} GB plume "
+                f"({limit_text(f'{MAX_PLUME_GB:g} GB')}): store fewer frames or use coarser cells")
+        peak = scenario.source.rate * self.duration / (plan.mesh_cell_m ** 2 * self.depth)
+        if not peak < MAX_CONCENTRATION:
+            field = "plume.depth" if self.depth < 1e-3 else "source.rate"
+            raise FieldError(field, f"with source.rate and plume.depth could give {peak:.3g} "
+                             f"kg/m³ (above {MAX_CONCENTRATION:g}): not a physical release")
+        work = plan.cells * plan.n_steps
+        if over_limit(work, MAX_OPENFOAM_CELL_STEPS):
+            raise FieldError("plume.resolution", f"makes OpenFOAM run {plan.cells:,} cells × "
+                             f"{plan.n_steps:,} steps (about "
+                             f"{work / OPENFOAM_CELL_STEPS_PER_S:.2g} s on one core; "
+                             f"{limit_text(f'{MAX_OPENFOAM_CELL_STEPS:.1e} cell steps')})")
+
+
+@dataclass(frozen=True)
+class CasePlan:
+    """The sizes of a run, known before anything is written."""
+
+    nx: int  # mesh cells along x
+    ny: int
+    refinement: int
+    mesh_cell_m: float
+    n_frames: int  # output frames, t = 0 .. (n_frames − 1)·interval
+    steps_per_frame: int
+    delta_t_s: float
+
+    @property
+    def cells(self) -> int:
+        return self.nx * self.ny
+
+    @property
+    def out_cells(self) -> int:
+        return self.cells // (self.refinement * self.refinement)
+
+    @property
+    def n_steps(self) -> int:
+        return (self.n_frames - 1) * self.steps_per_frame
+
+
+def plan_of(scenario: Scenario, p: OpenfoamPlume) -> CasePlan:
+    size = scenario.workspace.size
+    cell = p.resolution / p.refinement
+    nx, ny = (round(length / p.resolution) * p.refinement for length in size)
+    ux, uy = scenario.flow.velocity
+    # Courant number (|u| + |v|) Δt / Δx, as OpenFOAM reports it on a uniform square mesh
+    steps = max(1, math.ceil(p.output_interval * (abs(ux) + abs(uy)) / (p.max_courant * cell)
+                             - 1e-9))
+    n_frames = math.floor(p.duration / p.output_interval + 1e-9) + 1
+    return CasePlan(nx, ny, p.refinement, cell, n_frames, steps, p.output_interval / steps)
+
+
+@dataclass(frozen=True)
+class Installation:
+    block_mesh: str
+    solver: str
+    project_dir: str
+
+    def env(self) -> dict[str, str]:
+        """The solver's environment: Debian's executables need only WM_PROJECT_DIR (its
+        ``etc/bashrc`` does not source cleanly, docs/openfoam.md)."""
+        env = dict(os.environ)
+        env["WM_PROJECT_DIR"] = self.project_dir
+        env.setdefault("OMP_NUM_THREADS", "1")
+        return env
+
+
+def find_installation() -> Installation:
+    """OpenFOAM's executables and installation directory, or one line saying how to install it
+    (an input error, exit 2: the machine lacks what the scenario asks for)."""
+    where = os.environ.get(BIN_ENV)
+    found = []
+    for exe in ("blockMesh", "scalarTransportFoam"):
+        path = shutil.which(exe, path=where) if where is not None else shutil.which(exe)
+        if path is None:
+            raise InputError(INSTALL_HINT, field="plume.solver")
+        found.append(path)
+    candidates = [os.environ.get("WM_PROJECT_DIR", ""), *DEFAULT_PROJECT_DIRS]
+    bin_dir = Path(found[1]).resolve().parent
+    candidates += [str(bin_dir.parent / "share" / "openfoam"), str(bin_dir.parent)]
+    for project in candidates:
+        if project and (Path(project) / "etc" / "controlDict").is_file():
+            return Installation(found[0], found[1], project)
+    raise InputError(f"{INSTALL_HINT} (found {found[1]}, but no etc/controlDict of its "
+                     "installation: set WM_PROJECT_DIR)", field="plume.solver")
+
+
+@register_backend
+class OpenFoam:
+    """OpenFOAM's scalarTransportFoam on a case written from the scenario, cached like fv."""
+
+    name: ClassVar[str] = "openfoam"
+    stochastic: ClassVar[bool] = False
+    Settings: ClassVar[type[PlumeSettings]] = OpenfoamPlume
+
+    def key_config(self, scenario: Scenario) -> dict[str, Any]:
+        cfg = _base_config(scenario)
+        cfg["openfoam_revision"] = OPENFOAM_REVISION
+        return cfg
+
+    def build(self, scenario: Scenario, rng: np.random.Generator | None) -> PlumeField:
+        from sourcetrack.sim.store import plume_target
+
+        installation = find_installation()  # before anything is written
+        target = plume_target()
+        if target is None:  # not for the cache (a direct build): the case is thrown away
+            with tempfile.TemporaryDirectory(prefix="sourcetrack-openfoam-") as tmp:
+                return run_openfoam(scenario, Path(tmp) / "case", installation)
+        case_dir = target.with_suffix(".openfoam")
+        case_dir.parent.mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(prefix=f".{case_dir.name}.", suffix=".tmp",
+                                     dir=case_dir.parent))
+        try:
+            field = run_openfoam(scenario, work, installation,
+                                 key_config=self.key_config(scenario))
+        except WorkError as exc:  # keep the failed case for its log, under its own name
+            failed = case_dir.with_name(case_dir.name + "-failed")
+            shutil.rmtree(failed, ignore_errors=True)
+            os.replace(work, failed)
+            raise WorkError(str(exc).replace(str(work), str(failed))) from None
+        except BaseException:
+            shutil.rmtree(work, ignore_errors=True)
+            raise
+        shutil.rmtree(case_dir, ignore_errors=True)
+        os.replace(work, case_dir)
+        return field
+
+
+def run_openfoam(scenario: Scenario, case: Path, installation: Installation,
+                 key_config: dict[str, Any] | None = None) -> PlumeField:
+    """Write the case into ``case``, mesh and run it, and return the frames read back."""
+    p = scenario.plume
+    assert isinstance(p, OpenfoamPlume)
+    plan = plan_of(scenario, p)
+    write_case(case, scenario, p, plan)
+    if key_config is not None:
+        (case / "sourcetrack.json").write_text(json.dumps(key_config, indent=1, sort_keys=True))
+    env = installation.env()
+    _run_logged([installation.block_mesh, "-case", str(case)], case / "log.blockMesh", env)
+    fine = np.zeros((plan.n_frames, plan.ny, plan.nx), dtype=np.float32)
+    seen = np.zeros(plan.n_frames, dtype=bool)
+    seen[0] = True  # t = 0: the initial field, zero
+
+    from sourcetrack.sim.solver import _PROGRESS
+
+    progress = _PROGRESS.get()
+
+    def consume(done: bool) -> None:
+        times = _time_dirs(case)
+        if not done:
+            times = times[:-1]  # the newest may still be being written
+        for t_s, path in times:
+            k = round(t_s / p.output_interval)
+            if 0 < k < plan.n_frames and abs(k * p.output_interval - t_s) <= 1e-6 * max(
+                    1.0, p.output_interval):
+                fine[k] = read_internal_field(path / "T", plan.cells).reshape(plan.ny, plan.nx)
+                seen[k] = True
+            if k != plan.n_frames - 1:
+                shutil.rmtree(path, ignore_errors=True)
+        if progress is not None:
+            progress(float(seen.mean()))
+
+    log = case / "log.scalarTransportFoam"
+    _run_logged([installation.solver, "-case", str(case)], log, env, on_poll=consume)
+    if not seen.all():
+        missing = np.flatnonzero(~seen)
+        raise WorkError(f"scalarTransportFoam wrote no frame at t = "
+                        f"{missing[0] * p.output_interval:g} s ({missing.size} missing): see {log}")
+    grid = Grid.for_workspace(scenario.workspace.size, p.resolution)
+    r = plan.refinement
+    if r > 1:
+        out = fine.reshape(plan.n_frames, grid.ny, r, grid.nx, r).mean(axis=(2, 4),
+                                                                       dtype=np.float64)
+        fine = out.astype(np.float32)
+    t = np.arange(plan.n_frames) * float(p.output_interval)
+    attrs = {"openfoam_delta_t_s": plan.delta_t_s, "openfoam_cells": plan.cells}
+    return PlumeField(fine, t, np.array(grid.x), np.array(grid.y), attrs=attrs)
+
+
+def _run_logged(cmd: list[str], log_path: Path, env: dict[str, str],
+                on_poll: Callable[[bool], None] | None = None) -> None:
+    """Run ``cmd`` with its output in ``log_path``; ``on_poll(done)`` every POLL_S s and once
+    at the end. Any exception here (a Ctrl-C) stops the process before it propagates; a run
+    ended by SIGINT is a Ctrl-C; any other failure is one line naming the log."""
+    with open(log_path, "wb") as log:
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                stdin=subprocess.DEVNULL)
+        try:
+            while True:
+                try:
+                    rc = proc.wait(timeout=POLL_S)
+                except subprocess.TimeoutExpired:
+                    if on_poll is not None:
+                        on_poll(False)
+                    continue
+                break
+            if rc == -signal.SIGINT:
+                raise KeyboardInterrupt
+            if rc != 0:
+                raise WorkError(f"{Path(cmd[0]).name} failed (exit {rc}): "
+                                f"{_fatal_line(log_path)}; see {log_path}")
+            if on_poll is not None:
+                on_poll(True)
+        finally:
+            _stop(proc)
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    if proc.poll() is not None:
+        return
+    proc.terminate()
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+def _fatal_line(log_path: Path) -> str:
+    """The first line of OpenFOAM's error message in its log (it follows 'FOAM FATAL')."""
+    try:
+        lines = log_path.read_text(errors="replace").splitlines()
+    except OSError:
+        return "no log"
+    for i, line in enumerate(lines):
+        if "FOAM FATAL" in line:
+            rest = [s.strip() for s in lines[i + 1:i + 4] if s.strip()]
+            return " ".join(rest)[:200] or line.strip()
+    tail = [s.strip() for s in lines if s.strip()]
+    return tail[-1][:200] if tail else "empty log"
+
+
+def _time_dirs(case: Path) -> list[tuple[float, Path]]:
+    """Time directories after 0 written so far, in time order."""
+    out = []
+    with contextlib.suppress(FileNotFoundError):
+        for entry in os.scandir(case):
+            if not entry.is_dir():
+                continue
+            try:
+                t_s = float(entry.name)
+            except ValueError:
+                continue
+            if t_s > 0 and math.isfinite(t_s):
+                out.append((t_s, Path(entry.path)))
+    return sorted(out)
+
+
+def read_internal_field(path: Path, n_cells: int) -> np.ndarray:
+    """The ``internalField`` of an ASCII volScalarField file (``uniform v`` or
+    ``nonuniform List<scalar> n (...)``), as n_cells float64 values."""
+    try:
+        text = path.read_text(encoding="ascii", errors="replace")
+    except OSError as exc:
+        raise WorkError(f"{path}: cannot read the field ({exc.strerror or exc})") from None
+    start = text.find("internalField")
+    if start < 0:
+        raise WorkError(f"{path}: no internalField")
+    head = text[start + len("internalField"):start + 200].split(None, 2)
+    if head and head[0] == "uniform":
+        return np.full(n_cells, float(head[1].rstrip(";")))
+    if not (len(head) >= 2 and head[0] == "nonuniform" and head[1] == "List<scalar>"):
+        raise WorkError(f"{path}: internalField is neither uniform nor an ASCII List<scalar>")
+    pos = text.index("List<scalar>", start) + len("List<scalar>")
+    open_at = text.find("(", pos)
+    try:
+        count = int(text[pos:open_at])
+    except ValueError:
+        raise WorkError(f"{path}: internalField has no list size") from None
+    close_at = text.find(")", open_at)
+    values = np.fromstring(text[open_at + 1:close_at], sep=" ")  # text mode: not deprecated
+    if count != n_cells or values.size != n_cells:
+        raise WorkError(f"{path}: internalField has {values.size} values, the mesh "
+                        f"{n_cells} cells")
+    return values
+
+
+# ---------------------------------------------------------------------------- the case files
+
+def _header(cls: str, obj: str, location: str | None = None) -> str:
+    loc = f" location \"{location}\";" if location else ""
+    return (f"FoamFile {{ version 2.0; format ascii; class {cls};{loc} object {obj}; }}\n"
+            "// written by sourcetrack (plume.solver: openfoam)\n")
+
+
+def _vec(x: float, y: float, z: float) -> str:
+    return f"({x!r} {y!r} {z!r})"
+
+
+def case_files(scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> dict[str, str]:
+    """Every file of the case (path relative to the case: its text)."""
+    from sourcetrack.sim.solver import source_weights
+
+    w_m, h_m = scenario.workspace.size
+    x0, y0, x1, y1, z1 = -w_m / 2, -h_m / 2, w_m / 2, h_m / 2, p.depth
+    ux, uy = scenario.flow.velocity
+    verts = " ".join(_vec(*v) for v in ((x0, y0, 0.0), (x1, y0, 0.0), (x1, y1, 0.0),
+                                        (x0, y1, 0.0), (x0, y0, z1), (x1, y0, z1),
+                                        (x1, y1, z1), (x0, y1, z1)))
+    # Land (the site's coast and islands) would be a `wall` patch here, its cells removed
+    # (blockMesh blocks around it, or topoSet + subsetMesh): docs/openfoam.md.
+    block_mesh = (
+        _header("dictionary", "blockMeshDict", "system")
+        + "convertToMeters 1;\n"
+        f"vertices ( {verts} );\n"
+        f"blocks ( hex (0 1 2 3 4 5 6 7) ({plan.nx} {plan.ny} 1) simpleGrading (1 1 1) );\n"
+        "edges ();\n"
+        "boundary (\n"
+        "  sides { type patch; faces ( (0 4 7 3) (1 2 6 5) (0 1 5 4) (3 7 6 2) ); }\n"
+        "  frontAndBack { type empty; faces ( (0 3 2 1) (4 5 6 7) ); }\n"
+        ");\nmergePatchPairs ();\n")
+    end_time = (plan.n_frames - 1) * p.output_interval
+    control = (
+        _header("dictionary", "controlDict", "system")
+        + "application scalarTransportFoam;\nstartFrom startTime;\nstartTime 0;\n"
+        f"stopAt endTime;\nendTime {end_time!r};\ndeltaT {plan.delta_t_s!r};\n"
+        f"writeControl timeStep;\nwriteInterval {plan.steps_per_frame};\npurgeWrite 0;\n"
+        "writeFormat ascii;\nwritePrecision 9;\nwriteCompression off;\n"
+        "timeFormat general;\ntimePrecision 12;\nrunTimeModifiable false;\n")
+    schemes = (
+        _header("dictionary", "fvSchemes", "system")
+        + f"ddtSchemes {{ default {p.time_scheme}; }}\n"
+        "gradSchemes { default Gauss linear; }\n"
+        f"divSchemes {{ default none; div(phi,T) Gauss {p.convection_scheme}; }}\n"
+        "laplacianSchemes { default Gauss linear corrected; }\n"
+        "interpolationSchemes { default linear; }\n"
+        "snGradSchemes { default corrected; }\n")
+    solution = (
+        _header("dictionary", "fvSolution", "system")
+        + "solvers { T { solver PBiCGStab; preconditioner DILU; tolerance 1e-12; relTol 0; } }\n"
+        "SIMPLE { nNonOrthogonalCorrectors 0; }\n")
+    grid = Grid.for_workspace(scenario.workspace.size, plan.mesh_cell_m)
+    iys, ixs, weights = source_weights(grid, scenario.source.position)
+    sources = []
+    for n, (iy, ix, w) in enumerate(zip(iys, ixs, weights, strict=True)):
+        centre = _vec(float(grid.x[ix]), float(grid.y[iy]), z1 / 2)
+        rate = float(scenario.source.rate * w)
+        sources.append(
+            f"source{n} {{ type scalarSemiImplicitSource; active yes; selectionMode points; "
+            f"points ({centre}); volumeMode absolute; "
+            f"injectionRateSuSp {{ T ({rate!r} 0); }} }}\n")
+    options = _header("dictionary", "fvOptions", "system") + "".join(sources)
+    transport = (_header("dictionary", "transportProperties", "constant")
+                 + f"DT DT [0 2 -1 0 0 0 0] {p.diffusivity!r};\n")
+    tracer = (_header("volScalarField", "T", "0")
+              + "dimensions [1 -3 0 0 0 0 0];\ninternalField uniform 0;\n"
+              "boundaryField {\n"
+              "  sides { type inletOutlet; inletValue uniform 0; value uniform 0; }\n"
+              "  frontAndBack { type empty; }\n}\n")
+    u = _vec(float(ux), float(uy), 0.0)
+    velocity = (_header("volVectorField", "U", "0")
+                + f"dimensions [0 1 -1 0 0 0 0];\ninternalField uniform {u};\n"
+                "boundaryField {\n"
+                f"  sides {{ type fixedValue; value uniform {u}; }}\n"
+                "  frontAndBack { type empty; }\n}\n")
+    return {"system/blockMeshDict": block_mesh, "system/controlDict": control,
+            "system/fvSchemes": schemes, "system/fvSolution": solution,
+            "system/fvOptions": options, "constant/transportProperties": transport,
+            "0/T": tracer, "0/U": velocity}
+
+
+def write_case(case: Path, scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> None:
+    for rel, text in case_files(scenario, p, plan).items():
+        path = case / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text, encoding="ascii")
+
+
+def installed() -> bool:
+    """OpenFOAM can be run here (the tests skip without it)."""
+    try:
+        find_installation()
+    except InputError:
+        return False
+    return True
