@@ -25,12 +25,14 @@ renamed when the plume is complete, so an interrupted or failed run leaves no ha
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import json
 import math
 import os
 import shutil
 import signal
 import subprocess
+import sys
 import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -229,6 +231,9 @@ class OpenFoam:
         case_dir.parent.mkdir(parents=True, exist_ok=True)
         work = Path(tempfile.mkdtemp(prefix=f".{case_dir.name}.", suffix=".tmp",
                                      dir=case_dir.parent))
+        umask = os.umask(0)
+        os.umask(umask)
+        work.chmod(0o777 & ~umask)  # mkdtemp's is private; the case is the user's to read
         try:
             field = run_openfoam(scenario, work, installation,
                                  key_config=self.key_config(scenario))
@@ -303,7 +308,7 @@ def _run_logged(cmd: list[str], log_path: Path, env: dict[str, str],
     ended by SIGINT is a Ctrl-C; any other failure is one line naming the log."""
     with open(log_path, "wb") as log:
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
-                                stdin=subprocess.DEVNULL)
+                                stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
         try:
             while True:
                 try:
@@ -322,6 +327,14 @@ def _run_logged(cmd: list[str], log_path: Path, env: dict[str, str],
                 on_poll(True)
         finally:
             _stop(proc)
+
+
+def _die_with_parent() -> None:
+    """In the child, before exec (Linux): SIGTERM when sourcetrack dies, however it dies (a
+    kill -9 of sourcetrack must not leave OpenFOAM running)."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(Exception):
+            ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -433,9 +446,14 @@ def case_files(scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> dict[str
         _header("dictionary", "controlDict", "system")
         + "application scalarTransportFoam;\nstartFrom startTime;\nstartTime 0;\n"
         f"stopAt endTime;\nendTime {end_time!r};\ndeltaT {plan.delta_t_s!r};\n"
-        f"writeControl timeStep;\nwriteInterval {plan.steps_per_frame};\npurgeWrite 0;\n"
+        # every field (T, U, phi) only at the end; the frames: T alone, every output interval
+        # (writing U and phi too made a 5 m run 1.7 × slower)
+        f"writeControl timeStep;\nwriteInterval {max(plan.n_steps, 1)};\npurgeWrite 0;\n"
         "writeFormat ascii;\nwritePrecision 9;\nwriteCompression off;\n"
-        "timeFormat general;\ntimePrecision 12;\nrunTimeModifiable false;\n")
+        "timeFormat general;\ntimePrecision 12;\nrunTimeModifiable false;\n"
+        "functions { frames { type writeObjects; libs (\"libutilityFunctionObjects.so\"); "
+        "objects (T); writeOption anyWrite; writeControl timeStep; "
+        f"writeInterval {plan.steps_per_frame}; }} }}\n")
     schemes = (
         _header("dictionary", "fvSchemes", "system")
         + f"ddtSchemes {{ default {p.time_scheme}; }}\n"

@@ -90,3 +90,12 @@ def test_precomputed_backend_needs_its_field():
     sc = load_scenario(SCENARIOS / "a.yaml")
     with pytest.raises(ValueError, match="needs its field"):
         run_trial(sc, 1, "proposed", 0, None)
+
+
+@pytest.mark.parametrize("name", backends.plume_backends())
+def test_every_backend_declares_its_section_and_kind(name):
+    """Registry-wide: each backend's Settings is a PlumeSettings whose solver is its name."""
+    model = backends.settings_model(name)
+    assert model.model_fields["solver"].default == name
+    cls = backends._BACKENDS.lookup(name)
+    assert isinstance(cls.stochastic, bool) and cls.name == name

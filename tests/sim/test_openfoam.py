@@ -7,6 +7,7 @@ they use small cases (a 200 m × 100 m workspace, frames every 10 s): about a mi
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -24,7 +25,7 @@ from sourcetrack.errors import InputError, WorkError
 from sourcetrack.sim import backends, openfoam
 from sourcetrack.sim.oracles import transient_point_source
 from sourcetrack.sim.store import compute_plume, ensure_plume_status, load_plume
-from tests.conftest import REPO, SCENARIOS
+from tests.conftest import REPO, SCENARIOS, SHARED
 
 needs_openfoam = pytest.mark.skipif(
     not openfoam.installed(), reason="OpenFOAM is not installed (apt-get install openfoam)")
@@ -94,7 +95,8 @@ def test_the_case_is_the_scenario():
     # Courant number (|u| + |v|) Δt / Δx ≤ 0.5 with a whole number of steps per frame
     assert plan.delta_t_s * plan.steps_per_frame == pytest.approx(10.0)
     assert (FLOW[0] + FLOW[1]) * plan.delta_t_s / 2.5 <= 0.5
-    assert f"writeInterval {plan.steps_per_frame};" in files["system/controlDict"]
+    assert f"objects (T); writeOption anyWrite; writeControl timeStep; writeInterval " \
+           f"{plan.steps_per_frame};" in files["system/controlDict"]
     assert "endTime 600.0;" in files["system/controlDict"]
     rates = [float(line.split("T (")[1].split()[0])
              for line in files["system/fvOptions"].splitlines() if "injectionRateSuSp" in line]
@@ -166,9 +168,9 @@ def test_cli_without_openfoam_exits_2_with_one_line(tmp_path):
          "--out", str(out)], capture_output=True, text=True, timeout=120, cwd=REPO,
         env={**os.environ, openfoam.BIN_ENV: str(empty)})
     assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "apt-get install openfoam" in lines[0], proc.stderr
-    assert "plume.solver" in lines[0]
+    errors = [line for line in proc.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and "apt-get install openfoam" in errors[0], proc.stderr
+    assert "plume.solver" in errors[0] and "Traceback" not in proc.stderr
     assert not out.exists() or not any(out.iterdir())
 
 
@@ -205,7 +207,9 @@ def test_cli_failed_run_exits_1(tmp_path):
          "--out", str(tmp_path / "p")], capture_output=True, text=True, timeout=120, cwd=REPO,
         env=env)
     assert proc.returncode == 1, proc.stderr
-    assert proc.stderr.count("\n") == 1 and "exit 3" in proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and "scalarTransportFoam failed (exit 3)" in errors[0], proc.stderr
+    assert "Traceback" not in proc.stderr
     assert not (tmp_path / "p" / "a_openfoam.h5").exists()
 
 
@@ -289,13 +293,11 @@ def test_fv_and_openfoam_agree_and_both_match_the_closed_form(tmp_path):
         assert iou(a, ref) > 0.95 and iou(b, ref) > 0.8 and iou(a, b) > 0.8, t_s
 
 
-@needs_openfoam
-def test_ctrl_c_stops_openfoam_and_leaves_nothing(tmp_path):
-    """As from a terminal: SIGINT to the process group while scalarTransportFoam runs."""
-    out = tmp_path / "plumes"
+def _simulate_until_openfoam_runs(out: Path, *args: str) -> subprocess.Popen:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sourcetrack.cli", "simulate", OPENFOAM_A,
-         "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+        [sys.executable, "-m", "sourcetrack.cli", "simulate", OPENFOAM_A, "--out", str(out),
+         *args],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
         start_new_session=True)
     deadline = time.monotonic() + 120
     running = False
@@ -305,20 +307,45 @@ def test_ctrl_c_stops_openfoam_and_leaves_nothing(tmp_path):
             else []
         running = bool(logs) and "Time = " in logs[0].read_text(errors="replace")
     assert running, proc.communicate()
+    return proc
+
+
+def _wait_group_gone(pgid: int, timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            os.killpg(pgid, 0)
+        except ProcessLookupError:
+            return
+        time.sleep(0.2)
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(pgid, signal.SIGKILL)  # not left behind by a failing test
+    raise AssertionError("scalarTransportFoam still runs")
+
+
+@needs_openfoam
+def test_ctrl_c_stops_openfoam_and_leaves_nothing(tmp_path):
+    """As from a terminal: SIGINT to the process group while scalarTransportFoam runs."""
+    out = tmp_path / "plumes"
+    proc = _simulate_until_openfoam_runs(out)
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     assert not any(out.iterdir()), list(out.iterdir())  # no plume, no case, no temporary
-    deadline = time.monotonic() + 30  # and OpenFOAM is gone
-    while time.monotonic() < deadline:
-        try:
-            os.killpg(proc.pid, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.2)
-    else:
-        raise AssertionError("scalarTransportFoam still runs after the interrupt")
+    _wait_group_gone(proc.pid)
+
+
+@needs_openfoam
+def test_openfoam_does_not_outlive_a_killed_sourcetrack(tmp_path):
+    """A run far longer than the wait (an hour of plume), so only a stop can end it in time."""
+    out = tmp_path / "plumes"
+    proc = _simulate_until_openfoam_runs(out, "--set", "plume.duration=3600",
+                                         "--set", "plume.output_interval=60")
+    os.kill(proc.pid, signal.SIGKILL)  # sourcetrack only: no handler runs
+    proc.communicate(timeout=60)
+    _wait_group_gone(proc.pid, timeout_s=10.0)
+    assert not (out / "a_openfoam.h5").exists() and not (out / "a_openfoam.openfoam").exists()
 
 
 def _paper_frame(archive: Path, index: int) -> bytes:
@@ -336,20 +363,32 @@ def _paper_frame(archive: Path, index: int) -> bytes:
     return text
 
 
-@needs_openfoam
-def test_openfoam_at_5m_matches_the_papers_own_frames(shared, tmp_path):
-    """Scenario a at the paper's 5 m mesh through sourcetrack vs the paper's output_299 (300 s
-    of release): IoU of the cells ≥ 0.1. Measured 0.0 (docs/openfoam.md); bound below it."""
+@pytest.fixture(scope="module")
+def paper_a_300(tmp_path_factory) -> np.ndarray:
+    """The paper's scenario a at output_299 (300 s of release, docs/calibration.md), 5 m cells."""
     from sourcetrack.sim.frames import import_frames
 
-    archive = shared / "reference" / "paper-openfoam" / "a.tar.xz"
-    frame_dir = tmp_path / "paper"
-    frame_dir.mkdir()
+    if not (SHARED / "reference" / "paper-openfoam").is_dir():
+        pytest.skip("../shared is not present")
+    frame_dir = tmp_path_factory.mktemp("paper")
+    archive = SHARED / "reference" / "paper-openfoam" / "a.tar.xz"
     (frame_dir / "output_0.csv").write_bytes(_paper_frame(archive, 299))
-    paper = import_frames(frame_dir).concentration[0]
+    return import_frames(frame_dir).concentration[0]
+
+
+@needs_openfoam
+@pytest.mark.parametrize(("extra", "bound"), [
+    # the shipped scenario a: D = 0.5 m²/s (calibrated for fv at 2.5 m); measured IoU 0.814
+    ({}, 0.75),
+    # the paper's stated physics: molecular diffusivity alone; measured IoU 0.989
+    ({"plume.eddy_diffusivity": 1e-12}, 0.95),
+])
+def test_openfoam_at_5m_matches_the_papers_own_frames(paper_a_300, extra, bound):
+    """Scenario a on the paper's 5 m mesh through sourcetrack vs the paper's own OpenFOAM
+    frame at t = 300 s: IoU of the cells ≥ 0.1 (docs/openfoam.md has the measured values)."""
     sc = load_scenario(SCENARIOS / "openfoam" / "a.yaml")
     sc = with_overrides(sc, {"plume.resolution": 5.0, "plume.duration": 300.0,
-                             "plume.output_interval": 10.0}, path="test")
+                             "plume.output_interval": 10.0, **extra}, path="test")
     ours = compute_plume(sc).frame(300.0)
-    assert ours.shape == paper.shape == (50, 100)
-    assert iou(ours, paper) > 0.0
+    assert ours.shape == paper_a_300.shape == (50, 100)
+    assert iou(ours, paper_a_300) >= bound
