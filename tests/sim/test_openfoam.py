@@ -273,10 +273,13 @@ def test_the_cache_reuses_the_file_and_a_changed_scenario_reruns_the_case(tmp_pa
 
 @needs_openfoam
 def test_fv_and_openfoam_agree_and_both_match_the_closed_form(tmp_path):
-    """Same scenario and resolution (2.5 m, D = 0.5 m²/s, scenario a's flow), t = 60 and 600 s:
-    relative L2 and IoU of the cells ≥ 0.1, each solver against the closed form (Hantush) and
-    against each other. Bounds: measured values (docs/openfoam.md) plus a margin; a source
-    rate off by 20 % or D off by a factor 2 fails them."""
+    """Same scenario and resolution (2.5 m, D = 0.5 m²/s, scenario a's flow, a 200 × 100 m
+    workspace), t = 60 and 600 s: relative L2 and IoU of the cells ≥ 0.1, each solver against
+    the closed form (Hantush) and against each other. Measured (L2 fv/OF, fv/closed, OF/closed):
+    60 s 0.222, 0.045, 0.234; 600 s 0.207, 0.044, 0.223; IoU fv/closed 0.98, OF/closed 0.85,
+    fv/OF 0.87. OpenFOAM on the 2.5 m mesh is the more diffusive (docs/openfoam.md). D doubled
+    in either solver fails these bounds (OF: L2 fv/OF 0.43, IoU 0.69; fv: L2 fv/closed 0.29);
+    the release rate is checked exactly by the mass test."""
     of_sc = _scenario()
     fv_sc = with_overrides(of_sc, {"plume.solver": "fv"}, path="test")
     of, fv = compute_plume(of_sc), compute_plume(fv_sc)
@@ -284,13 +287,13 @@ def test_fv_and_openfoam_agree_and_both_match_the_closed_form(tmp_path):
     mask = _mask(of.x, of.y, 2.5)
     kw = dict(source_xy=SOURCE, rate_kg_s=100.0, depth_m=1.0, diffusivity_m2_s=0.5 + 4.9e-10,
               velocity_m_s=FLOW)
-    for t_s, bounds in ((60.0, (0.30, 0.07, 0.30)), (600.0, (0.25, 0.06, 0.25))):
+    for t_s, bounds in ((60.0, (0.27, 0.06, 0.28)), (600.0, (0.25, 0.06, 0.27))):
         ref = transient_point_source(xx, yy, t_s, **kw)
         a, b = fv.frame(t_s), of.frame(t_s)
         l2_fv_of, l2_fv, l2_of = rel_l2(a, b, mask), rel_l2(a, ref, mask), rel_l2(b, ref, mask)
         measured = (l2_fv_of, l2_fv, l2_of)
         assert all(v < bound for v, bound in zip(measured, bounds, strict=True)), (t_s, measured)
-        assert iou(a, ref) > 0.95 and iou(b, ref) > 0.8 and iou(a, b) > 0.8, t_s
+        assert iou(a, ref) > 0.95 and iou(b, ref) > 0.8 and iou(a, b) > 0.82, t_s
 
 
 def _simulate_until_openfoam_runs(out: Path, *args: str) -> subprocess.Popen:
