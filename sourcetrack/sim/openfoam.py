@@ -67,12 +67,14 @@ DEFAULT_PROJECT_DIRS = ("/usr/share/openfoam",)
 INSTALL_HINT = ("OpenFOAM is not installed (blockMesh and scalarTransportFoam not found): "
                 "apt-get install openfoam (Debian/Ubuntu), or set "
                 f"{BIN_ENV} to the directory of its executables")
-#: Mesh cells: OpenFOAM holds about 2 kB per cell in this case (2·10⁶ cells: ~4 GB).
+#: Mesh cells: OpenFOAM holds about 1 kB per cell in this case (218 MB resident at 125 000
+#: cells, ~100 MB of it its libraries), so 2·10⁶ cells is about 2 GB.
 MAX_OPENFOAM_CELLS = 2_000_000
 #: Cell time steps of one run (cells × steps): about 10 min on one core here.
-MAX_OPENFOAM_CELL_STEPS = 1.2e9
-#: Measured: scenario a at 1 m (125 000 cells × 2 400 steps) (bench/bench_openfoam.py).
-OPENFOAM_CELL_STEPS_PER_S = 2.0e6
+MAX_OPENFOAM_CELL_STEPS = 1.5e9
+#: Measured (solver and reader, CPU time): scenario a at 1 m, 125 000 cells × 3 000 steps in
+#: 142 s (bench/bench_openfoam.py; 1.8e6/s at 2.5 m, where writing frames weighs more).
+OPENFOAM_CELL_STEPS_PER_S = 2.5e6
 #: Seconds between looks at the running solver (new frames, Ctrl-C, its end).
 POLL_S = 0.2
 
@@ -160,6 +162,8 @@ class CasePlan:
 
 
 def plan_of(scenario: Scenario, p: OpenfoamPlume) -> CasePlan:
+    """Mesh and time steps: the fewest equal steps per output interval within ``max_courant``
+    (so every frame is a step's end, written exactly)."""
     size = scenario.workspace.size
     cell = p.resolution / p.refinement
     nx, ny = (round(length / p.resolution) * p.refinement for length in size)
@@ -182,7 +186,6 @@ class Installation:
         ``etc/bashrc`` does not source cleanly, docs/openfoam.md)."""
         env = dict(os.environ)
         env["WM_PROJECT_DIR"] = self.project_dir
-        env.setdefault("OMP_NUM_THREADS", "1")
         return env
 
 
