@@ -23,7 +23,7 @@ from sourcetrack.errors import InputError
 from sourcetrack.manifest import FILE_NAME as MANIFEST_FILE
 from sourcetrack.manifest import read_manifest
 from sourcetrack.report import document as d
-from sourcetrack.report import figures, tables
+from sourcetrack.report import figures, inference, tables
 from sourcetrack.report.options import MAIN_LABEL, check_labels
 from sourcetrack.report.sensitivity.comparison import AlternativeResult, compare
 from sourcetrack.report.sensitivity.export import Sensitivity
@@ -159,6 +159,8 @@ def load_trials(csv: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[str, str]]:
     t["success"] = ok
     t["localised"] = _optional_flag(t, "localised", ok, csv)
     t["hits"] = _parse_float(t["hits"]) if "hits" in t.columns else np.nan
+    for c in ("first_hit_s", "path_m"):  # search effort (studies before them: absent)
+        t[c] = _parse_float(t[c]) if c in t.columns else np.nan
     t["error_m"] = _parse_float(t["error_m"])
     t["runtime_s"] = _parse_float(t["runtime_s"])
     for c in ("error_m", "runtime_s"):
@@ -400,8 +402,9 @@ CAVEATS: tuple[str, ...] = (
     "method that fails in the hard cases can look more accurate than one that solves them; read "
     "the error analysis together with the success rates.",
     "The sampling rule depends on outcomes (four trials, then more while fewer than three "
-    "succeeded, up to ten), so the cell sizes are not fixed in advance; the ANOVA and Levene "
-    "p-values treat them as if they were.",
+    "succeeded, up to ten), so the cell sizes are not fixed in advance; the ANOVA, Levene, "
+    "GLM, paired and log-rank p-values treat them as if they were (a pair beyond the fourth "
+    "trial exists because of the earlier outcomes of both cells).",
     "The runtime figure counts every failed trial at the time limit, so its means are censored "
     "and are not mean times to success.",
     "The paper does not state which ANOVA type it used; type III with sum-to-zero contrasts is "
@@ -462,8 +465,10 @@ def build_document(
     extra: Sequence[d.Block] = (),
     comps_localised: Sequence[Comparison] | None = None,
     max_time_s: float = DEFAULT_MAX_TIME_S,
+    beyond: Sequence[d.Block] = (),
 ) -> d.Document:
-    """The report; ``extra`` (the sensitivity section) goes before the configuration."""
+    """The report; ``beyond`` (the statistics beyond the paper's) follows the paper's tests,
+    ``extra`` (the sensitivity section) goes before the configuration."""
     doc = d.Document("sourcetrack study report")
     n_ok = int(data.trials["success"].sum())
     doc.add(d.Para(
@@ -483,8 +488,9 @@ def build_document(
     doc.add(d.Heading(2, "Success rates"))
     doc.add(d.Para(success_rule_text(data.config, max_time_s)))
     h, r = tables.success_rows(table)
-    doc.table(h, r, "This study: successes/trials per variant. Overall: mean of the per-variant "
-                    "rates (the paper's definition); Pooled: all successes / all trials.")
+    doc.table(h, r, "This study: successes/trials per variant [Wilson score 95 % interval, %]. "
+                    "Overall: mean of the per-variant rates (the paper's definition; a mean of "
+                    "rates has no binomial interval); Pooled: all successes / all trials.")
     h, r = tables.paper_success_rows()
     doc.table(h, r, "Paper's Table II, for comparison (not a target)")
     h, r = tables.accounting_rows(data.trials, table)
@@ -528,6 +534,7 @@ def build_document(
         doc.table(["Comparison", "Term", "p (paper)", "partial η² (paper)", "p (ours, III)",
                    "partial η² (ours, III)"], rows,
                   "Paper's Table III, for comparison, next to our type III values")
+    doc.add(*beyond)
 
     doc.add(d.Heading(2, "Figures"))
     for f in figs:
@@ -618,13 +625,16 @@ def build_report(
                                                              "localised"]], methods, variants),
         figures.runtime_figure(trials, methods, variants, max_time_s),
     ]
+    beyond = inference.analyse(trials, methods, variants, max_time_s, table)
+    if beyond.figure is not None:
+        figs.append(beyond.figure)
     extra: list[d.Block] = []
     if sens is not None:
         sens_fig = success_figure(sens.main, sens.results)
         figs.append(sens_fig)
         extra = section_blocks(sens.main, sens.results, sens_fig)
     doc = build_document(data, table, comps, figs[:2], ref, max_time_note, extra,
-                         comps_localised, max_time_s)
+                         comps_localised, max_time_s, beyond.blocks())
     analysis = {
         "source": str(csv),
         "reference": ref,
@@ -648,6 +658,7 @@ def build_report(
             for c in comps
         ],
     }
+    analysis["beyond_paper"] = beyond.summary()
     if sens is not None:
         analysis["sensitivity"] = sens.summary()
     text_outputs = {
@@ -659,6 +670,7 @@ def build_report(
     }
     if comps_localised is not None:
         text_outputs["anova_localised.csv"] = _csv(anova_frame(comps_localised))
+    text_outputs.update(beyond.outputs())
     if sens is not None:
         text_outputs["sensitivity.csv"] = sens.csv()
     text_outputs.update({

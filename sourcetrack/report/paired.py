@@ -19,6 +19,7 @@ have are paired.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Sequence
@@ -27,7 +28,6 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 from scipy import stats as sps
-from statsmodels.stats.multitest import multipletests
 
 POOLED = "pooled"
 PAIR_KEY: tuple[str, ...] = ("variant", "trial")
@@ -58,6 +58,7 @@ class SignedRank:
     exact: bool
     median_diff: float  # median of a - b
     a_lower: int  # pairs where method_a's value is the smaller
+    p_holm: float = math.nan  # Holm over the pairs of methods, per measure
 
 
 def pair_trials(trials: pd.DataFrame, a: str, b: str) -> tuple[pd.DataFrame, list[str]]:
@@ -122,6 +123,16 @@ def signed_rank(a_values: np.ndarray, b_values: np.ndarray) -> tuple[int, float,
     return n, v, float(2.0 * min(sps.norm.cdf(z), sps.norm.sf(z))), False
 
 
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjustment (R's ``p.adjust(p, "holm")``)."""
+    p = np.asarray(p_values, float)
+    order = np.argsort(p, kind="stable")
+    scaled = (len(p) - np.arange(len(p))) * p[order]
+    adj = np.empty_like(p)
+    adj[order] = np.minimum(1.0, np.maximum.accumulate(scaled))
+    return [float(x) for x in adj]
+
+
 def method_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     return list(itertools.combinations(methods, 2))
 
@@ -147,11 +158,9 @@ def mcnemar_table(trials: pd.DataFrame, methods: Sequence[str],
                 pooled_idx.append(len(rows))
             rows.append(McNemar(a, b, v, int(sel.sum()), ao, bo, exact_mcnemar_p(ao, bo)))
     if pooled_idx:
-        adj = multipletests([rows[i].p for i in pooled_idx], method="holm")[1]
+        adj = holm([rows[i].p for i in pooled_idx])
         for i, p in zip(pooled_idx, adj, strict=True):
-            r = rows[i]
-            rows[i] = McNemar(r.method_a, r.method_b, r.variant, r.n_pairs, r.a_only,
-                              r.b_only, r.p, float(p))
+            rows[i] = dataclasses.replace(rows[i], p_holm=float(p))
     return rows, notes
 
 
@@ -169,6 +178,12 @@ def wilcoxon_table(trials: pd.DataFrame, methods: Sequence[str]) -> list[SignedR
             med = float(np.median(xa - xb)) if len(xa) else math.nan
             out.append(SignedRank(measure, a, b, len(xa), n_nz, v, p, exact, med,
                                   int((xa < xb).sum())))
+    for measure in WILCOXON_MEASURES:
+        idx = [i for i, r in enumerate(out) if r.measure == measure and not math.isnan(r.p)]
+        if idx:
+            adj = holm([out[i].p for i in idx])
+            for i, p in zip(idx, adj, strict=True):
+                out[i] = dataclasses.replace(out[i], p_holm=float(p))
     return out
 
 

@@ -132,8 +132,12 @@ def km_figure(trials: pd.DataFrame, methods: Sequence[str], variants: Sequence[s
         (v, var == v) for v in variants]
     ncols = min(4, len(panels))
     nrows = math.ceil(len(panels) / ncols)
-    fig, axes = plt.subplots(nrows, ncols, figsize=(2.6 * ncols + 0.6, 2.3 * nrows + 0.8),
-                             sharex=True, sharey=True, layout="constrained", squeeze=False)
+    height = 2.3 * nrows + 0.8
+    # a fixed layout: the constrained one doubles the time to render (make reproduce runs it)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(2.6 * ncols + 0.6, height),
+                             sharex=True, sharey=True, squeeze=False)
+    fig.subplots_adjust(left=0.55 / (2.6 * ncols + 0.6), right=0.95, top=1 - 0.3 / height,
+                        bottom=0.95 / height, wspace=0.12, hspace=0.45)
     for ax, (title, sel) in zip(axes.flat, panels, strict=False):
         for m in methods:
             s = sel & (meth == m)
@@ -161,7 +165,7 @@ def km_figure(trials: pd.DataFrame, methods: Sequence[str], variants: Sequence[s
             ax.set_xlabel("time (s)", fontsize=8)
     for ax in axes[:, 0]:
         ax.set_ylabel("fraction localised", fontsize=8)
-    fig.legend(handles=[_method_handle(m) for m in methods], loc="outside lower center",
+    fig.legend(handles=[_method_handle(m) for m in methods], loc="lower center",
                ncols=min(len(methods), 5), frameon=False, fontsize=8)
     ev = event_column(trials)
     caption = (

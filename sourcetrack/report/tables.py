@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from sourcetrack.report.stats import method_label
+from sourcetrack.report.stats import method_label, wilson_interval
 
 # docs/method.md §9: the paper's Table II, for comparison only (never a target).
 PAPER_SUCCESS_PCT: dict[str, dict[str, float]] = {
@@ -100,14 +100,23 @@ def _pct(x: float) -> str:
     return "n/a" if math.isnan(x) else f"{x:.1f}%"
 
 
+def wilson_text(successes: int, trials: int) -> str:
+    """``[lo–hi]``: the Wilson score 95 % interval in whole percent."""
+    lo, hi = wilson_interval(successes, trials)
+    return f"[{100 * lo:.0f}–{100 * hi:.0f}]"
+
+
 def cell_text(table: SuccessTable, method: str, variant: str) -> str:
+    """``rate (successes/trials) [Wilson 95 % interval]``."""
     s, n = int(table.successes.loc[method, variant]), int(table.trials.loc[method, variant])
-    return "n/a (0 trials)" if n == 0 else f"{_pct(table.rate_pct(method, variant))} ({s}/{n})"
+    if n == 0:
+        return "n/a (0 trials)"
+    return f"{_pct(table.rate_pct(method, variant))} ({s}/{n}) {wilson_text(s, n)}"
 
 
 def pooled_text(table: SuccessTable, method: str) -> str:
     s, n = table.pooled(method)
-    return "n/a" if n == 0 else f"{100.0 * s / n:.1f}% ({s}/{n})"
+    return "n/a" if n == 0 else f"{100.0 * s / n:.1f}% ({s}/{n}) {wilson_text(s, n)}"
 
 
 def success_frame(table: SuccessTable) -> pd.DataFrame:
@@ -115,6 +124,8 @@ def success_frame(table: SuccessTable) -> pd.DataFrame:
 
     ``rate_pct`` of ``Overall`` is the mean of the variant rates (paper); ``successes``,
     ``trials`` and ``pooled_rate_pct`` of ``Overall`` are pooled over variants.
+    ``wilson_low_pct``/``wilson_high_pct``: the Wilson score 95 % interval of successes/trials
+    (of a cell; of the pooled rate for ``Overall``).
     """
     rows = []
     scen = {v: s for s, vs in table.scenarios for v in vs}
@@ -122,14 +133,16 @@ def success_frame(table: SuccessTable) -> pd.DataFrame:
         for v in table.variants:
             s, n = int(table.successes.loc[m, v]), int(table.trials.loc[m, v])
             r = table.rate_pct(m, v)
-            rows.append((method_label(m), m, scen[v], v, s, n, r, r))
+            lo, hi = wilson_interval(s, n)
+            rows.append((method_label(m), m, scen[v], v, s, n, r, r, 100 * lo, 100 * hi))
         s, n = table.pooled(m)
+        lo, hi = wilson_interval(s, n)
         rows.append((method_label(m), m, "", "Overall", s, n, table.overall_pct(m),
-                     100.0 * s / n if n else math.nan))
+                     100.0 * s / n if n else math.nan, 100 * lo, 100 * hi))
     return pd.DataFrame(
         rows,
         columns=["method", "method_id", "scenario", "variant", "successes", "trials",
-                 "rate_pct", "pooled_rate_pct"],
+                 "rate_pct", "pooled_rate_pct", "wilson_low_pct", "wilson_high_pct"],
     )
 
 
@@ -207,8 +220,9 @@ def success_markdown(table: SuccessTable) -> str:
     """``success_rates.md``: the table with its definition, ready to paste."""
     header, rows = success_rows(table)
     return (
-        "Trial success rates (successes/trials). Overall: mean of the per-variant rates, as in "
-        "the paper; Pooled: all successes / all trials.\n\n" + markdown_table(header, rows)
+        "Trial success rates (successes/trials) [Wilson score 95 % interval, %]. Overall: mean "
+        "of the per-variant rates, as in the paper (no binomial interval: a mean of rates); "
+        "Pooled: all successes / all trials.\n\n" + markdown_table(header, rows)
     )
 
 
@@ -228,9 +242,11 @@ def success_latex(table: SuccessTable) -> str:
         "% Requires \\usepackage{booktabs} and \\usepackage{multirow}.",
         "% Overall: mean of the per-variant success rates (the paper's definition);",
         "% Pooled: all successes / all trials of the method.",
+        "% [lo--hi]: Wilson score 95 % interval of successes/trials, in percent.",
         "\\begin{table*}[htbp]",
         "  \\centering",
-        "  \\caption{Trial success rates across experimental scenarios (successes/trials)}",
+        "  \\caption{Trial success rates across experimental scenarios (successes/trials) "
+        "[Wilson 95\\,\\% interval]}",
         "  \\label{tab:success_rate}",
         "  \\begin{small}",
         "  \\begin{tabular}{l" + "c" * nv + "cc}",
@@ -288,4 +304,42 @@ def anova_rows(table: pd.DataFrame) -> tuple[list[str], list[list[str]]]:
 def counts_rows(counts: pd.DataFrame) -> tuple[list[str], list[list[str]]]:
     header = ["Method", *map(str, counts.columns)]
     rows = [[method_label(m), *(str(int(x)) for x in counts.loc[m])] for m in counts.index]
+    return header, rows
+
+
+#: Per-trial search-effort columns of trials.csv (absent from studies made before them).
+EFFORT_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    ("first_hit_s", "Time to first hit (s)", "s"),
+    ("path_m", "Path length (m)", "m"),
+)
+
+
+def _median_iqr(values: np.ndarray) -> str:
+    q1, med, q3 = np.percentile(values, [25, 50, 75])
+    return f"{med:.0f} [{q1:.0f}–{q3:.0f}]"
+
+
+def effort_rows(trials: pd.DataFrame, table: SuccessTable, column: str
+                ) -> tuple[list[str], list[list[str]]] | None:
+    """Per method x variant: median [interquartile range] of ``column`` over the trials that
+    have it, and k/n when only k of the cell's n trials do (``first_hit_s`` is empty for a
+    trial that never had a hit). None when the study does not record the column."""
+    if column not in trials.columns or not np.isfinite(trials[column].to_numpy(float)).any():
+        return None
+    header = ["Method", *table.variants, "All variants"]
+    rows = []
+    for m in table.methods:
+        tm = trials[trials["method"] == m]
+        row = [method_label(m)]
+        for sel in [*(tm["variant"] == v for v in table.variants), tm["method"] == m]:
+            vals = tm.loc[sel, column].to_numpy(float)
+            have = vals[np.isfinite(vals)]
+            if vals.size == 0:
+                row.append("n/a")
+            elif have.size == 0:
+                row.append(f"none (0/{vals.size})")
+            else:
+                tail = "" if have.size == vals.size else f" ({have.size}/{vals.size})"
+                row.append(_median_iqr(have) + tail)
+        rows.append(row)
     return header, rows

@@ -55,3 +55,27 @@ def assert_levene_matches(ours: pd.DataFrame, ref: pd.DataFrame) -> None:
         assert (int(r.df1), int(r.df2)) == (int(r.df1_R), int(r.df2_R)), r
         assert close(float(r.statistic), float(r.statistic_R)), r
         assert close(float(r.p), float(r.p_R)), r
+
+
+#: The paired fixtures of make_inference_fixture.R (trial k of a variant: one seed for all).
+PAIRED = ("paired_mixed", "paired_separated")
+PAIRED_METHODS = ["proposed", "cimb", "bessel"]
+PAIRED_VARIANTS = ["a-1", "a-2", "b-1", "b-2"]
+PAIRED_MAX_TIME_S = 600.0
+
+
+def paired_trials(name: str) -> pd.DataFrame:
+    """The fixture's trials with an outcome, parsed independently of the report code."""
+    raw = pd.read_csv(FIXTURES / f"{name}.csv", dtype=str, keep_default_na=False)
+    t = raw[raw["status"] != "error"].copy()
+    t["success"] = t["success"] == "True"
+    t["localised"] = (t["localised"] == "True").astype(float)
+    for c in ("error_m", "runtime_s"):
+        t[c] = t[c].astype(float)
+    return t.reset_index(drop=True)
+
+
+def r_table(name: str, what: str) -> pd.DataFrame:
+    """``<name>_<what>_R.csv``; "NA" is R's missing value, "null" a model name."""
+    return pd.read_csv(FIXTURES / f"{name}_{what}_R.csv", keep_default_na=False,
+                       na_values=["NA"])

@@ -148,7 +148,7 @@ def test_html_is_self_contained(unbalanced_report: Path, empty_cell_report: Path
         assert not HTTP_REF.search(html)
         assert "<link" not in html.lower() and "<script" not in html.lower()
         srcs = re.findall(r'src="([^"]*)"', html)
-        assert len(srcs) == 2 and all(s.startswith("data:image/png;base64,") for s in srcs)
+        assert len(srcs) == 3 and all(s.startswith("data:image/png;base64,") for s in srcs)
         for s in srcs:
             assert base64.b64decode(s.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
 
@@ -347,3 +347,52 @@ def test_success_rule_is_defined_in_the_report(unbalanced_report: Path) -> None:
     for needle in ("tau (tracker.sci_threshold)", "max_time = 450 s", "localised",
                    "false convergences", "scoring.localised_radius"):
         assert needle in text, needle
+
+
+@pytest.fixture(scope="module")
+def paired_report(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The separated paired fixture with search-effort columns (first_hit_s, path_m)."""
+    study = tmp_path_factory.mktemp("paired")
+    raw = pd.read_csv(FIXTURES / "paired_separated.csv", dtype=str, keep_default_na=False)
+    k = pd.to_numeric(raw["trial"], errors="coerce").fillna(0).astype(int)
+    raw["first_hit_s"] = [("" if i % 3 == 0 else f"{10 * i}") for i in k]
+    raw["path_m"] = [f"{100 + 5 * i}" for i in k]
+    raw.to_csv(study / "trials.csv", index=False)
+    return build_report(study)
+
+
+def test_beyond_the_paper_section_and_files(paired_report: Path) -> None:
+    names = {p.name for p in paired_report.iterdir()}
+    assert {"glm.csv", "mcnemar.csv", "wilcoxon.csv", "km.csv", "logrank.csv",
+            "time_to_localise.png", "time_to_localise.pdf"} <= names
+    md = (paired_report / "report.md").read_text()
+    for needle in ("## Beyond the paper's tests", "Likelihood-ratio tests of success",
+                   "Cells at 0 % or 100 %: ", "Bessel/b-2 0/8", "Wald tests are meaningless",
+                   "Exact McNemar test of success, pooled", "Wilcoxon signed-rank",
+                   "Log-rank tests of the time to localise", "![Time to localise",
+                   "Time to first hit (s): median", "Path length (m): median",
+                   "Wilson score 95 % interval"):
+        assert needle in md, needle
+    # the GLM table shows R's LR statistics (fixture)
+    glm = pd.read_csv(paired_report / "glm.csv")
+    ref = pd.read_csv(FIXTURES / "paired_separated_glm_lr_R.csv").set_index("term")
+    tests = glm[glm["kind"] == "lr_test"].set_index("name")
+    for term in ref.index:
+        assert tests.loc[term, "statistic"] == pytest.approx(ref.loc[term, "lr_chisq"],
+                                                             rel=1e-8)
+    info = json.loads((paired_report / "analysis.json").read_text())
+    assert "bessel/b-2" in info["beyond_paper"]["glm_boundary_cells"]
+    assert info["beyond_paper"]["time_event"] == "localised"
+
+
+def test_effort_table_counts_trials_without_a_hit(paired_report: Path) -> None:
+    md = (paired_report / "report.md").read_text()
+    section = md.split("Time to first hit (s): median")[1].split("\n\n")[1]
+    prop = next(ln for ln in section.splitlines() if ln.startswith("| Proposed"))
+    # a-1 has trials 1..4; trial 3 has no hit: median of 10, 20, 40 = 20, 3 of 4 with a hit
+    assert prop.split(" | ")[1] == "20 [15–30] (3/4)"
+
+
+def test_study_without_effort_columns_says_so(unbalanced_report: Path) -> None:
+    md = (unbalanced_report / "report.md").read_text()
+    assert "do not record the time to the first hit or the path length" in md

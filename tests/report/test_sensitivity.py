@@ -368,7 +368,7 @@ def test_cli_writes_the_section(reports: dict[str, Path]) -> None:
     html = (out / "report.html").read_text()
     assert "<h2>Sensitivity</h2>" in html and not HTTP_REF.search(html)
     srcs = re.findall(r'src="([^"]*)"', html)
-    assert len(srcs) == 3 and all(s.startswith("data:image/png;base64,") for s in srcs)
+    assert len(srcs) == 4 and all(s.startswith("data:image/png;base64,") for s in srcs)
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
 
 

@@ -166,3 +166,19 @@ def test_wilson_interval_matches_statsmodels(k, n):
     ref_lo, ref_hi = proportion_confint(k, n, alpha=0.05, method="wilson")
     assert lo == pytest.approx(ref_lo, abs=1e-12) and hi == pytest.approx(ref_hi, abs=1e-12)
     assert 0.0 <= lo <= k / n <= hi <= 1.0
+
+
+@pytest.mark.parametrize("name", ["paired_mixed", "paired_separated"])
+def test_wilson_interval_matches_r_prop_test(name: str) -> None:
+    """R's prop.test(correct = FALSE) interval is Wilson's (fixtures/make_inference_fixture.R)."""
+    from sourcetrack.report.stats import wilson_interval
+    from tests.report.oracle import close, r_table
+
+    ref = r_table(name, "wilson")
+    assert len(ref) == 15
+    if name == "paired_separated":  # the ends: 0/n and n/n
+        assert (ref["successes"] == 0).any() and (ref["successes"] == ref["trials"]).any()
+    for r in ref.itertuples(index=False):
+        lo, hi = wilson_interval(int(r.successes), int(r.trials))
+        assert close(lo, float(r.lower)) or abs(lo - float(r.lower)) < 1e-15, r
+        assert close(hi, float(r.upper)) or abs(hi - float(r.upper)) < 1e-15, r

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from statsmodels.stats.proportion import proportion_confint
 
 from sourcetrack.report import tables
 
@@ -41,9 +42,11 @@ def test_overall_is_mean_of_variant_rates_like_the_paper() -> None:
         for v in VARIANTS:
             assert t.rate_pct(m, v) == tables.PAPER_SUCCESS_PCT[label][v]
     assert t.pooled("bessel") == (18, 33)
-    assert tables.pooled_text(t, "bessel") == "54.5% (18/33)"
-    assert tables.cell_text(t, "bessel", "a-1") == "60.0% (3/5)"
-    assert tables.cell_text(t, "bessel", "c-2") == "0.0% (0/10)"
+    # [Wilson 95 % interval]: statsmodels' proportion_confint(method="wilson") gives
+    # 18/33 -> [38, 70], 3/5 -> [23, 88], 0/10 -> [0, 28] (in whole percent)
+    assert tables.pooled_text(t, "bessel") == "54.5% (18/33) [38–70]"
+    assert tables.cell_text(t, "bessel", "a-1") == "60.0% (3/5) [23–88]"
+    assert tables.cell_text(t, "bessel", "c-2") == "0.0% (0/10) [0–28]"
 
 
 def test_success_frame_counts() -> None:
@@ -54,6 +57,9 @@ def test_success_frame_counts() -> None:
     assert f.loc[("bessel", "Overall"), "pooled_rate_pct"] == pytest.approx(100 * 18 / 33)
     assert f.loc[("proposed", "a-1"), "method"] == "Proposed"
     assert f.loc[("cimb", "a-1"), "scenario"] == "a"
+    lo, hi = proportion_confint(18, 33, method="wilson")
+    assert f.loc[("bessel", "Overall"), ["wilson_low_pct", "wilson_high_pct"]].tolist() == \
+        pytest.approx([100 * lo, 100 * hi], rel=1e-12)
 
 
 def test_missing_cell_is_na_not_zero() -> None:
@@ -142,4 +148,4 @@ def test_markdown_table_shape() -> None:
     lines = [ln for ln in md.splitlines() if ln.startswith("|")]
     assert len(lines) == 2 + 3
     assert all(ln.count("|") == len(VARIANTS) + 4 for ln in lines)
-    assert "| Bessel | 60.0% (3/5) |" in md
+    assert "| Bessel | 60.0% (3/5) [23–88] |" in md
