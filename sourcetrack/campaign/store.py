@@ -137,13 +137,19 @@ def _cell_text(value: Any) -> str:
     return str(value)
 
 
-def csv_row(record: dict[str, Any]) -> list[str]:
+def row_values(record: dict[str, Any]) -> dict[str, Any]:
+    """The ``trials.csv`` columns of a record, as values (None: empty)."""
     row = {c: record.get(c) for c in CSV_COLUMNS}
     if record.get("status") != "ok":
         # An errored trial is neither a success nor a failure.
         for name, _ in MEASUREMENT_FIELDS:
             if name != "wall_s":
                 row[name] = None
+    return row
+
+
+def csv_row(record: dict[str, Any]) -> list[str]:
+    row = row_values(record)
     return [_cell_text(row[c]) for c in CSV_COLUMNS]
 
 
@@ -157,13 +163,46 @@ def row_sort_key(record: dict[str, Any]) -> tuple[str, int, str, int]:
 
 
 def write_trials_csv(path: Path, records: Iterable[dict[str, Any]]) -> None:
-    """Write ``trials.csv`` atomically, rows sorted by (scenario, start, method, trial)."""
+    """Write ``trials.csv`` atomically, rows sorted by (scenario, start, method, trial), and
+    the same table as ``trials.parquet`` beside it when pyarrow is installed."""
+    rows = sorted(records, key=row_sort_key)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
-    for record in sorted(records, key=row_sort_key):
+    for record in rows:
         writer.writerow(csv_row(record))
+    write_trials_parquet(Path(path).with_suffix(".parquet"), rows)
     write_text_atomic(path, buf.getvalue())
+
+
+#: The type of each ``trials.csv`` column in ``trials.parquet`` (the others are strings).
+PARQUET_TYPES: dict[str, type] = {"start": int, "trial": int, "seed": int,
+                                  **dict(MEASUREMENT_FIELDS)}
+
+
+def write_trials_parquet(path: Path, records: list[dict[str, Any]]) -> bool:
+    """``trials.parquet``: the columns of trials.csv, in its order and row order, typed (bool,
+    int64, float64, string; an empty CSV cell is a null, a NaN stays NaN). Written atomically;
+    without pyarrow nothing is written and a stale file from an earlier run is removed (it
+    would disagree with the new trials.csv). Returns whether it was written."""
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        Path(path).unlink(missing_ok=True)
+        return False
+    arrow = {bool: pa.bool_(), int: pa.int64(), float: pa.float64(), str: pa.string()}
+    values = [row_values(r) for r in records]
+    columns = {}
+    for c in CSV_COLUMNS:
+        typ = PARQUET_TYPES.get(c, str)
+        columns[c] = pa.array([None if v[c] is None else (str(v[c]) if typ is str
+                                                          else typ(v[c])) for v in values],
+                              type=arrow[typ])
+    table = pa.table(columns)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+    return True
 
 
 def make_record(spec: TrialSpec, out: dict[str, Any], fn_name: str, scenario_key: str) -> dict:

@@ -6,6 +6,10 @@ Layout of ``<name>.h5``:
   ``hdf5plugin`` package. Files written before that (or without ``hdf5plugin``) use gzip level 1 +
   shuffle and read as before: the codec is not part of the content key;
 - ``t`` (s), ``x``, ``y`` (cell-centre coordinates in the local frame, m), float64;
+- (new files) ``t``, ``y``, ``x`` are HDF5 dimension scales attached to the axes of
+  ``concentration``, and every dataset has ``units`` and ``long_name`` attributes, so
+  ``xarray.open_dataset(path, engine="h5netcdf")`` (after ``import hdf5plugin`` for a Blosc
+  file) gives named dimensions t, y, x with coordinates and units;
 - root attributes: ``config`` (JSON of the resolved plume-determining configuration),
   ``key`` (hash of everything that determines the field), ``data_sha256`` (of the float32
   concentration bytes), ``max_concentration``, ``solver``, ``sourcetrack_version``, ``units``,
@@ -139,10 +143,12 @@ def write_plume(
     try:
         with atomic_path(path) as tmp:
             with h5py.File(tmp, "w") as h5:
-                h5.create_dataset("concentration", data=data, chunks=(1, ny, nx), **options)
-                h5.create_dataset("t", data=np.asarray(field.t, dtype=np.float64))
-                h5.create_dataset("x", data=np.asarray(field.x, dtype=np.float64))
-                h5.create_dataset("y", data=np.asarray(field.y, dtype=np.float64))
+                conc = h5.create_dataset("concentration", data=data, chunks=(1, ny, nx),
+                                         **options)
+                for name in ("t", "x", "y"):
+                    h5.create_dataset(name, data=np.asarray(getattr(field, name),
+                                                            dtype=np.float64))
+                _describe(h5, conc)
                 h5.attrs["config"] = json.dumps(config, sort_keys=True)
                 h5.attrs["key"] = key
                 h5.attrs["max_concentration"] = peak
@@ -155,6 +161,30 @@ def write_plume(
     finally:
         hasher.join()
     return peak
+
+
+#: What each dataset is, for readers that follow the netCDF/CF conventions (xarray, ncdump):
+#: (units, long_name); the units are UDUNITS strings ("s", not "seconds", so that xarray keeps
+#: ``t`` as plain float seconds instead of decoding it as a time delta).
+VARIABLES: dict[str, tuple[str, str]] = {
+    "concentration": ("kg m-3", "tracer concentration in the mixed layer"),
+    "t": ("s", "plume time since the release began"),
+    "y": ("m", "y of the cell centre, local frame"),
+    "x": ("m", "x of the cell centre, local frame"),
+}
+
+
+def _describe(h5: h5py.File, conc: h5py.Dataset) -> None:
+    """Make ``t``, ``y``, ``x`` HDF5 dimension scales of ``concentration`` and give every
+    dataset ``units`` and ``long_name``: ``xarray.open_dataset(f, engine="h5netcdf")`` then
+    reads named dimensions t, y, x with their coordinates. Only attributes: the data, and so
+    the digest and the content key, are untouched."""
+    for name, (units, long_name) in VARIABLES.items():
+        h5[name].attrs["units"] = units
+        h5[name].attrs["long_name"] = long_name
+    for axis, name in enumerate(("t", "y", "x")):
+        h5[name].make_scale(name)
+        conc.dims[axis].attach_scale(h5[name])
 
 
 def _data_digest(concentration: np.ndarray) -> str:

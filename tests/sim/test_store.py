@@ -280,3 +280,47 @@ def test_a_reader_without_sourcetrack_needs_only_h5py_and_hdf5plugin(tmp_path):
     out = subprocess.run([sys.executable, "-I", "-c", code, str(path)], capture_output=True,
                          text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_plume_file_reads_in_xarray_with_named_dimensions(tmp_path):
+    """xarray + h5netcdf open a written (Blosc) plume as is: dims t, y, x, coordinates and
+    units; the values are the file's."""
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    import hdf5plugin  # noqa: F401  (registers the Blosc filter with HDF5)
+
+    sc = _sc()
+    path = store.ensure_plume(sc, tmp_path)
+    field = store.load_plume(path)
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        c = ds["concentration"]
+        assert c.dims == ("t", "y", "x") and c.shape == field.concentration.shape
+        assert c.dtype == np.float32 and c.attrs["units"] == "kg m-3"
+        for name, values in (("t", field.t), ("y", field.y), ("x", field.x)):
+            assert name in ds.coords and ds[name].dims == (name,)
+            assert ds[name].dtype == np.float64  # plain seconds, not decoded as timedelta
+            np.testing.assert_array_equal(ds[name].to_numpy(), values)
+        assert ds["t"].attrs["units"] == "s"
+        assert ds["x"].attrs["units"] == ds["y"].attrs["units"] == "m"
+        np.testing.assert_array_equal(c.to_numpy(), field.concentration)
+        # a point by label is the frame's cell
+        k, j, i = 7, 3, 11
+        assert float(c.sel(t=field.t[k], y=field.y[j], x=field.x[i])) == \
+            field.concentration[k, j, i]
+    # the scales change neither the key nor the data digest
+    with h5py.File(path) as h5:
+        assert h5.attrs["key"] == store.plume_key(sc)
+        assert store.is_intact(path)
+
+
+def test_plume_file_gzip_reads_in_xarray_too(tmp_path):
+    xr = pytest.importorskip("xarray")
+    pytest.importorskip("h5netcdf")
+    sc = _sc()
+    field = store.compute_plume(sc)
+    path = tmp_path / "g.h5"
+    store.write_plume(path, field, config=store.plume_config(sc), key="k", solver="fv",
+                      codec="gzip")
+    with xr.open_dataset(path, engine="h5netcdf") as ds:
+        assert ds["concentration"].dims == ("t", "y", "x")
+        np.testing.assert_array_equal(ds["concentration"].to_numpy(), field.concentration)
