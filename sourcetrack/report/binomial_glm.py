@@ -26,11 +26,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
-import statsmodels.api as sm
 from scipy import linalg
 from scipy import stats as sps
 from scipy.optimize import linprog
 from scipy.special import xlogy
+from statsmodels.genmod.families import Binomial
+from statsmodels.genmod.generalized_linear_model import GLM
 from statsmodels.tools.sm_exceptions import ConvergenceWarning
 
 MODELS: tuple[str, ...] = ("full", "additive", "method", "variant", "null")
@@ -76,9 +77,9 @@ class GlmResult:
     def boundary_cells(self) -> list[tuple[str, str, int, int]]:
         """(method, variant, successes, trials) of the cells at 0 % or 100 %."""
         c = self.cells
-        sel = (c["successes"] == 0) | (c["successes"] == c["trials"])
-        return [(r.method, r.variant, int(r.successes), int(r.trials))
-                for r in c[sel].itertuples(index=False)]
+        return [(str(m), str(v), int(k), int(n)) for m, v, k, n in zip(
+            c["method"], c["variant"], c["successes"], c["trials"], strict=True)
+            if k == 0 or k == n]
 
     @property
     def separated(self) -> bool:
@@ -188,8 +189,8 @@ def fit_model(cells: pd.DataFrame, methods: Sequence[str], variants: Sequence[st
         sk, nk = s[keep], n[keep]
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            res = sm.GLM(np.column_stack([sk, nk - sk]), xr,
-                         family=sm.families.Binomial()).fit(tol=1e-13, maxiter=200)
+            res = GLM(np.column_stack([sk, nk - sk]), xr,
+                      family=Binomial()).fit(tol=1e-13, maxiter=200)
         bad = [w for w in caught if issubclass(w.category, _FIT_WARNINGS)]
         if bad or not res.converged:  # would mean a wrong limit: never report it
             raise RuntimeError(f"GLM '{model}' did not converge on the non-separated cells"
