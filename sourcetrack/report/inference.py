@@ -162,7 +162,8 @@ class Inference:
         rows = [[_MEASURE_WORDS[w.measure][0], _pair(w.method_a, w.method_b), str(w.n_pairs),
                  str(w.n_nonzero), tables.fmt_num(w.v), tables.fmt_num(w.median_diff),
                  f"{w.a_lower}/{w.n_pairs}", tables.fmt_p(w.p), tables.fmt_p(w.p_holm),
-                 "exact" if w.exact else "normal"] for w in self.wilcoxon]
+                 "–" if math.isnan(w.p) else "exact" if w.exact else "normal"]
+                for w in self.wilcoxon]
         doc.table(["Measure", "Pair (A vs B)", "both succeeded", "non-zero", "V",
                    "median A − B", "A smaller", "p", "Holm p", "p from"], rows,
                   "Wilcoxon signed-rank test on the pairs where both methods succeeded, "
@@ -201,6 +202,9 @@ class Inference:
                         str(r.df), tables.fmt_p(r.p)] for r in self.logrank],
                       "Log-rank tests of the time to localise")
             doc.add(d.Para(logrank_reading(self.logrank, self.localised_by_limit)))
+        else:
+            doc.add(d.Para("No log-rank test: it needs two methods and at least one trial "
+                           "that localised."))
 
     def _effort_blocks(self, doc: d.Document) -> None:
         doc.add(d.Heading(3, "Search effort per cell"))

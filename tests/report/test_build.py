@@ -396,3 +396,27 @@ def test_effort_table_counts_trials_without_a_hit(paired_report: Path) -> None:
 def test_study_without_effort_columns_says_so(unbalanced_report: Path) -> None:
     md = (unbalanced_report / "report.md").read_text()
     assert "do not record the time to the first hit or the path length" in md
+
+
+@pytest.mark.parametrize("case", ["one_method", "nothing_localised", "no_trial_index"])
+def test_beyond_the_paper_degrades_with_a_reason(tmp_path: Path, case: str) -> None:
+    raw = pd.read_csv(FIXTURES / "paired_mixed.csv", dtype=str, keep_default_na=False)
+    ok = raw["status"] != "error"
+    if case == "one_method":
+        raw = raw[raw["method"] == "cimb"]
+    elif case == "nothing_localised":
+        raw.loc[ok, ["success", "localised"]] = "False"
+    else:
+        raw = raw.drop(columns=["trial"])
+    raw.to_csv(tmp_path / "trials.csv", index=False)
+    md = (build_report(tmp_path) / "report.md").read_text()
+    section = md.split("## Beyond the paper's tests")[1].split("## Figures")[0]
+    expected = {
+        "one_method": ["No GLM: the GLM needs at least two methods",
+                       "No paired comparison: fewer than two methods", "No log-rank test"],
+        "nothing_localised": ["No log-rank test", "no pair where both succeeded",
+                              "both succeeded or both failed"],
+        "no_trial_index": ["trials.csv has no 'trial' column: trials cannot be paired"],
+    }[case]
+    for needle in expected:
+        assert needle in section, needle
