@@ -213,7 +213,12 @@ def binomial_glm(trials: pd.DataFrame, methods: Sequence[str],
     if len(methods) < 2 or len(variants) < 2:
         out.notes.append("the GLM needs at least two methods and two variants with trials")
         return out
-    out.models = {m: fit_model(cells, methods, variants, m) for m in MODELS}
+    try:
+        out.models = {m: fit_model(cells, methods, variants, m) for m in MODELS}
+    except RuntimeError as exc:  # never a wrong table: say why there is none
+        out.models = {}
+        out.notes.append(f"the GLM could not be computed ({exc})")
+        return out
     for term, small, big in LR_TESTS:
         a, b = out.models[small], out.models[big]
         stat = max(a.deviance - b.deviance, 0.0)

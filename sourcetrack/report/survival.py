@@ -97,7 +97,13 @@ def logrank(trials: pd.DataFrame, methods: Sequence[str], max_time_s: float,
     if len(present) < 2 or not event.any():
         return None
     strata = sub["variant"].to_numpy(str) if stratified else None
-    chisq, p = survdiff(time, event.astype(float), sub["method"].to_numpy(str), strata=strata)
+    try:
+        chisq, p = survdiff(time, event.astype(float), sub["method"].to_numpy(str),
+                            strata=strata)
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
+        return None  # a degenerate variance: no test rather than a wrong one
+    if not (math.isfinite(chisq) and math.isfinite(p)):
+        return None
     return LogRank(name, tuple(present), stratified, float(chisq), len(present) - 1, float(p))
 
 

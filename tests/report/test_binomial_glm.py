@@ -120,3 +120,13 @@ def test_one_method_gives_no_test() -> None:
     t = paired_trials("paired_mixed")
     fit = bg.binomial_glm(t[t["method"] == "cimb"], ["cimb"], PAIRED_VARIANTS)
     assert fit.tests == [] and fit.notes
+
+
+def test_a_fit_that_fails_gives_a_note_not_a_table(monkeypatch) -> None:
+    def boom(*args, **kwargs):
+        raise RuntimeError("GLM 'full' did not converge on the non-separated cells")
+
+    monkeypatch.setattr(bg, "fit_model", boom)
+    fit = bg.binomial_glm(paired_trials("paired_mixed"), PAIRED_METHODS, PAIRED_VARIANTS)
+    assert fit.tests == [] and fit.models == {}
+    assert "could not be computed" in fit.notes[0]
