@@ -127,6 +127,22 @@ def logrank_frame(rows: Sequence[LogRank]) -> pd.DataFrame:
         columns=["comparison", "stratified", "chisq", "df", "p"])
 
 
+def spread_labels(ends: list[tuple[float, str, str]],
+                  gap: float = 0.08) -> list[tuple[float, str, str]]:
+    """End-of-curve labels (y, text, colour) moved apart to at least ``gap`` (curves that end
+    at the same fraction would print their k/n on top of each other)."""
+    out = sorted(ends)
+    for i in range(1, len(out)):  # upwards
+        if out[i][0] - out[i - 1][0] < gap:
+            out[i] = (out[i - 1][0] + gap, *out[i][1:])
+    over = out[-1][0] - 1.0 if out else 0.0
+    if over > 0:  # then back under the top of the axes, downwards
+        out[-1] = (1.0, *out[-1][1:])
+        for i in range(len(out) - 2, -1, -1):
+            out[i] = (min(out[i][0], out[i + 1][0] - gap), *out[i][1:])
+    return out
+
+
 def km_figure(trials: pd.DataFrame, methods: Sequence[str], variants: Sequence[str],
               max_time_s: float) -> RenderedFigure:
     """Fraction of trials localised by time t (1 - KM), per method: all variants together,
@@ -143,8 +159,9 @@ def km_figure(trials: pd.DataFrame, methods: Sequence[str], variants: Sequence[s
     fig, axes = plt.subplots(nrows, ncols, figsize=(2.6 * ncols + 0.6, height),
                              sharex=True, sharey=True, squeeze=False)
     fig.subplots_adjust(left=0.55 / (2.6 * ncols + 0.6), right=0.95, top=1 - 0.3 / height,
-                        bottom=0.95 / height, wspace=0.12, hspace=0.45)
+                        bottom=0.95 / height, wspace=0.25, hspace=0.45)
     for ax, (title, sel) in zip(axes.flat, panels, strict=False):
+        ends: list[tuple[float, str, str]] = []
         for m in methods:
             s = sel & (meth == m)
             sf = kaplan_meier(time[s], event[s])
@@ -155,9 +172,10 @@ def km_figure(trials: pd.DataFrame, methods: Sequence[str], variants: Sequence[s
             f = 1.0 - np.concatenate([[1.0], sf.surv_prob, [sf.surv_prob[-1]
                                                              if len(sf.surv_prob) else 1.0]])
             ax.step(t, f, where="post", color=colour, linewidth=1.4)
-            ax.annotate(f"{int(event[s].sum())}/{int(s.sum())}", (max_time_s, f[-1]),
-                        xytext=(2, 0), textcoords="offset points", fontsize=6,
-                        color=colour, va="center", annotation_clip=False)
+            ends.append((float(f[-1]), f"{int(event[s].sum())}/{int(s.sum())}", colour))
+        for y, text, colour in spread_labels(ends):
+            ax.annotate(text, (max_time_s, y), xytext=(2, 0), textcoords="offset points",
+                        fontsize=6, color=colour, va="center", annotation_clip=False)
         ax.set_title(title, fontsize=9)
         ax.set_xlim(0, max_time_s)
         ax.set_ylim(-0.02, 1.02)

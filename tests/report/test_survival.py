@@ -76,3 +76,11 @@ def test_figure_renders_every_variant() -> None:
                        PAIRED_MAX_TIME_S)
     assert fig.name == "time_to_localise" and fig.png[:4] == b"\x89PNG"
     assert fig.pdf[:5] == b"%PDF-" and "censored at max_time = 600 s" in fig.caption
+
+
+def test_end_labels_are_spread_and_stay_under_the_top() -> None:
+    ends = [(1.0, "4/4", "g"), (1.0, "4/4", "o"), (0.75, "3/4", "b"), (0.2, "1/5", "r")]
+    ys = [y for y, _, _ in sv.spread_labels(ends, gap=0.08)]
+    assert max(ys) == 1.0 and ys == sorted(ys)
+    assert min(b - a for a, b in zip(ys, ys[1:], strict=False)) >= 0.08 - 1e-12
+    assert ys[0] == 0.2  # far from the others: left where its curve ends
