@@ -226,6 +226,11 @@ def trial(
     ),
     plot: Annotated[bool, typer.Option(help="Save the trajectory and SCI figures.")] = False,
     set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
+    animate: Annotated[Path | None, typer.Option(
+        help="Also write the search as a film, OUT.gif (pillow) or OUT.mp4 (ffmpeg); the log "
+             "then keeps the belief every --stride updates.")] = None,
+    stride: Annotated[int, typer.Option(help="With --animate: tracker updates per frame.")] = 5,
+    fps: Annotated[int, typer.Option(help="With --animate: frames per second.")] = 10,
 ) -> None:
     """Run one search and print its result; the last stdout line is one JSON object."""
     from sourcetrack.sim.backends import backend_for, realise
@@ -248,6 +253,15 @@ def trial(
         raise InputError("must be >= 0", field="--seed")
     if seed >= 2**63:
         raise InputError("must be below 2^63", field="--seed")
+    if animate is not None:  # refused before the trial runs, not after
+        from sourcetrack.animation import check_output
+
+        check_output(animate, "--animate")
+        _check_dirs(animate=animate.parent)
+        if stride < 1:
+            raise InputError("must be >= 1", field="--stride")
+        if not 1 <= fps <= 100:
+            raise InputError("must be in [1, 100]", field="--fps")
     kernels = [method] + ([] if backend_for(sc).stochastic or is_cached(sc, plumes)
                           else ["solver"])
     if not kernels_compiled(kernels):
@@ -258,7 +272,8 @@ def trial(
     # An override run gets its own log name rather than overwriting the plain run's.
     tag = "_set" + hashlib.sha256("\n".join(sorted(set_)).encode()).hexdigest()[:8] if set_ else ""
     log_path = out / f"{variant}_{method}_seed{seed}{tag}.h5"
-    result = run_trial(sc, start, method, seed, plume, log_path=log_path)
+    result = run_trial(sc, start, method, seed, plume, log_path=log_path,
+                       belief_every=stride if animate is not None else 0)
     mark_compiled(kernels)
     if not result.success:
         status = "failure (SCI did not close)"
@@ -280,7 +295,61 @@ def trial(
             plume = realise(sc, seed).to_plume_field()
         for png in plot_trial(log_path, plume, sc):
             _say(f"figure: {png}")
+    if animate is not None:
+        from sourcetrack.animation import read_replay, write_animation
+
+        field = plume if plume is not None else realise(sc, seed)
+        with _film_errors():
+            frames = write_animation(read_replay(log_path), field, animate, stride=stride,
+                                     fps=fps)
+        _say(f"animation: {animate} ({frames} frames)")
     _say(json.dumps(result.to_dict()))
+
+
+@app.command()
+def animate(
+    log: Annotated[Path, typer.Argument(help="A trial log (.h5) written by `trial --animate`.")],
+    out: Annotated[Path | None, typer.Option(
+        help="The film, .gif (pillow) or .mp4 (ffmpeg); default: the log's name, .gif.")] = None,
+    stride: Annotated[int | None, typer.Option(
+        help="Tracker updates per frame (default: the stride the log recorded).")] = None,
+    fps: Annotated[int, typer.Option(help="Frames per second.")] = 10,
+    plumes: Annotated[Path, typer.Option(
+        help="Plume cache directory (a stored plume; a stochastic one is realised again from "
+             "the trial's seed).")] = Path("results/plumes"),
+) -> None:
+    """Draw a trial log as a film: plume, track, belief, SCI box, waypoint, hits, clock."""
+    from sourcetrack.animation import (
+        check_output,
+        frame_updates,
+        plume_for,
+        read_replay,
+        write_animation,
+    )
+
+    out = out if out is not None else log.with_suffix(".gif")
+    check_output(out)
+    _check_dirs(out=out.parent)
+    if not 1 <= fps <= 100:
+        raise InputError("must be in [1, 100]", field="--fps")
+    replay = read_replay(log)
+    frame_updates(replay, stride)  # refuse a log without the belief before loading a plume
+    field = plume_for(replay, plumes)
+    with _film_errors():
+        frames = write_animation(replay, field, out, stride=stride, fps=fps)
+    _say(f"animation: {out} ({frames} frames of {replay.updates} updates)")
+
+
+@contextlib.contextmanager
+def _film_errors():
+    """A film that could not be written (ffmpeg failed): one line, exit 1."""
+    from sourcetrack.animation import FilmError
+
+    try:
+        yield
+    except FilmError as exc:
+        typer.echo(f"sourcetrack: error: {exc}", err=True)
+        raise typer.Exit(1) from None
 
 
 def _int_list(text: str | None, option: str) -> list[int] | None:

@@ -35,8 +35,12 @@ def run_trial(
     seed: int,
     plume: PlumeField | None,
     log_path: Path | None = None,
+    belief_every: int = 0,
 ) -> TrialResult:
     """Run one search from start ``start`` (1-based) with ``method``; optionally write its log.
+
+    ``belief_every`` = N > 0 keeps the belief after every N-th update in the log (the frames of
+    an animation); it only reads the session, so the trial is the same with or without it.
 
     ``plume`` is the cached field of a precomputed backend; a stochastic backend's field is
     realised here from ``seed`` (pass None). The environment (plume, boat, sonde) and the
@@ -53,9 +57,11 @@ def run_trial(
     env = SurveyEnv(scenario, plume, step_s)
     session = build_session(scenario, start_xy, method)
     recorder = None
+    grid = Grid.for_workspace(scenario.workspace.size, scenario.workspace.cell)
     if log_path is not None:
         recorder = TrialLogRecorder(MaxTime(scenario.tracker.max_time, step_s).max_updates,
-                                    behaviours=session.behaviours is not None)
+                                    behaviours=session.behaviours is not None,
+                                    belief_every=belief_every, belief_cells=grid.nx * grid.ny)
 
     wall0 = time.perf_counter()
     obs = env.reset(seed, start_xy)
@@ -101,8 +107,8 @@ def run_trial(
         launch = env.launch
         recorder.write(
             Path(log_path),
-            grid=Grid.for_workspace(scenario.workspace.size, scenario.workspace.cell),
-            config=scenario.resolved(), result=result.to_dict(), arming_s=launch.arming_s,
+            grid=grid, config=scenario.resolved(), result=result.to_dict(),
+            arming_s=launch.arming_s,
             plume_t0_s=launch.plume_t0_s, plume_key=str(getattr(plume, "attrs", {}).get("key", "")),
         )
     return result

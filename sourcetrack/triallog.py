@@ -7,6 +7,9 @@ and attributes ``config``, ``result`` (JSON), ``arming_s``, ``plume_t0_s`` and i
 A search with behaviours around its tracker (``search:``, docs/exploration.md) also has
 ``timeseries/behaviour``: which one steered at each update (``track``, ``reacquire`` or the
 exploration's name, as bytes); the paper's search has none (every update is ``track``).
+A log recorded for an animation (``belief_every`` = N) also has ``belief_frames`` (float32,
+the belief after every N-th update and after the last) with ``belief_frame_update`` (their
+0-based update indices); without it the log is the schema above, byte for byte.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ import numpy as np
 
 from sourcetrack import __version__
 from sourcetrack.atomic import atomic_path
+from sourcetrack.errors import InputError
 from sourcetrack.grid import Grid
 from sourcetrack.observation import Observation
 from sourcetrack.trackers.base import SCI
@@ -32,14 +36,41 @@ FIELDS = (
     "t", "probe_t", "x", "y", "concentration", "hit", "waypoint_x", "waypoint_y", "estimate_x",
     "estimate_y", "sci_x_lo", "sci_x_hi", "sci_y_lo", "sci_y_hi", "sci_width_x", "sci_width_y",
 )
+#: Most bytes of belief frames one log may hold in memory (and on disk before compression).
+MAX_BELIEF_FRAME_BYTES = 1_000_000_000
+
+
+def belief_frame_updates(n_updates: int, every: int) -> list[int]:
+    """The updates whose belief an animation log keeps: every ``every``-th from the first, and
+    the last (0-based)."""
+    picked = list(range(0, n_updates, every))
+    if n_updates and picked[-1] != n_updates - 1:
+        picked.append(n_updates - 1)
+    return picked
 
 
 class TrialLogRecorder:
     """Preallocated per-update series and belief snapshots, filled as the trial runs."""
 
-    def __init__(self, max_updates: int, behaviours: bool = False) -> None:
+    def __init__(self, max_updates: int, behaviours: bool = False, belief_every: int = 0,
+                 belief_cells: int = 0) -> None:
         """``behaviours``: record the ``behaviour`` series (a search with a ``search:``
-        section beyond the paper's; without it the log is byte for byte the paper's schema)."""
+        section beyond the paper's; without it the log is byte for byte the paper's schema).
+        ``belief_every`` = N > 0: keep the belief after every N-th update and the last (an
+        animation's frames); ``belief_cells``, the belief's size, bounds their memory."""
+        if belief_every < 0:
+            raise InputError("must be >= 1", field="--stride")
+        if belief_every:
+            frames = -(-max_updates // belief_every) + 1
+            size = frames * belief_cells * 4
+            if size > MAX_BELIEF_FRAME_BYTES:
+                raise InputError(
+                    f"would keep {frames:,} beliefs of {belief_cells:,} cells "
+                    f"({size / 1e9:.1f} GB, at most {MAX_BELIEF_FRAME_BYTES / 1e9:g} GB): "
+                    "use a larger stride", field="--stride")
+        self.belief_every = int(belief_every)
+        self.belief_frames: list[np.ndarray] = []
+        self.belief_frame_update: list[int] = []
         self.data = {k: np.full(max_updates, np.nan) for k in FIELDS}
         self.behaviour: list[str] | None = [] if behaviours else None
         self.n = 0
@@ -64,6 +95,9 @@ class TrialLogRecorder:
         d["sci_x_lo"][i], d["sci_x_hi"][i] = sci.x_lo, sci.x_hi
         d["sci_y_lo"][i], d["sci_y_hi"][i] = sci.y_lo, sci.y_hi
         d["sci_width_x"][i], d["sci_width_y"][i] = sci.width_x_m, sci.width_y_m
+        if self.belief_every and i % self.belief_every == 0:
+            self.belief_frames.append(np.array(belief, dtype=np.float32))
+            self.belief_frame_update.append(i)
         self.n += 1
         if self._snap_at is not None and obs.t_s >= self._snap_at:
             self.snapshot(obs.t_s, belief)
@@ -85,6 +119,8 @@ class TrialLogRecorder:
             h5.create_dataset("belief_snapshots", data=np.stack(self.snapshots),
                               compression="gzip", compression_opts=4, shuffle=True)
             h5.create_dataset("belief_snapshot_t", data=np.asarray(self.snapshot_t))
+            if self.belief_every:
+                self._write_belief_frames(h5)
             h5.create_dataset("grid_x", data=grid.x)
             h5.create_dataset("grid_y", data=grid.y)
             h5.attrs["config"] = json.dumps(config, sort_keys=True)
@@ -96,6 +132,18 @@ class TrialLogRecorder:
             h5.attrs["plume_key"] = plume_key
             h5.attrs["sourcetrack_version"] = __version__
             h5.attrs["time_note"] = "t = s since tracking start; plume time = t + plume_t0_s"
+
+    def _write_belief_frames(self, h5: h5py.File) -> None:
+        frames, updates = list(self.belief_frames), list(self.belief_frame_update)
+        if self.n and (not updates or updates[-1] != self.n - 1):
+            frames.append(self.snapshots[-1])  # the final snapshot: after the last update
+            updates.append(self.n - 1)
+        shape = self.snapshots[-1].shape
+        data = np.stack(frames) if frames else np.zeros((0, *shape), np.float32)
+        h5.create_dataset("belief_frames", data=data, compression="gzip", compression_opts=4,
+                          shuffle=True, chunks=(1, *shape) if frames else None)
+        h5.create_dataset("belief_frame_update", data=np.asarray(updates, dtype=np.int64))
+        h5["belief_frames"].attrs["every"] = self.belief_every
 
 
 def first_hit_s(timeseries: dict[str, np.ndarray]) -> float | None:
