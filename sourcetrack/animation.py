@@ -513,6 +513,12 @@ def strip_png(replay: Replay, plume, n: int = STRIP_FRAMES, dpi: int = 80) -> by
     return buf.getvalue()
 
 
+def _stochastic(scenario: Scenario) -> bool:
+    from sourcetrack.sim.backends import backend_for
+
+    return backend_for(scenario).stochastic
+
+
 class StudyStrips:
     """The report's thumbnail strips of a study's trials: its logs (``trials/<key>.h5``) over
     the plumes study.json names (never recomputed: a missing plume is a reason, not work)."""
@@ -530,6 +536,9 @@ class StudyStrips:
             candidates = [p] if p.is_absolute() else [p, study_dir / p, study_dir.parent / p,
                                                       study_dir.parent.parent / p]
         found = next((c for c in candidates if c.is_file()), None)
+        if found is None and not _stochastic(replay.scenario):
+            raise InputError(f"the plume file study.json names ({plume_file or 'none'}) is not "
+                             "in the study's directories or here")
         cache_key = (str(found), replay.plume_key) if found else ("seed", str(replay.seed))
         plume = self._plumes.get(cache_key)
         if plume is None:

@@ -527,20 +527,61 @@ def report(
             "RESULTS in a Sensitivity section (repeatable), e.g. 'every update=results/study-eu'.",
         ),
     ] = None,
+    strip_frames: Annotated[int, typer.Option(
+        help="Frames in each example trial's thumbnail strip (0: no strips).")] = 6,
+    screenshot: Annotated[bool, typer.Option(
+        help="Open report.html in headless Chromium: check that every image loaded, no "
+             "console error and the tables are there; keep screenshot.png beside it.")] = False,
 ) -> None:
     """Success table, two-way ANOVA with partial eta squared, Levene, figures, report.md/html."""
     from sourcetrack.report.options import parse_alternative
 
     alternatives = [parse_alternative(a) for a in alternative or []]  # fail fast, before imports
+    if not 0 <= strip_frames <= 20:
+        raise InputError("must be in [0, 20]", field="--strip-frames")
     _check_dirs(out=out)
+    if screenshot:  # refused before the report is built, not after
+        from sourcetrack.report.browser import find_browser
+
+        if find_browser() is None:
+            raise InputError("no Chromium found (on Debian: apt-get install chromium; or set "
+                             "SOURCETRACK_CHROMIUM to the browser)", field="--screenshot")
     from sourcetrack.report import build_report
 
-    out_dir = build_report(results, out, reference, alternatives or None)
+    strips = None
+    if strip_frames:
+        from sourcetrack.animation import StudyStrips
+
+        strips = StudyStrips(strip_frames)
+    out_dir = build_report(results, out, reference, alternatives or None, trial_strip=strips)
     status = _study_status(results)
     if status not in (None, "complete"):
         typer.echo(f"sourcetrack: warning: the study's status is {status!r}, not 'complete': "
                    "its trials may be incomplete (rerun the same compare to finish it)", err=True)
     typer.echo(f"report: {out_dir / 'report.html'} (and report.md, tables, figures in {out_dir})")
+    if screenshot:
+        _browser_check(out_dir)
+
+
+def _browser_check(out_dir: Path) -> None:
+    """report --screenshot: what headless Chromium saw; exit 1 when it saw a problem."""
+    from sourcetrack.report.browser import check_page
+
+    try:
+        check = check_page(out_dir / "report.html", out_dir / "screenshot.png")
+    except (RuntimeError, TimeoutError) as exc:
+        typer.echo(f"sourcetrack: error: {' '.join(str(exc).split())}", err=True)
+        raise typer.Exit(1) from None
+    for text in check.notes:
+        note(text)
+    loaded = len(check.images) - len(check.broken_images)
+    typer.echo(f"browser: {loaded}/{len(check.images)} images loaded, {len(check.tables)} "
+               f"tables, {len(check.console_errors)} console errors; screenshot: "
+               f"{check.screenshot}")
+    if not check.ok:
+        for text in check.problems()[:10]:
+            typer.echo(f"sourcetrack: error: report.html: {text}", err=True)
+        raise typer.Exit(1)
 
 
 @app.command()

@@ -236,3 +236,32 @@ def test_an_mp4_of_a_real_trial(short_a, tmp_path):
                             "-show_entries", "stream=nb_read_frames", "-of", "csv=p=0",
                             str(mp4)], capture_output=True, text=True, check=True)
     assert int(probe.stdout.strip()) == frames
+
+
+def test_the_report_draws_a_strip_per_method_of_a_real_study(tmp_path):
+    study, plumes = tmp_path / "study", tmp_path / "plumes"
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--methods", "proposed,cimb", "--starts",
+                "1", "--min-trials", "2", "--max-trials", "2", "--min-successes", "1", "--set",
+                "tracker.max_time=30", "--out", str(study), "--plumes", str(plumes),
+                "--jobs", "1")
+    assert proc.returncode == 0, proc.stderr
+    proc = _cli("report", str(study), "--strip-frames", "3")
+    assert proc.returncode == 0, proc.stderr
+    report = study / "report"
+    md = (report / "report.md").read_text()
+    assert "## Example trials" in md and "Trial 1 of variant a-1" in md
+    for method in ("proposed", "cimb"):
+        png = report / f"trial_strip_{method}.png"
+        assert f"]({png.name})" in md
+        with Image.open(png) as im:
+            assert im.format == "PNG"
+    assert md.count("![") == 4  # the two figures and the two strips
+    # the plume gone: the report still builds and says why there is no strip
+    (plumes / "a.h5").unlink()
+    proc = _cli("report", str(study))
+    assert proc.returncode == 0, proc.stderr
+    md = (report / "report.md").read_text()
+    assert "Proposed: no strip (" in md and "is not in the study's directories" in md
+    assert not (report / "trial_strip_proposed.png").exists()  # not left from the last run
+    proc = _cli("report", str(study), "--strip-frames", "0")
+    assert proc.returncode == 0 and "Example trials" not in (report / "report.md").read_text()

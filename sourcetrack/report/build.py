@@ -10,7 +10,7 @@ import json
 import math
 import re
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -462,6 +462,7 @@ def build_document(
     extra: Sequence[d.Block] = (),
     comps_localised: Sequence[Comparison] | None = None,
     max_time_s: float = DEFAULT_MAX_TIME_S,
+    strips: Sequence[d.Block] = (),
 ) -> d.Document:
     """The report; ``extra`` (the sensitivity section) goes before the configuration."""
     doc = d.Document("sourcetrack study report")
@@ -533,6 +534,7 @@ def build_document(
     for f in figs:
         doc.add(d.Image(f"{f.name}.png", f.png, f.caption))
     doc.add(d.Para(max_time_note + "."))
+    doc.add(*strips)
     doc.add(*extra)
 
     doc.add(d.Heading(2, "Study configuration"))
@@ -552,6 +554,57 @@ def _csv(frame: pd.DataFrame) -> str:
 def write_atomic(path: Path, data: bytes | str) -> None:
     """Write-then-rename, so a failed report never leaves a half file."""
     write_bytes_atomic(path, data.encode("utf-8") if isinstance(data, str) else data)
+
+
+#: Draws one trial's thumbnail strip: (trial log, study directory, the plume file study.json
+#: names for its scenario or None) -> PNG bytes; raises InputError with the reason it cannot.
+TrialStrip = Callable[[Path, Path, "str | None"], bytes]
+STRIP_PREFIX = "trial_strip_"
+
+
+def example_trials(trials: pd.DataFrame, methods: Sequence[str],
+                   variants: Sequence[str]) -> pd.DataFrame:
+    """The trials the report draws: trial 1 of the first variant for every method (the same
+    seed, so the same start drift and, for a stochastic plume, the same realisation)."""
+    if not {"log", "trial"} <= set(trials.columns) or not variants:
+        return trials.iloc[0:0]
+    first = trials[(trials["variant"] == variants[0])
+                   & (trials["trial"].str.strip() == "1") & (trials["log"].str.strip() != "")]
+    order = {m: k for k, m in enumerate(methods)}
+    return first.sort_values("method", key=lambda c: c.map(order)).drop_duplicates("method")
+
+
+def strip_blocks(data: StudyData, methods: Sequence[str], variants: Sequence[str],
+                 draw: TrialStrip) -> tuple[list[d.Block], list[d.Image]]:
+    """The "Example trials" section: one strip per method (or the reason it is missing)."""
+    picked = example_trials(data.trials, methods, variants)
+    if picked.empty:
+        return [], []
+    plumes = (data.config or {}).get("plumes") or {}
+    blocks: list[d.Block] = [d.Heading(2, "Example trials"), d.Para(
+        f"Trial 1 of variant {variants[0]} for each method: every method faced the same seed "
+        "(start drift, wave motion and, in turbulent water, the plume's realisation). Each "
+        "strip shows the search at the updates whose belief the trial log keeps (its "
+        "snapshots): above, the plume at that time with the track (white), hits (orange), the "
+        "current waypoint (yellow +), the boat (magenta), the estimate (green x) and its SCI "
+        "box (dashed); below, the belief relative to its peak (log scale). `sourcetrack trial "
+        "... --animate OUT.gif` makes the film of a trial (docs/animations.md).")]
+    images: list[d.Image] = []
+    for _, row in picked.iterrows():
+        method = str(row["method"])
+        log = data.study_dir / "trials" / str(row["log"]).strip()
+        try:
+            png = draw(log, data.study_dir, plumes.get(str(row.get("scenario", "")).strip()))
+        except InputError as exc:
+            blocks.append(d.Para(f"{method_label(method)}: no strip ({exc})."))
+            continue
+        safe = re.sub(r"[^A-Za-z0-9_.-]", "_", method)
+        image = d.Image(f"{STRIP_PREFIX}{safe}.png", png,
+                        f"{method_label(method)}, {variants[0]} trial 1 (seed {row['seed']})"
+                        if "seed" in row else f"{method_label(method)}, {variants[0]} trial 1")
+        blocks.append(image)
+        images.append(image)
+    return blocks, images
 
 
 SENSITIVITY_FILES: tuple[str, ...] = (
@@ -584,10 +637,13 @@ def build_report(
     out_dir: Path | None = None,
     reference: str | None = None,
     alternatives: Sequence[tuple[str, Path]] | None = None,
+    trial_strip: TrialStrip | None = None,
 ) -> Path:
     """Analyse RESULTS (a study directory or a trials.csv) and write the report; return its
     directory (default ``<study dir>/report``). ``alternatives``: (label, study dir or
     trials.csv) pairs compared with RESULTS in a "Sensitivity" section and sensitivity.csv.
+    ``trial_strip`` draws the example trials' strips (the report itself never reads a plume:
+    the CLI passes ``sourcetrack.animation.StudyStrips``); without it there are none.
     Raises InputError on bad input (before anything is written)."""
     csv, study_dir = resolve_input(Path(results))
     trials, errored, scen = load_trials(csv)
@@ -623,8 +679,10 @@ def build_report(
         sens_fig = success_figure(sens.main, sens.results)
         figs.append(sens_fig)
         extra = section_blocks(sens.main, sens.results, sens_fig)
+    strips, strip_images = (strip_blocks(data, methods, variants, trial_strip)
+                            if trial_strip is not None else ([], []))
     doc = build_document(data, table, comps, figs[:2], ref, max_time_note, extra,
-                         comps_localised, max_time_s)
+                         comps_localised, max_time_s, strips)
     analysis = {
         "source": str(csv),
         "reference": ref,
@@ -671,6 +729,12 @@ def build_report(
     for f in figs:
         write_atomic(out / f"{f.name}.png", f.png)
         write_atomic(out / f"{f.name}.pdf", f.pdf)
+    for image in strip_images:
+        write_atomic(out / image.filename, image.png)
+    kept = {image.filename for image in strip_images}
+    for old in out.glob(f"{STRIP_PREFIX}*.png"):  # an earlier run's, no longer described
+        if old.name not in kept:
+            old.unlink(missing_ok=True)
     for name, text in text_outputs.items():  # the reports last: they refer to the rest
         write_atomic(out / name, text)
     if sens is None:  # a sensitivity section from an earlier run would no longer be described
