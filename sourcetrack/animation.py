@@ -519,30 +519,59 @@ def _stochastic(scenario: Scenario) -> bool:
     return backend_for(scenario).stochastic
 
 
+def open_stored_frames(path: Path):
+    """A stored plume file as a ``PlumeField`` whose frames stay on disk: ``frame`` reads the
+    one asked for (files are chunked one frame per chunk), so a strip of six frames does not
+    decompress the whole plume. Close it with ``.attrs['h5'].close()``."""
+    import contextlib
+
+    from sourcetrack.sim.plume import PlumeField
+
+    with contextlib.suppress(ImportError):
+        import hdf5plugin  # noqa: F401 - registers the Blosc filter plume files use
+    try:
+        h5 = h5py.File(path, "r")
+        field = PlumeField(h5["concentration"], h5["t"][...], h5["x"][...], h5["y"][...],
+                           {"h5": h5, "key": str(h5.attrs.get("key", ""))})
+        field.frame(float(field.t[0]))  # fails here, not in the middle of a figure
+        return field
+    except (OSError, KeyError, ValueError) as exc:
+        raise InputError(f"not a readable plume file ({exc})", path=str(path)) from None
+
+
 class StudyStrips:
     """The report's thumbnail strips of a study's trials: its logs (``trials/<key>.h5``) over
-    the plumes study.json names (never recomputed: a missing plume is a reason, not work)."""
+    the plumes study.json names (read frame by frame, never recomputed: a missing plume is a
+    reason, not work)."""
 
     def __init__(self, frames: int = STRIP_FRAMES) -> None:
         self.frames = frames
-        self._plumes: dict[tuple[str, str], Any] = {}
+        self._plume: tuple[str, Any] | None = None  # (path, field): one stored plume open
 
     def __call__(self, log_path: Path, study_dir: Path, plume_file: str | None) -> bytes:
         """PNG bytes; ``InputError`` (its message is the reason) when it cannot be drawn."""
         replay = read_replay(log_path)
+        if _stochastic(replay.scenario):
+            return strip_png(replay, plume_for(replay, None), self.frames)
         candidates = []
         if plume_file:
             p = Path(plume_file)
             candidates = [p] if p.is_absolute() else [p, study_dir / p, study_dir.parent / p,
                                                       study_dir.parent.parent / p]
         found = next((c for c in candidates if c.is_file()), None)
-        if found is None and not _stochastic(replay.scenario):
+        if found is None:
             raise InputError(f"the plume file study.json names ({plume_file or 'none'}) is not "
                              "in the study's directories or here")
-        cache_key = (str(found), replay.plume_key) if found else ("seed", str(replay.seed))
-        plume = self._plumes.get(cache_key)
-        if plume is None:
-            plume = plume_for(replay, None, compute=False, plume_file=found)
-            if found is not None:
-                self._plumes = {cache_key: plume}  # one stored plume held at a time
+        if self._plume is None or self._plume[0] != str(found):
+            self.close()
+            self._plume = (str(found), open_stored_frames(found))
+        plume = self._plume[1]
+        if replay.plume_key and plume.attrs["key"] != replay.plume_key:
+            raise InputError(f"{found} is not the plume this trial faced (content key "
+                             f"{plume.attrs['key']}, the log's {replay.plume_key})")
         return strip_png(replay, plume, self.frames)
+
+    def close(self) -> None:
+        if self._plume is not None:
+            self._plume[1].attrs["h5"].close()
+            self._plume = None

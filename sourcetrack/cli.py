@@ -553,7 +553,12 @@ def report(
         from sourcetrack.animation import StudyStrips
 
         strips = StudyStrips(strip_frames)
-    out_dir = build_report(results, out, reference, alternatives or None, trial_strip=strips)
+    try:
+        out_dir = build_report(results, out, reference, alternatives or None,
+                               trial_strip=strips)
+    finally:
+        if strips is not None:
+            strips.close()
     status = _study_status(results)
     if status not in (None, "complete"):
         typer.echo(f"sourcetrack: warning: the study's status is {status!r}, not 'complete': "

@@ -311,7 +311,8 @@ def test_simulate_writes_one_realisation_of_a_stochastic_plume(tmp_path):
     assert proc.returncode == 2 and "--ensemble" in proc.stderr
 
 
-@pytest.mark.parametrize("command", ["simulate", "trial", "compare", "report", "methods", ""])
+@pytest.mark.parametrize("command", ["simulate", "trial", "animate", "compare", "report", "methods",
+                                     ""])
 def test_help_shows_plain_types_not_typer_annotations(command):
     from typer.testing import CliRunner
 
