@@ -185,9 +185,10 @@ def plume_for(replay: Replay, plumes_dir: Path | None, *, compute: bool = True,
               plume_file: Path | None = None):
     """The field the trial faced: a stochastic plume realised again from the trial's seed;
     a stored one from ``plume_file`` or ``plumes_dir`` when its content key is the log's (with
-    ``compute``, made into ``plumes_dir`` when missing, as ``trial`` would)."""
+    ``compute``, made into ``plumes_dir`` when missing, as ``trial`` would), its frames read
+    from the file as they are drawn (``open_stored_frames``)."""
     from sourcetrack.sim.backends import backend_for, realise
-    from sourcetrack.sim.store import ensure_plume, load_plume, plume_path, read_key
+    from sourcetrack.sim.store import ensure_plume, plume_path, read_key
 
     sc = replay.scenario
     if backend_for(sc).stochastic:
@@ -195,11 +196,11 @@ def plume_for(replay: Replay, plumes_dir: Path | None, *, compute: bool = True,
     tried = [p for p in (plume_file, plume_path(sc, plumes_dir) if plumes_dir else None) if p]
     for path in tried:
         if path.is_file() and (not replay.plume_key or read_key(path) == replay.plume_key):
-            return load_plume(path)
+            return open_stored_frames(path)
     if compute and plumes_dir is not None:
         path = Path(ensure_plume(sc, plumes_dir))
         if not replay.plume_key or read_key(path) == replay.plume_key:
-            return load_plume(path)
+            return open_stored_frames(path)
     where = ", ".join(str(p) for p in tried) or "no plume directory"
     raise InputError(f"the plume this trial faced (key {replay.plume_key or '?'}) is not in "
                      f"{where}", field="--plumes", path=str(replay.path))
@@ -267,6 +268,7 @@ class FramePainter:
             ax.set_ylim(ex[2:])
             ax.tick_params(labelsize=6 if small else 8)
         self._contour = None
+        self.animated = False  # True: a film blits these artists over a fixed background
         gx = replay.grid_x
         self.half_cell = float(gx[1] - gx[0]) / 2 if len(gx) > 1 else sc.workspace.cell / 2
 
@@ -287,6 +289,7 @@ class FramePainter:
             self._contour = self.ax_plume.contour(self.px, self.py, frame,
                                                   levels=[self.threshold], colors="w",
                                                   linewidths=0.7, linestyles="--")
+            self._contour.set_animated(self.animated)
         b = np.asarray(belief, float)
         peak = float(b.max()) if b.size else 0.0
         rel = np.clip(b / peak, BELIEF_FLOOR, 1.0) if peak > 0 else np.full(b.shape,
@@ -312,6 +315,16 @@ class FramePainter:
             else:
                 self.sci[name].set_visible(False)
 
+    def changing(self) -> dict[Any, list[Any]]:
+        """The artists a frame changes, per axes, in drawing order (image first)."""
+        out = {}
+        for name, ax in (("plume", self.ax_plume), ("belief", self.ax_belief)):
+            image = self.plume_image if name == "plume" else self.belief_image
+            contour = [self._contour] if name == "plume" and self._contour is not None else []
+            out[ax] = [image, *contour, self.sci[name], self.track[name], self.hits[name],
+                       self.waypoint[name], self.estimate[name], self.boat[name]]
+        return out
+
     def boat_pixel(self, i: int, fig) -> tuple[float, float]:
         """Where the boat of update ``i`` is drawn on the plume axes, in image pixels (x right,
         y down), once the figure is laid out."""
@@ -332,7 +345,7 @@ def _title(replay: Replay) -> str:
 class FilmFigure:
     """One figure for every frame of a film: plume | belief, the clock and a legend above."""
 
-    def __init__(self, replay: Replay, plume) -> None:
+    def __init__(self, replay: Replay, plume, blit: bool = True) -> None:
         plt = _pyplot()
         self.fig = plt.figure(figsize=FRAME_SIZE_IN, dpi=FRAME_DPI, layout="constrained")
         ax_p, ax_b = self.fig.subplots(1, 2)
@@ -354,19 +367,44 @@ class FilmFigure:
                          label=f"{replay.scenario.tracker.sci_mass:.0%}-SCI (cells)")]
         self.fig.legend(handles=handles, loc="outside lower center", ncols=7, fontsize=7,
                         facecolor="0.35", labelcolor="w", framealpha=1.0)
-        self._frozen = False
+        self._background = None
+        self.blit = blit
 
     def paint(self, i: int, belief: np.ndarray) -> None:
+        """Draw frame ``i`` into the figure's canvas. The first frame lays the figure out and
+        draws it whole; with ``blit`` what no frame changes (axes, ticks, colour bars, legend)
+        is then kept as a background and each frame draws only its own artists over it."""
         self.painter.paint(i, belief)
         self.clock.set_text(f"{_title(self.replay)} · {self.painter.clock(i)}")
-        if not self._frozen:  # lay the figure out once: every frame then has the same layout
-            self.fig.canvas.draw()
-            self.fig.set_layout_engine("none")
-            self._frozen = True
+        canvas = self.fig.canvas
+        if self._background is None:
+            canvas.draw()  # the layout, with every artist in it
+            self.fig.set_layout_engine("none")  # then frozen: every frame the same
+            if not self.blit:
+                self._background = False
+                return
+            self.painter.animated = True
+            for artist in self._changing():
+                artist.set_animated(True)
+            canvas.draw()
+            self._background = canvas.copy_from_bbox(self.fig.bbox)
+        if not self.blit:
+            canvas.draw()
+            return
+        canvas.restore_region(self._background)
+        renderer = canvas.get_renderer()
+        for ax, artists in self.painter.changing().items():
+            for artist in artists:
+                ax.draw_artist(artist)
+            for spine in ax.spines.values():  # the image covers half of each frame line
+                spine.draw(renderer)
+        self.fig.draw_artist(self.clock)
+
+    def _changing(self) -> list[Any]:
+        return [a for arts in self.painter.changing().values() for a in arts] + [self.clock]
 
     def rgb(self) -> np.ndarray:
-        """The drawn figure as an (h, w, 3) uint8 array."""
-        self.fig.canvas.draw()
+        """The frame last painted as an (h, w, 3) uint8 array."""
         return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
 
     def close(self) -> None:
@@ -375,6 +413,7 @@ class FilmFigure:
 
 # ----------------------------------------------------------------------------- writers
 def _movie_writers():
+    from matplotlib import animation
     from matplotlib.animation import AbstractMovieWriter
 
     class StreamingGifWriter(AbstractMovieWriter):
@@ -390,8 +429,7 @@ def _movie_writers():
         def grab_frame(self, **savefig_kwargs):
             from PIL import GifImagePlugin, Image
 
-            self.fig.canvas.draw()
-            rgb = np.asarray(self.fig.canvas.buffer_rgba())[..., :3]
+            rgb = np.asarray(self.fig.canvas.buffer_rgba())[..., :3]  # as the film painted it
             im = Image.fromarray(rgb).quantize(256, method=Image.Quantize.MEDIANCUT,
                                                dither=Image.Dither.NONE)
             ms = round(1000 / self.fps)
@@ -408,17 +446,22 @@ def _movie_writers():
             self._fh.write(b";")
             self._fh.close()
 
-    return StreamingGifWriter
+    class CanvasFFMpegWriter(animation.FFMpegWriter):
+        """matplotlib's ffmpeg writer fed the canvas as the film painted it (its own
+        ``grab_frame`` redraws the whole figure, which would drop the blitted artists)."""
+
+        def grab_frame(self, **savefig_kwargs):
+            self._proc.stdin.write(bytes(self.fig.canvas.buffer_rgba()))
+
+    return StreamingGifWriter, CanvasFFMpegWriter
 
 
 def _writer(fmt: str, fps: int):
-    from matplotlib import animation
-
+    gif, mp4 = _movie_writers()
     if fmt == "gif":
-        return _movie_writers()(fps=fps)
+        return gif(fps=fps)
     # the file is a temporary name: say the container, ffmpeg cannot guess it from there
-    return animation.FFMpegWriter(fps=fps, codec="libx264",
-                                  extra_args=["-pix_fmt", "yuv420p", "-f", "mp4"])
+    return mp4(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p", "-f", "mp4"])
 
 
 def write_animation(replay: Replay, plume, out: Path, *, stride: int | None = None,
@@ -447,9 +490,11 @@ def write_animation(replay: Replay, plume, out: Path, *, stride: int | None = No
     return len(picked)
 
 
-def iter_frames(replay: Replay, plume, updates: list[int]) -> Iterator[np.ndarray]:
-    """The frames of ``updates`` drawn directly (RGB arrays), as the film draws them."""
-    film = FilmFigure(replay, plume)
+def iter_frames(replay: Replay, plume, updates: list[int],
+                blit: bool = False) -> Iterator[np.ndarray]:
+    """The frames of ``updates`` as RGB arrays, by default each drawn whole (no blitting: the
+    reference a film's frames are checked against)."""
+    film = FilmFigure(replay, plume, blit=blit)
     beliefs = Beliefs(replay)
     try:
         for i in updates:

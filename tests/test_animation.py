@@ -213,14 +213,14 @@ def test_cli_animate_bad_inputs(short_a, tmp_path):
     _one_line_exit_2(_cli("animate", str(film), "--stride", "3"), "multiple of 2")
     _one_line_exit_2(_cli("animate", str(film), "--out", str(tmp_path / "x.png")),
                      "must end in .gif or .mp4")
-    # a stored plume whose content is not the one the trial faced
+    # a plume directory holding another plume under the scenario's name: the trial's own is
+    # made there (a cache miss is work, as for `trial`), never the other one drawn
     other = tmp_path / "other"
     ensure_plume(with_overrides(sc, {"flow.velocity": [1.0, 0.5]}, path="a.yaml"), other)
     proc = _cli("animate", str(film), "--plumes", str(other), "--out", str(tmp_path / "y.gif"))
-    assert proc.returncode == 0 or "is not in" in proc.stderr  # recomputed into other, or said
-    if proc.returncode == 0:  # it made the right plume (a cache miss is work, as for trial)
-        with h5py.File(other / "a.h5") as h5:
-            assert h5.attrs["key"] == animation.read_replay(film).plume_key
+    assert proc.returncode == 0, proc.stderr
+    with h5py.File(other / "a.h5") as h5:
+        assert h5.attrs["key"] == animation.read_replay(film).plume_key
 
 
 @pytest.mark.skipif(not animation.ffmpeg_available(), reason="ffmpeg is not installed")
