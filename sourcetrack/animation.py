@@ -13,6 +13,7 @@ docs/animations.md describes the commands.
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 import subprocess
@@ -114,12 +115,10 @@ def read_replay(path: Path) -> Replay:
             grid_x, grid_y = h5["grid_x"][...], h5["grid_y"][...]
             snap_t = h5["belief_snapshot_t"][...]
             if "belief_frames" in h5:
-                frame_updates = h5["belief_frame_update"][...].astype(int)
+                kept = h5["belief_frame_update"][...].astype(int)
                 every = int(h5["belief_frames"].attrs.get("every", 0))
             else:
-                frame_updates, every = np.zeros(0, int), 0
-            import json
-
+                kept, every = np.zeros(0, int), 0
             config = json.loads(attrs["config"])
     except InputError:
         raise
@@ -139,7 +138,7 @@ def read_replay(path: Path) -> Replay:
                                 dtype=int).clip(0, max(len(t) - 1, 0))
     return Replay(path, scenario, log.timeseries, log.result, int(attrs["seed"]),
                   log.plume_t0_s, str(attrs.get("plume_key", "")), grid_x, grid_y,
-                  frame_updates, every, snapshot_updates)
+                  kept, every, snapshot_updates)
 
 
 def frame_updates(replay: Replay, stride: int | None) -> list[int]:
