@@ -227,6 +227,11 @@ def trial(
     ),
     plot: Annotated[bool, typer.Option(help="Save the trajectory and SCI figures.")] = False,
     set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
+    animate: Annotated[Path | None, typer.Option(
+        help="Also write the search as a film, OUT.gif (pillow) or OUT.mp4 (ffmpeg); the log "
+             "then keeps the belief every --stride updates.")] = None,
+    stride: Annotated[int, typer.Option(help="With --animate: tracker updates per frame.")] = 5,
+    fps: Annotated[int, typer.Option(help="With --animate: frames per second.")] = 10,
 ) -> None:
     """Run one search and print its result; the last stdout line is one JSON object."""
     from sourcetrack.sim.backends import backend_for, realise
@@ -249,6 +254,15 @@ def trial(
         raise InputError("must be >= 0", field="--seed")
     if seed >= 2**63:
         raise InputError("must be below 2^63", field="--seed")
+    if animate is not None:  # refused before the trial runs, not after
+        from sourcetrack.animation import check_output
+
+        check_output(animate, "--animate")
+        _check_dirs(animate=animate.parent)
+        if stride < 1:
+            raise InputError("must be >= 1", field="--stride")
+        if not 1 <= fps <= 100:
+            raise InputError("must be in [1, 100]", field="--fps")
     kernels = [method] + ([] if backend_for(sc).stochastic or is_cached(sc, plumes)
                           else ["solver"])
     if not kernels_compiled(kernels):
@@ -259,7 +273,8 @@ def trial(
     # An override run gets its own log name rather than overwriting the plain run's.
     tag = "_set" + hashlib.sha256("\n".join(sorted(set_)).encode()).hexdigest()[:8] if set_ else ""
     log_path = out / f"{variant}_{method}_seed{seed}{tag}.h5"
-    result = run_trial(sc, start, method, seed, plume, log_path=log_path)
+    result = run_trial(sc, start, method, seed, plume, log_path=log_path,
+                       belief_every=stride if animate is not None else 0)
     mark_compiled(kernels)
     if not result.success:
         status = "failure (SCI did not close)"
@@ -281,7 +296,61 @@ def trial(
             plume = realise(sc, seed).to_plume_field()
         for png in plot_trial(log_path, plume, sc):
             _say(f"figure: {png}")
+    if animate is not None:
+        from sourcetrack.animation import read_replay, write_animation
+
+        field = plume if plume is not None else realise(sc, seed)
+        with _film_errors():
+            frames = write_animation(read_replay(log_path), field, animate, stride=stride,
+                                     fps=fps)
+        _say(f"animation: {animate} ({frames} frames)")
     _say(json.dumps(result.to_dict()))
+
+
+@app.command()
+def animate(
+    log: Annotated[Path, typer.Argument(help="A trial log (.h5) written by `trial --animate`.")],
+    out: Annotated[Path | None, typer.Option(
+        help="The film, .gif (pillow) or .mp4 (ffmpeg); default: the log's name, .gif.")] = None,
+    stride: Annotated[int | None, typer.Option(
+        help="Tracker updates per frame (default: the stride the log recorded).")] = None,
+    fps: Annotated[int, typer.Option(help="Frames per second.")] = 10,
+    plumes: Annotated[Path, typer.Option(
+        help="Plume cache directory (a stored plume; a stochastic one is realised again from "
+             "the trial's seed).")] = Path("results/plumes"),
+) -> None:
+    """Draw a trial log as a film: plume, track, belief, SCI box, waypoint, hits, clock."""
+    from sourcetrack.animation import (
+        check_output,
+        frame_updates,
+        plume_for,
+        read_replay,
+        write_animation,
+    )
+
+    out = out if out is not None else log.with_suffix(".gif")
+    check_output(out)
+    _check_dirs(out=out.parent)
+    if not 1 <= fps <= 100:
+        raise InputError("must be in [1, 100]", field="--fps")
+    replay = read_replay(log)
+    frame_updates(replay, stride)  # refuse a log without the belief before loading a plume
+    field = plume_for(replay, plumes)
+    with _film_errors():
+        frames = write_animation(replay, field, out, stride=stride, fps=fps)
+    _say(f"animation: {out} ({frames} frames of {replay.updates} updates)")
+
+
+@contextlib.contextmanager
+def _film_errors():
+    """A film that could not be written (ffmpeg failed): one line, exit 1."""
+    from sourcetrack.animation import FilmError
+
+    try:
+        yield
+    except FilmError as exc:
+        typer.echo(f"sourcetrack: error: {exc}", err=True)
+        raise typer.Exit(1) from None
 
 
 def _int_list(text: str | None, option: str) -> list[int] | None:
@@ -555,23 +624,69 @@ def report(
             "RESULTS in a Sensitivity section (repeatable), e.g. 'every update=results/study-eu'.",
         ),
     ] = None,
+    strip_frames: Annotated[int, typer.Option(
+        help="Frames in each example trial's thumbnail strip (0: no strips).")] = 6,
+    screenshot: Annotated[bool, typer.Option(
+        help="Open report.html in headless Chromium: check that every image loaded, no "
+             "console error and the tables are there; keep screenshot.png beside it.")] = False,
 ) -> None:
     """Success table, two-way ANOVA with partial eta squared, Levene, figures, report.md/html."""
     from sourcetrack.report.options import parse_alternative
 
     alternatives = [parse_alternative(a) for a in alternative or []]  # fail fast, before imports
+    if not 0 <= strip_frames <= 20:
+        raise InputError("must be in [0, 20]", field="--strip-frames")
     _check_dirs(out=out)
+    if screenshot:  # refused before the report is built, not after
+        from sourcetrack.report.browser import find_browser
+
+        if find_browser() is None:
+            raise InputError("no Chromium found (on Debian: apt-get install chromium; or set "
+                             "SOURCETRACK_CHROMIUM to the browser)", field="--screenshot")
     if (results / "sweep.json").is_file():
         _report_sweep(results, out, reference, alternatives)
         return
     from sourcetrack.report import build_report
 
-    out_dir = build_report(results, out, reference, alternatives or None)
+    strips = None
+    if strip_frames:
+        from sourcetrack.animation import StudyStrips
+
+        strips = StudyStrips(strip_frames)
+    try:
+        out_dir = build_report(results, out, reference, alternatives or None,
+                               trial_strip=strips)
+    finally:
+        if strips is not None:
+            strips.close()
     status = _study_status(results)
     if status not in (None, "complete"):
         typer.echo(f"sourcetrack: warning: the study's status is {status!r}, not 'complete': "
                    "its trials may be incomplete (rerun the same compare to finish it)", err=True)
     typer.echo(f"report: {out_dir / 'report.html'} (and report.md, tables, figures in {out_dir})")
+    if screenshot:
+        _browser_check(out_dir)
+
+
+def _browser_check(out_dir: Path) -> None:
+    """report --screenshot: what headless Chromium saw; exit 1 when it saw a problem."""
+    from sourcetrack.report.browser import check_page
+
+    try:
+        check = check_page(out_dir / "report.html", out_dir / "screenshot.png")
+    except (RuntimeError, TimeoutError) as exc:
+        typer.echo(f"sourcetrack: error: {' '.join(str(exc).split())}", err=True)
+        raise typer.Exit(1) from None
+    for text in check.notes:
+        note(text)
+    loaded = len(check.images) - len(check.broken_images)
+    typer.echo(f"browser: {loaded}/{len(check.images)} images loaded, {len(check.tables)} "
+               f"tables, {len(check.console_errors)} console errors; screenshot: "
+               f"{check.screenshot}")
+    if not check.ok:
+        for text in check.problems()[:10]:
+            typer.echo(f"sourcetrack: error: report.html: {text}", err=True)
+        raise typer.Exit(1)
 
 
 def _report_sweep(results: Path, out: Path | None, reference, alternatives) -> None:
