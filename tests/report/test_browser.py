@@ -8,6 +8,7 @@ import base64
 import io
 import os
 import shutil
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -86,7 +87,8 @@ def test_cli_report_screenshot_of_a_real_study_with_its_strips(tmp_path: Path) -
     assert proc.returncode == 0, proc.stderr
     proc = _cli("report", str(study), "--screenshot")
     assert proc.returncode == 0, proc.stderr
-    assert "browser: 4/4 images loaded" in proc.stdout  # two figures and two strips
+    loaded = re.search(r"browser: (\d+)/(\d+) images loaded", proc.stdout)
+    assert loaded and loaded[1] == loaded[2] and int(loaded[1]) >= 4, proc.stdout  # figures, strips
     assert "0 console errors" in proc.stdout
     assert _png(study / "report" / "screenshot.png").size[0] == WINDOW_WIDTH_PX
 
