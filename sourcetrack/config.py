@@ -54,6 +54,11 @@ MAX_SOLVER_CELLS = 20_000_000  # plume solver cells (about 160 MB per field copy
 MAX_UPDATES = 1_000_000  # tracker updates in one trial (the log holds 16 values per update)
 MAX_SOLVER_UPDATES = 2e11  # cell updates of one plume solve (about 10 min on one core here)
 SOLVER_UPDATES_PER_S = 3.5e8  # measured: scenario a, 1.0e8 updates in 0.28 s (bench_plume.py)
+#: Tracker work of one trial: updates x belief cells x candidate cells, the cost of the
+#: information gain. bench/scaling_results.json measures 0.04-1.4 ns per (cell x candidate)
+#: for proposed, 0.08-2.8 ns for cimb and 0.6-22 ns for bessel; 1 ns is a middle figure.
+TRACKER_S_PER_CELL_CANDIDATE = 1e-9
+MAX_TRIAL_S = 3600.0  # estimated tracker time of one trial (the paper's trials take < 1 s)
 #: Largest concentration a field may reach (float32, the stored type, overflows at 3.4e38).
 MAX_CONCENTRATION = 1e30
 #: Set (to anything but "" or "0") to lift the bounds above, for a machine that can take it.
@@ -66,6 +71,25 @@ def count(n: float) -> str:
         digits = str(n)
         return f"{digits[0]}.{digits[1:3]}e+{len(digits) - 1}"
     return f"{n:,.0f}" if n < 1e15 else f"{n:.3g}"
+
+
+def seconds(s: float) -> str:
+    """An estimated duration for an error line: seconds, with hours or days when long."""
+    if s > 1e100:
+        return "over 1e+100 s"
+    if s >= 86400:
+        return f"about {s:.2g} s ({s / 86400:.2g} days)"
+    if s >= 3600:
+        return f"about {s:.2g} s ({s / 3600:.1f} h)"
+    return f"about {s:.2g} s"
+
+
+def trial_seconds(cells: float, candidates: float, updates: float) -> float:
+    """Rough tracker time of one trial on one core (``TRACKER_S_PER_CELL_CANDIDATE``)."""
+    work = cells * candidates  # exact ints: a huge workspace gives more than a float holds
+    if work > 10**200:
+        return math.inf
+    return updates * float(work) * TRACKER_S_PER_CELL_CANDIDATE
 
 
 def over_limit(value: float, limit: float) -> bool:
@@ -479,19 +503,38 @@ class Scenario(_Model):
             if not ws.contains(start):
                 raise FieldError(f"starts.{i}", "is outside the workspace")
         nx, ny = (round(length / ws.cell) for length in ws.size)
-        if over_limit(nx * ny, MAX_TRACKER_CELLS):
-            raise FieldError("workspace.cell", f"gives a {count(nx)} x {count(ny)} tracker grid "
-                             f"({count(nx * ny)} cells; {limit_text(f'{MAX_TRACKER_CELLS:,}')}): "
-                             "use larger cells or a smaller workspace")
         t = self.tracker
-        if t.candidate_window > 2 * max(nx, ny) + 1:
-            raise FieldError("tracker.candidate_window", f"is {t.candidate_window} cells, wider "
-                              f"than twice the {max(nx, ny)}-cell grid")
         interval = self.update_interval_s
         updates = t.max_time / interval
+        # the candidate window is centred on the vehicle and clipped to the grid
+        candidates = min(t.candidate_window, nx) * min(t.candidate_window, ny)
+        if over_limit(nx * ny, MAX_TRACKER_CELLS):
+            per_update = trial_seconds(nx * ny, candidates, 1)
+            raise FieldError("workspace.cell", f"gives a {count(nx)} x {count(ny)} tracker grid "
+                             f"({count(nx * ny)} cells, {seconds(per_update)} per tracker "
+                             f"update on one core; {limit_text(f'{MAX_TRACKER_CELLS:,}')}): "
+                             "use larger cells or a smaller workspace")
+        if t.candidate_window > 2 * max(nx, ny) + 1:
+            raise FieldError("tracker.candidate_window", f"is {t.candidate_window} cells, wider "
+                              f"than twice the {max(nx, ny)}-cell grid (every cell would be a "
+                              f"candidate: {seconds(trial_seconds(nx * ny, candidates, updates))} "
+                              "of tracker work per trial on one core)")
         if over_limit(updates, MAX_UPDATES):
             raise FieldError("tracker.max_time", f"makes {updates:,.0f} tracker updates per trial "
-                              f"at {interval:g} s each ({limit_text(f'{MAX_UPDATES:,}')})")
+                              f"at {interval:g} s each ("
+                              f"{seconds(trial_seconds(nx * ny, candidates, updates))} per trial "
+                              f"on one core; {limit_text(f'{MAX_UPDATES:,}')})")
+        work_s = trial_seconds(nx * ny, candidates, updates)
+        if over_limit(work_s, MAX_TRIAL_S):
+            # name the factor furthest above the paper's (100 x 50 cells, 11 x 11, 600 updates)
+            factors = {"workspace.cell": nx * ny / 5000, "tracker.candidate_window":
+                       candidates / 121, "tracker.max_time": updates / 600}
+            field = max(factors, key=factors.__getitem__)
+            raise FieldError(field, f"makes {seconds(work_s)} of tracker work per trial on one "
+                             "core "
+                             f"({count(nx * ny)} cells x {count(candidates)} candidates x "
+                             f"{count(updates)} updates; "
+                             f"{limit_text(f'{MAX_TRIAL_S:g} s')})")
         trusted = bool((info.context or {}).get(VALIDATED_BY_PARENT))
         self.plume.check(self, trusted)
         return self

@@ -217,6 +217,34 @@ def test_inputs_that_would_take_the_machine_are_refused_with_the_estimate(tmp_pa
     assert field.split(".")[0] in str(exc.value)
 
 
+@pytest.mark.parametrize(("field", "value", "needle"), [
+    ("workspace.size", [40000.0, 40000.0], r"about 7\.7 s per tracker update on one core"),
+    ("tracker.max_time", 1e9, r"about 6e\+05 s \(7 days\) per trial on one core"),
+    ("tracker.candidate_window", 100001, r"about 15 s of tracker work per trial"),
+])
+def test_the_tracker_bounds_give_a_time_estimate(tmp_path, field, value, needle):
+    """Updates x cells x candidates at 1 ns each: 64e6 x 121 per update; 1e9 x 5000 x 121;
+    600 x 5000 x 5000 (the window clipped to the 100 x 50 grid)."""
+    top, key = field.split(".")
+    data = {**GOOD, top: {**GOOD.get(top, {}), key: value}}
+    if field == "workspace.size":
+        data["plume"] = {**GOOD["plume"], "resolution": 5.0}
+    with pytest.raises(InputError, match=needle):
+        load_scenario(_write(tmp_path, data))
+
+
+def test_a_trial_whose_tracker_work_is_too_long_is_refused_naming_the_largest_factor(tmp_path):
+    """1,000,000 cells (under the grid bound) x a 101 x 101 window x 600 updates: about 6,100 s."""
+    data = {**GOOD, "workspace": {"size": [5000.0, 5000.0], "cell": 5.0},
+            "tracker": {**GOOD.get("tracker", {}), "candidate_window": 101},
+            "plume": {**GOOD["plume"], "resolution": 5.0}}
+    with pytest.raises(InputError, match=r"about 6\.1e\+03 s \(1\.7 h\) of tracker work") as exc:
+        load_scenario(_write(tmp_path, data))
+    assert exc.value.field == "workspace.cell" and "SOURCETRACK_NO_LIMITS=1" in str(exc.value)
+    data["tracker"]["candidate_window"] = 11  # 1e6 x 121 x 600: 73 s
+    assert load_scenario(_write(tmp_path, data)).tracker.candidate_window == 11
+
+
 @pytest.mark.parametrize(("field", "value"), [
     ("workspace.size", [40000.0, 40000.0]),
     ("tracker.max_time", 1e9),
