@@ -164,17 +164,31 @@ def _data_digest(concentration: np.ndarray) -> str:
 def is_intact(path: Path) -> bool:
     """The file reads in full and its concentration matches the digest stored with it (a file
     from before digests were stored only has to read in full)."""
+    return intact_peak(path) is not None
+
+
+def intact_peak(path: Path) -> float | None:
+    """The plume's largest concentration when the file is intact (as ``is_intact``), else None.
+
+    The peak is the stored ``max_concentration``, or, for a file from before that attribute,
+    the maximum of the data this check reads in full anyway.
+    """
     try:
         with h5py.File(path, "r") as h5:
             dset = h5["concentration"]
             _readable(dset, path)
             data = dset[...]
             digest = h5.attrs.get("data_sha256")
+            stored = h5.attrs.get("max_concentration")
     except InputError:
         raise  # readable once hdf5plugin is installed: not damaged
     except Exception:  # noqa: BLE001 - any failure to read means: not intact
-        return False
-    return digest is None or str(digest) == _data_digest(data)
+        return None
+    if digest is not None and str(digest) != _data_digest(data):
+        return None
+    if stored is not None:
+        return float(stored)
+    return float(np.max(data)) if data.size else 0.0
 
 
 def read_key(path: Path) -> str | None:
@@ -229,8 +243,9 @@ def ensure_plume_status(
     config = plume_config(scenario)
     key = _key_of(config)
     if not force and path.exists() and read_key(path) == key:
-        if is_intact(path):
-            _warn_if_implausible(scenario, _stored_peak(path))  # on every use, not only once
+        peak = intact_peak(path)
+        if peak is not None:
+            _warn_if_implausible(scenario, peak)  # on every use, not only when made
             return path, True
         warnings.warn(f"{path}: the cached plume is damaged; recomputing it", stacklevel=2)
     field = compute_plume(scenario)
@@ -254,15 +269,7 @@ def downstream_edge_m(scenario: Scenario) -> float:
     return out
 
 
-def _stored_peak(path: Path) -> float | None:
-    try:
-        with h5py.File(path, "r") as h5:
-            return float(h5.attrs["max_concentration"])
-    except (OSError, KeyError):
-        return None  # a file from before the attribute
-
-
-def _warn_if_implausible(scenario: Scenario, peak: float | None) -> None:
+def _warn_if_implausible(scenario: Scenario, peak: float) -> None:
     """One-line warnings for a plume no trial could use (said whenever it is made or reused)."""
     downstream = downstream_edge_m(scenario)
     if downstream < 2 * scenario.workspace.cell:
@@ -270,7 +277,7 @@ def _warn_if_implausible(scenario: Scenario, peak: float | None) -> None:
                       "workspace edge downstream: its plume leaves the domain at once",
                       stacklevel=3)
     threshold = scenario.sonde.threshold
-    if peak is not None and peak < threshold:
+    if peak < threshold:
         warnings.warn(f"{scenario.name}: the plume never reaches sonde.threshold "
                       f"({peak:.3g} < {threshold:g} kg/m³): no trial can get a hit", stacklevel=3)
 

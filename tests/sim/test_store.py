@@ -170,11 +170,28 @@ def test_a_plume_below_the_threshold_everywhere_is_warned_about(tmp_path):
         store.ensure_plume(_sc(plume__duration=19.0), tmp_path / "ok")  # a normal plume: silent
 
 
+def test_a_cached_plume_from_before_the_peak_attribute_is_still_checked(tmp_path):
+    """Plumes written before ``max_concentration`` was stored (results/plumes has them): the
+    peak comes from the data the integrity check reads, and the warning is said on reuse."""
+    sc = _sc(source__rate=1e-6)
+    with pytest.warns(UserWarning, match="never reaches sonde.threshold"):
+        path = store.ensure_plume(sc, tmp_path)
+    with h5py.File(path, "r+") as h5:
+        peak = float(h5.attrs["max_concentration"])
+        del h5.attrs["max_concentration"]
+    with pytest.warns(UserWarning, match="never reaches sonde.threshold") as said:
+        assert store.ensure_plume_status(sc, tmp_path) == (path, True)
+    assert f"({peak:.3g} <" in str(said[0].message)
+    assert store.intact_peak(path) == pytest.approx(peak)
+
+
 def test_a_source_at_the_downstream_edge_is_warned_about(tmp_path):
     sc = _sc(source__position=[48.0, 0.0])  # flow (1, 0.2): the edge is 2 m downstream
     assert store.downstream_edge_m(sc) == pytest.approx(2.0 / (1 / (1 + 0.04) ** 0.5))
     with pytest.warns(UserWarning, match="leaves the domain at once"):
         store.ensure_plume(sc, tmp_path)
+    with pytest.warns(UserWarning, match="leaves the domain at once"):
+        assert store.ensure_plume_status(sc, tmp_path)[1]  # cached: said again
     assert store.downstream_edge_m(_sc()) == pytest.approx(70.0 * (1 + 0.04) ** 0.5)
 
 
