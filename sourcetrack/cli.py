@@ -424,15 +424,19 @@ def _run_compare(loaded, method_list, starts, out, plumes, jobs, backend, schedu
 
 
 def _print_compare(summary) -> None:
+    from sourcetrack.campaign.progress import plural
+
     for cell in summary.cells:
         typer.echo(
             f"{cell.variant:>6} {cell.method:<9} {cell.successes}/{cell.ok} successes, "
-            f"{cell.localised} localised, {cell.false_convergences} false convergences"
+            f"{cell.localised} localised, "
+            f"{plural(cell.false_convergences, 'false convergence')}"
             + (f", {cell.errors} errored" if cell.errors else "")
         )
     typer.echo(
-        f"{summary.rows} trials ({summary.executed} run now, {summary.reused} reused), "
-        f"{summary.successes} successes, {summary.errors} errors, {summary.wall_s:.1f} s; "
+        f"{plural(summary.rows, 'trial')} ({summary.executed} run now, {summary.reused} reused), "
+        f"{plural(summary.successes, 'success', 'successes')}, "
+        f"{plural(summary.errors, 'error')}, {summary.wall_s:.1f} s; "
         f"results: {summary.trials_csv}"
     )
     for msg in summary.error_messages[:10]:

@@ -485,7 +485,7 @@ class Scenario(_Model):
             return value
         solver = value.get("solver", DEFAULT_PLUME_SOLVER)
         if not isinstance(solver, str):
-            raise FieldError("plume.solver", f"expected a backend name, got {cut(repr(solver))}")
+            raise FieldError("plume.solver", f"expected a backend name, got {echoed(solver)}")
         try:
             _registered_name(solver, "sourcetrack.sim.backends", "_BACKENDS")
         except ValueError as exc:
@@ -658,7 +658,7 @@ def parse_scenario(data: Any, *, path: str = "<scenario>", base_dir: str = ".") 
         else:
             msg = msg[0].lower() + msg[1:] if msg else msg
             if "input" in err and err["type"] != "value_error":
-                msg += f" (got {cut(repr(err['input']))})"
+                msg += f" (got {echoed(err['input'])})"
         more = len(exc.errors()) - 1
         if more:
             msg += f" (and {more} more problem{'s' if more > 1 else ''})"

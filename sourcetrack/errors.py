@@ -38,5 +38,10 @@ def cut(text: str, limit: int = 80) -> str:
 
 
 def echoed(value: object, limit: int = 80) -> str:
-    """An input value as an error line quotes it: its repr, cut."""
-    return cut(repr(value), limit)
+    """An input value as an error line quotes it: its repr, cut; a string's length is its own
+    (the quotes the repr adds are not counted)."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    size = len(value) if isinstance(value, str) else len(text)
+    return text[: limit - 15] + f"... ({size} chars)"

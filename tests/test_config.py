@@ -194,6 +194,11 @@ def test_names_that_would_make_odd_files_are_refused(tmp_path, name):
         load_scenario(_write(tmp_path, {**GOOD, "name": name}))
 
 
+def test_a_cut_string_is_counted_without_its_quotes(tmp_path):
+    with pytest.raises(InputError, match=r"\(5000 chars\)"):
+        load_scenario(_write(tmp_path, {**GOOD, "name": "n" * 5000}))
+
+
 def test_echoed_input_is_cut(tmp_path):
     with pytest.raises(InputError) as exc:
         load_scenario(_write(tmp_path, {**GOOD, "starts": "x" * 100_000}))

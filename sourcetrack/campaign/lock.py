@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import os
 import socket
+import tempfile
 from datetime import UTC, datetime
 from pathlib import Path
 from types import TracebackType
@@ -40,16 +41,33 @@ class StudyLock:
         me = {"host": socket.gethostname(), "pid": os.getpid(),
               "started_utc": datetime.now(UTC).isoformat(timespec="seconds")}
         for _ in range(2):
-            try:
-                fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-            except FileExistsError:
-                self._refuse_or_clear()
-                continue
+            if self._publish(me):
+                self.held = True
+                return
+            self._refuse_or_clear()
+        raise InputError("could not take the study lock", path=str(self.path))
+
+    def _publish(self, me: dict[str, object]) -> bool:
+        """Create the lock with its content in one step (a hard link of a written temp file):
+        a second run that starts in the same instant never reads a lock still empty."""
+        fd, tmp = tempfile.mkstemp(prefix=".lock.", suffix=".tmp", dir=self.path.parent)
+        try:
             with os.fdopen(fd, "w") as fh:
                 json.dump(me, fh)
-            self.held = True
-            return
-        raise InputError("could not take the study lock", path=str(self.path))
+            try:
+                os.link(tmp, self.path)
+            except FileExistsError:
+                return False
+            except OSError:  # a file system without hard links: create, then fill
+                try:
+                    lock_fd = os.open(self.path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+                except FileExistsError:
+                    return False
+                with os.fdopen(lock_fd, "w") as fh:
+                    json.dump(me, fh)
+            return True
+        finally:
+            os.unlink(tmp)
 
     def _refuse_or_clear(self) -> None:
         try:
@@ -60,14 +78,15 @@ class StudyLock:
         if host == socket.gethostname() and pid > 0 and not _alive(pid):
             self.path.unlink(missing_ok=True)  # stale: its process is gone
             return
+        since = f", since {owner['started_utc']}" if owner.get("started_utc") else ""
         if host and host != socket.gethostname():
-            who = f"pid {pid} on {host}"
+            who = f" (pid {pid} on {host}{since})"
         elif pid > 0:
-            who = f"pid {pid}"
+            who = f" (pid {pid}{since})"
         else:
-            who = "an unreadable lock"
+            who = " (its lock file does not say which)"
         raise InputError(
-            f"another compare ({who}, since {owner.get('started_utc', '?')}) is using this study "
+            f"another compare{who} is using this study "
             f"directory; wait for it, or remove {self.path} if it is not running",
             path=str(self.path.parent),
         )

@@ -53,10 +53,15 @@ class ProgressBar:
             self._bar.stop()
 
 
+def plural(n: int, one: str, many: str | None = None) -> str:
+    """``1 success``, ``2 successes``: a count with its noun."""
+    return f"{n} {one if n == 1 else (many or one + 's')}"
+
+
 def describe(successes: int, errors: int, planned: int, at_most: int | None) -> str:
-    parts = [f"{successes} successes"]
+    parts = [plural(successes, "success", "successes")]
     if errors:
-        parts.append(f"{errors} errors")
+        parts.append(plural(errors, "error"))
     if at_most is not None and at_most > planned:
         parts.append(f"planned {planned}, at most {at_most}")
     return "trials (" + ", ".join(parts) + ")"

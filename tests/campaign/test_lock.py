@@ -42,3 +42,33 @@ def test_a_stale_lock_is_taken_over_and_released(tmp_path):
     summary = study(tmp_path)
     assert summary.rows > 0
     assert not (tmp_path / "out" / LOCK_NAME).exists()
+
+
+def test_a_run_starting_in_the_same_instant_never_reads_an_empty_lock(tmp_path, monkeypatch):
+    """A second run that looks at the lock while the first is still writing its content: it
+    must find the owner named (or nothing yet), never an empty, unreadable lock."""
+    import sourcetrack.campaign.lock as lock_module
+
+    real_dump = json.dump
+    seen: list[str] = []
+
+    def peek_then_dump(obj, fh):
+        if not seen:  # the other run arrives while this one is about to write its content
+            path = tmp_path / LOCK_NAME
+            seen.append(path.read_text() if path.exists() else "<none>")
+        real_dump(obj, fh)
+
+    monkeypatch.setattr(lock_module.json, "dump", peek_then_dump)
+    with lock_module.StudyLock(tmp_path):
+        pass
+    assert seen[0] == "<none>" or json.loads(seen[0])["pid"] == os.getpid()
+    for name in os.listdir(tmp_path):
+        assert not name.endswith(".tmp")
+
+
+def test_an_unreadable_lock_is_refused_without_question_marks(tmp_path):
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / LOCK_NAME).write_text("")
+    with pytest.raises(InputError, match="another compare") as exc:
+        study(tmp_path)
+    assert "?" not in str(exc.value) and "\n" not in str(exc.value)

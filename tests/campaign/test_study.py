@@ -352,6 +352,8 @@ def test_the_progress_line_says_successes_errors_and_what_may_still_come():
 
     assert describe(3, 0, 24, 60) == "trials (3 successes, planned 24, at most 60)"
     assert describe(5, 2, 30, 30) == "trials (5 successes, 2 errors)"
+    assert describe(1, 1, 4, 4) == "trials (1 success, 1 error)"
+    assert describe(0, 0, 4, 4) == "trials (0 successes)"
 
 
 def test_at_most_counts_open_cells_at_max_trials(tmp_path):
