@@ -6,7 +6,6 @@ Every user error (bad file, field or argument) ends as one line on stderr and ex
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import sys
@@ -255,9 +254,7 @@ def trial(
     # a stochastic backend's field is realised from the seed inside the trial
     plume = None if backend_for(sc).stochastic else load_plume(ensure_plume(sc, plumes))
     variant = f"{sc.name}-{start}"
-    # An override run gets its own log name rather than overwriting the plain run's.
-    tag = "_set" + hashlib.sha256("\n".join(sorted(set_)).encode()).hexdigest()[:8] if set_ else ""
-    log_path = out / f"{variant}_{method}_seed{seed}{tag}.h5"
+    log_path = out / trial_log_name(sc, start, method, seed)
     result = run_trial(sc, start, method, seed, plume, log_path=log_path)
     mark_compiled(kernels)
     if not result.success:
@@ -281,6 +278,17 @@ def trial(
         for png in plot_trial(log_path, plume, sc):
             _say(f"figure: {png}")
     _say(json.dumps(result.to_dict()))
+
+
+def trial_log_name(sc, start: int, method: str, seed: int) -> str:
+    """``<variant>_<method>_seed<N>_<content>.h5``: keyed by what the trial depends on, like the
+    study's records, so two scenarios of one name (or one with --set) never share a log, and
+    the same trial run again replaces its own."""
+    from sourcetrack.campaign.store import scenario_trial_config
+    from sourcetrack.hashing import content_hash
+
+    content = content_hash(scenario_trial_config(sc, start, method), digits=8)
+    return f"{sc.name}-{start}_{method}_seed{seed}_{content}.h5"
 
 
 def _int_list(text: str | None, option: str) -> list[int] | None:

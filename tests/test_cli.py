@@ -259,8 +259,8 @@ def test_trial_into_a_closed_pipe_still_writes_its_log_and_figures(tmp_path):
     proc.stdout.close()  # the reader is gone before the first line
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err.decode()
-    assert (tmp_path / "t" / "a-1_proposed_seed0.h5").exists()
-    assert (tmp_path / "t" / "a-1_proposed_seed0_trajectory.png").exists()
+    (log,) = (tmp_path / "t").glob("a-1_proposed_seed0_*.h5")
+    assert log.with_name(log.stem + "_trajectory.png").exists()
 
 
 def test_ctrl_c_during_a_plume_solve_exits_130_and_writes_no_plume(tmp_path):
@@ -354,6 +354,26 @@ def test_simulate_refuses_two_scenarios_that_would_write_one_file(tmp_path):
     proc = _cli("simulate", str(SCENARIOS / "a.yaml"), str(other), "--out", str(tmp_path / "p"))
     assert proc.returncode == 2 and "both would write a.h5" in proc.stderr
     assert not (tmp_path / "p").exists() or not list((tmp_path / "p").iterdir())
+
+
+def test_trials_of_two_scenarios_with_one_name_keep_both_logs_and_say_the_plume_changed(
+        tmp_path):
+    """Trial logs are named by content: another scenario called ``a`` gets its own log, the
+    same trial again replaces its own; the plume file (one per name) is recomputed, said."""
+    other = tmp_path / "other.yaml"
+    other.write_text((SCENARIOS / "a.yaml").read_text().replace("rate: 100.0", "rate: 50.0"))
+    args = ("--plumes", str(tmp_path / "p"), "--out", str(tmp_path / "t"))
+    first = _cli("trial", str(SCENARIOS / "a.yaml"), *args)
+    assert first.returncode == 0, first.stderr
+    second = _cli("trial", str(other), *args)
+    assert second.returncode == 0, second.stderr
+    assert "a.h5: holds the plume of other settings of scenario 'a'" in second.stderr
+    logs = sorted((tmp_path / "t").glob("a-1_proposed_seed0_*.h5"))
+    assert len(logs) == 2
+    again = _cli("trial", str(other), *args)  # the same trial: its own log, no new one
+    assert again.returncode == 0 and "holds the plume" not in again.stderr
+    assert sorted((tmp_path / "t").glob("a-1_proposed_seed0_*.h5")) == logs
+    assert json.loads(first.stdout.splitlines()[-1]) != json.loads(second.stdout.splitlines()[-1])
 
 
 @pytest.mark.parametrize("args", [

@@ -102,6 +102,69 @@ def refuse_narrowing(study_json: Path, scenarios: Sequence[Scenario], methods: S
             path=str(study_json.parent), field="replace")
 
 
+def refuse_changed_content(study_json: Path, scenarios: Sequence[Scenario],
+                           methods: Sequence[str], starts: Sequence[int] | None) -> None:
+    """A run into an existing study must run what it ran: a scenario of the same name whose
+    settings changed since would rewrite trials.csv (and so the report) for other settings
+    under the same variant names. Compared is what a trial depends on (as its record key),
+    so a new method installed, or a changed ``study`` section, is not a change."""
+    if not study_json.is_file():
+        return
+    try:
+        before = read_manifest(study_json)
+    except InputError:
+        return
+    from sourcetrack.campaign.store import scenario_trial_config
+    from sourcetrack.config import VALIDATED_BY_PARENT
+
+    common = [m for m in methods if m in set(before.methods)]
+    by_name = {sc.name: sc for sc in scenarios}
+    for entry in before.scenarios:
+        new = by_name.get(entry.name)
+        if new is None or not common:
+            continue
+        try:
+            old = Scenario.model_validate({**entry.resolved, "base_dir": entry.base_dir},
+                                          context={VALIDATED_BY_PARENT: True})
+        except Exception:  # noqa: BLE001 - settings this version cannot read: changed
+            old = None
+        ks = [k for k in (starts if starts is not None else range(1, len(new.starts) + 1))
+              if f"{new.name}-{k}" in entry.variants]
+        for k in ks:
+            for m in common:
+                was = (scenario_trial_config(old, k, m) if old is not None
+                       else {"settings": "unreadable by this version"})
+                now = scenario_trial_config(new, k, m)
+                if was != now:
+                    raise InputError(
+                        f"{entry.name}: {_changes(was, now, k)}: this run "
+                        "would rewrite its trials.csv for other settings under the same names "
+                        "(use another directory, or allow replacing it; the stored trials stay "
+                        "on disk)", path=str(study_json.parent), field="replace")
+
+
+def _flat(data: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(data, dict):
+        return {prefix: data}
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        out.update(_flat(value, f"{prefix}.{key}" if prefix else str(key)))
+    return out
+
+
+def _changes(was: dict[str, Any], now: dict[str, Any], start: int) -> str:
+    """``sonde.threshold is 0.2 here but 0.1 in the stored study``, for the first few."""
+    a, b = _flat(was), _flat(now)
+    keys = sorted(k for k in a.keys() | b.keys() if a.get(k) != b.get(k))
+    said = []
+    for key in keys[:3]:
+        name = f"starts.{start - 1}" if key == "start_xy" else key
+        said.append(f"{name} is {echoed(b.get(key), 40)} here but {echoed(a.get(key), 40)} "
+                    "in the stored study")
+    more = f" (and {len(keys) - 3} more)" if len(keys) > 3 else ""
+    return "; ".join(said) + more
+
+
 def check_picklable(objs: dict[str, Any]) -> None:
     """Fail before dispatch, not with a hung worker, if a payload cannot be shipped."""
     import cloudpickle

@@ -49,6 +49,7 @@ from sourcetrack.campaign.backends import (
 from sourcetrack.campaign.checks import (
     BACKENDS,
     check_picklable,
+    refuse_changed_content,
     refuse_narrowing,
     validate_arguments,
 )
@@ -245,8 +246,10 @@ def run_study(
     trial's running time (dask: per trial; loky: a round with no result for that long is
     aborted and its running trials rerun alone; not enforced with ``jobs=1``).
     ``replace``: allow a run that covers fewer scenarios, methods or starts than the study
-    already in ``out_dir`` (its trials.csv and study.json then describe the new, smaller set;
-    the stored trials stay on disk). Without it such a run is refused.
+    already in ``out_dir``, or a scenario of the same name whose settings changed (its
+    trials.csv and study.json then describe the new set; the stored trials stay on disk, keyed
+    by content, and are reused if the old settings come back). Without it such a run is
+    refused.
     ``dry_run``: check and plan only; return a ``StudyPreview`` and write nothing.
     """
     t_start = time.perf_counter()
@@ -258,6 +261,7 @@ def run_study(
                        known_methods, trial_timeout_s, out_dir)
     if not replace:
         refuse_narrowing(out_dir / FILE_NAME, scenarios, methods, starts)
+        refuse_changed_content(out_dir / FILE_NAME, scenarios, methods, starts)
     if runner is None:
         if trial_fn is None or plumes is None:
             raise TypeError("run_study needs a runner (sourcetrack.trial.SimulatedTrials()) "

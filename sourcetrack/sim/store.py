@@ -242,12 +242,17 @@ def ensure_plume_status(
     path = plume_path(scenario, plumes_dir)
     config = plume_config(scenario)
     key = _key_of(config)
-    if not force and path.exists() and read_key(path) == key:
+    stored_key = read_key(path) if path.exists() else None
+    if not force and stored_key == key:
         peak = intact_peak(path)
         if peak is not None:
             _warn_if_implausible(scenario, peak)  # on every use, not only when made
             return path, True
         warnings.warn(f"{path}: the cached plume is damaged; recomputing it", stacklevel=2)
+    elif not force and stored_key is not None:  # one file per name: say what is replaced
+        warnings.warn(f"{path}: holds the plume of other settings of scenario "
+                      f"{scenario.name!r}; recomputing it for these (the old one is replaced)",
+                      stacklevel=2)
     field = compute_plume(scenario)
     peak = write_plume(path, field, config=config, key=key, solver=scenario.plume.solver)
     _warn_if_implausible(scenario, peak)

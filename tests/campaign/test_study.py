@@ -331,6 +331,26 @@ def test_a_narrower_run_into_a_study_is_refused_unless_replacing(tmp_path):
     assert {c.method for c in narrow.cells} == {"all"}
 
 
+def test_a_run_with_changed_settings_under_the_same_name_is_refused_unless_replacing(tmp_path):
+    first = study(tmp_path, methods=["all", "coin"])
+    csv_before = first.trials_csv.read_bytes()
+    changed = fakes.scenario("t", sonde={"threshold": 0.2})
+    with pytest.raises(InputError,
+                       match=r"t: sonde.threshold is 0.2 here but 0.1 in the stored study") as exc:
+        study(tmp_path, scenarios=[changed], methods=["all", "coin"])
+    assert exc.value.field == "replace" and "\n" not in str(exc.value)
+    assert first.trials_csv.read_bytes() == csv_before  # nothing rewritten
+    same = study(tmp_path, scenarios=[fakes.scenario("t", study={"max_trials": 6})],
+                 methods=["all", "coin"])  # the study section is not what a trial depends on
+    assert same.executed == 0
+    replaced = study(tmp_path, scenarios=[changed], methods=["all", "coin"], replace=True)
+    assert replaced.reused == 0 and replaced.executed > 0
+    back = study(tmp_path, methods=["all", "coin"], replace=True)  # the old trials are still kept
+    assert back.executed == 0 and back.reused == first.rows
+    more = study(tmp_path, scenarios=[fakes.scenario("t", starts=3)], methods=["all", "coin"])
+    assert more.rows > first.rows  # a start added: t-1 and t-2 are as they were
+
+
 class WarningPlumes(fakes.FakePlumes):
     def ensure(self, scenario, plumes_dir):
         import warnings
