@@ -114,10 +114,15 @@ def start_loky_workers(jobs: int) -> None:
         Parallel(n_jobs=jobs, backend="loky")(delayed(_nothing)() for _ in range(jobs))
 
 
-#: joblib says this when a round is abandoned on Ctrl-C; the study has said "interrupted".
-warnings.filterwarnings(
-    "ignore", message=r".*tasks which were still being processed by the workers have been "
-    r"cancelled", category=UserWarning)
+#: joblib warns when a round's generator is closed before it is consumed ("N tasks which were
+#: still being processed by the workers have been cancelled", or "N tasks have been
+#: successfully executed but not used"; both end with this advice). That happens when a
+#: Ctrl-C lands while the parent handles a result, between two ``next`` calls (a Ctrl-C inside
+#: ``next`` takes joblib's other path, which says nothing): hence only now and then. The study
+#: says "interrupted" itself. ``LokyRunner`` closes its rounds with this silenced; the
+#: process-wide filter is a backstop for a generator collected later (a second Ctrl-C).
+JOBLIB_EARLY_EXIT = r".*You could benefit from adjusting the input task iterator"
+warnings.filterwarnings("ignore", message=JOBLIB_EARLY_EXIT, category=UserWarning)
 
 
 class LokyRunner:
@@ -240,7 +245,13 @@ class LokyRunner:
         return {"backend": "loky", "jobs": self.jobs}
 
     def close(self) -> None:
-        self._round = None
+        """Abandon the round in flight (after a Ctrl-C or an error), without joblib's advice."""
+        round_, self._round = self._round, None
+        if round_ is not None:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=JOBLIB_EARLY_EXIT,
+                                        category=UserWarning)
+                round_.close()
 
 
 class DaskRunner:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from collections import Counter
 
 import pandas as pd
@@ -86,3 +87,32 @@ def test_a_field_realised_per_trial_needs_no_plume_file(tmp_path):
     df = read(summary.trials_csv)
     assert len(df) == 4 and (df.status == "ok").all(), df.message.tolist()
     assert not (tmp_path / "plumes").exists() or not list((tmp_path / "plumes").glob("*.txt"))
+
+
+def test_ctrl_c_between_two_results_says_nothing_of_joblib(tmp_path, monkeypatch):
+    """A Ctrl-C that lands while the parent stores a result (not inside joblib's ``next``):
+    the round's generator is closed unconsumed, and joblib warns "N tasks which were still
+    being processed by the workers have been cancelled". The study says "interrupted"
+    itself; that line must not reach the user, whatever the process's warning filters."""
+    import warnings
+
+    import sourcetrack.campaign.study as study_module
+
+    real = study_module.make_record
+    calls = []
+
+    def interrupted_after_first(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(study_module, "make_record", interrupted_after_first)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # as a caller's own filters may be
+        with pytest.raises(KeyboardInterrupt):
+            study(tmp_path, scenarios=[fakes.scenario("t", starts=1)], methods=["slow", "all"],
+                  jobs=2, trial_fn=fakes.slow_trial, known_methods=["slow", "all"])
+    said = [str(w.message) for w in caught]
+    assert not [m for m in said if "tasks which were" in m or "You could benefit" in m], said
+    assert json.loads((tmp_path / "out" / "study.json").read_text())["status"] == "interrupted"
