@@ -384,6 +384,9 @@ def compare(
     if dry_run:
         _print_preview(loaded, scenarios, summary)
     else:
+        from sourcetrack.interrupts import ignore_interrupts_from_now
+
+        ignore_interrupts_from_now()  # saved complete: a Ctrl-C from here has nothing to stop
         _print_compare(summary)
 
 

@@ -215,6 +215,28 @@ def test_ctrl_c_during_compare_exits_130_and_marks_the_study_interrupted(tmp_pat
         raise AssertionError("worker processes are still running after the interrupt")
 
 
+@pytest.mark.parametrize("after_s", [0.0, 0.3])
+def test_ctrl_c_after_a_complete_compare_is_not_an_interruption(tmp_path, after_s):
+    """A Ctrl-C once the study is saved complete and its summary shown (while loky stops its
+    workers and joins its threads at exit): exit 0 as the study, nothing on stderr, never a
+    traceback ("Exception ignored in threading") nor a death by the signal."""
+    args = [sys.executable, "-m", "sourcetrack.cli", "compare", str(SCENARIOS / "a.yaml"),
+            "--methods", "cimb", "--starts", "1", "--jobs", "2", "--out", str(tmp_path / "s"),
+            "--plumes", str(tmp_path / "p")]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO, start_new_session=True)
+    for line in proc.stdout:  # timed from the summary line, not from the start
+        if "results:" in line:
+            time.sleep(after_s)
+            os.killpg(proc.pid, signal.SIGINT)
+            break
+    _, err = proc.communicate(timeout=120)
+    err = "\n".join(e for e in err.splitlines() if "compiling kernels" not in e)
+    assert proc.returncode == 0, (proc.returncode, err)
+    assert err == "", err
+    assert json.loads((tmp_path / "s" / "study.json").read_text())["status"] == "complete"
+
+
 @pytest.mark.parametrize(("args", "needle"), [
     (["trial", str(SCENARIOS / "a.yaml"), "--seed", str(2**70)], "--seed: must be below 2^63"),
     (["compare", str(SCENARIOS / "a.yaml"), "--starts", "3"], "--starts: start index 3"),

@@ -67,6 +67,7 @@ from sourcetrack.campaign.store import (
 )
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
+from sourcetrack.interrupts import held_interrupts
 from sourcetrack.manifest import FILE_NAME, build_manifest, read_manifest, write_manifest
 from sourcetrack.trackers import method_label
 
@@ -367,26 +368,28 @@ def run_study(
                     seen_keys.add(c.scenario_key)
                     pool.add_plume(c.scenario_key, plume_paths[c.scenario.name])
             _execute(plan, pool, store, bar, trials_csv, runner.name, counts)
+        summary = _summarise(plan, out_dir, trials_csv, study_json, counts.executed, reused,
+                             time.perf_counter() - t_start)
+        write_outputs("complete", {  # under the lock, before the pool is shut down
+            "rows": summary.rows, "ok": summary.ok, "errors": summary.errors,
+            "successes": summary.successes,
+            "localised": sum(cs.localised for cs in summary.cells),
+            "executed": summary.executed, "reused": summary.reused,
+        })
         status = "complete"
     finally:
-        bar.close()
-        if pool is not None:
-            pool.close()
-        if status != "complete" and trials_started:
-            write_outputs(status)
-        lock.release()
-        if new_dir and not trials_started:
-            with contextlib.suppress(OSError):
-                out_dir.rmdir()  # the lock made it; leave no empty study behind
-
-    summary = _summarise(plan, out_dir, trials_csv, study_json, counts.executed, reused,
-                         time.perf_counter() - t_start)
-    write_outputs("complete", {
-        "rows": summary.rows, "ok": summary.ok, "errors": summary.errors,
-        "successes": summary.successes,
-        "localised": sum(cs.localised for cs in summary.cells),
-        "executed": summary.executed, "reused": summary.reused,
-    })
+        # A Ctrl-C during the clean-up must not skip the rest of it (the lock, the status);
+        # once the study is saved complete, there is nothing left for it to stop.
+        with held_interrupts(drop=status == "complete"):
+            bar.close()
+            if pool is not None:
+                pool.close()
+            if status != "complete" and trials_started:
+                write_outputs(status)
+            lock.release()
+            if new_dir and not trials_started:
+                with contextlib.suppress(OSError):
+                    out_dir.rmdir()  # the lock made it; leave no empty study behind
     return summary
 
 

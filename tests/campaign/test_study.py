@@ -215,7 +215,7 @@ def test_changed_configuration_gets_new_trials(tmp_path):
     base = study(tmp_path, methods=["all"])
     keys_before = set(read(base.trials_csv).key)
     changed = fakes.scenario("t", sonde={"threshold": 0.2})
-    after = study(tmp_path, methods=["all"], scenarios=[changed])
+    after = study(tmp_path, methods=["all"], scenarios=[changed], replace=True)  # see below
     assert after.executed == after.rows == base.rows  # nothing reused
     keys_after = set(read(after.trials_csv).key)
     assert keys_before.isdisjoint(keys_after)
