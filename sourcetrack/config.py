@@ -629,6 +629,22 @@ def _construct_mapping(loader: _NoObjectsLoader, node: yaml.MappingNode, deep: b
 
 _NoObjectsLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, _construct_mapping)
 
+#: Longest whole number a scenario may spell out (Python refuses to read more than 4300 digits,
+#: with a ValueError PyYAML does not turn into a YAML error).
+MAX_INT_DIGITS = 400
+
+
+def _construct_int(loader: _NoObjectsLoader, node: yaml.ScalarNode) -> int:
+    digits = sum(ch.isdigit() for ch in str(node.value))
+    if digits > MAX_INT_DIGITS:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"a whole number of {digits} digits (at most {MAX_INT_DIGITS})",
+            node.start_mark)
+    return yaml.constructor.SafeConstructor.construct_yaml_int(loader, node)
+
+
+_NoObjectsLoader.add_constructor("tag:yaml.org,2002:int", _construct_int)
+
 
 def _fmt_loc(loc: tuple[Any, ...]) -> str:
     return ".".join(str(p) for p in loc) or "(top level)"
@@ -697,8 +713,12 @@ def parse_overrides(items: list[str], *, option: str = "--set") -> dict[str, Any
             raise InputError(f"expected FIELD=VALUE, got {item!r}", field=option)
         try:
             out[key.strip()] = yaml.load(value, Loader=_NoObjectsLoader)  # noqa: S506
+        except yaml.MarkedYAMLError as exc:
+            problem = (exc.problem or str(exc)).strip()
+            raise InputError(f"cannot read the value in {echoed(item)}: {problem}",
+                             field=option) from None
         except yaml.YAMLError:
-            raise InputError(f"cannot read the value in {item!r}", field=option) from None
+            raise InputError(f"cannot read the value in {echoed(item)}", field=option) from None
     return out
 
 

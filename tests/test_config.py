@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sourcetrack.config import Scenario, load_scenario
+from sourcetrack.config import Scenario, load_scenario, parse_overrides
 from sourcetrack.errors import InputError
 from tests.conftest import SCENARIOS
 
@@ -345,3 +345,14 @@ def test_a_huge_workspace_is_refused_in_a_short_line(tmp_path):
     with pytest.raises(InputError, match="tracker grid") as exc:
         load_scenario(_write(tmp_path, _with("workspace.size", [1e300, 1e300])))
     assert len(str(exc.value)) < 300 and "e+598 cells" in str(exc.value)
+
+
+def test_a_number_of_a_hundred_thousand_digits_is_a_one_line_error(tmp_path):
+    """Python refuses to read more than 4300 digits (ValueError, not a YAML error): in a file
+    and in a --set, a one-line error naming where, cut."""
+    with pytest.raises(InputError, match="a whole number of 100000 digits") as exc:
+        load_scenario(_write(tmp_path, "name: t\nsource: {rate: " + "9" * 100_000 + "}\n"))
+    assert "s.yaml" in str(exc.value) and len(str(exc.value)) < 300
+    with pytest.raises(InputError, match="--set: cannot read the value") as exc:
+        parse_overrides(["source.rate=" + "9" * 100_000])
+    assert "100000 digits" in str(exc.value) and len(str(exc.value)) < 300
