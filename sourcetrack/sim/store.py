@@ -251,8 +251,8 @@ def ensure_plume_status(
         warnings.warn(f"{path}: the cached plume is damaged; recomputing it", stacklevel=2)
     elif not force and stored_key is not None:  # one file per name: say what is replaced
         warnings.warn(f"{path}: holds the plume of other settings of scenario "
-                      f"{scenario.name!r}; recomputing it for these (it is replaced once the new one "
-                      "is complete)",
+                      f"{scenario.name!r}; recomputing it for these (it is replaced once the "
+                      "new one is complete)",
                       stacklevel=2)
     field = compute_plume(scenario)
     peak = write_plume(path, field, config=config, key=key, solver=scenario.plume.solver)
