@@ -83,9 +83,9 @@ def test_cli_trial_json_last_line(plume_a, tmp_path):
     last = json.loads(proc.stdout.strip().splitlines()[-1])
     assert REQUIRED <= set(last)
     assert last["variant"] == "a-1" and last["seed"] == 5
-    assert (tmp_path / "a-1_proposed_seed5.h5").exists()
-    assert (tmp_path / "a-1_proposed_seed5_trajectory.png").exists()
-    assert (tmp_path / "a-1_proposed_seed5_sci.png").exists()
+    (log,) = tmp_path.glob("a-1_proposed_seed5_*.h5")  # named by content (README, trial)
+    assert (tmp_path / f"{log.stem}_trajectory.png").exists()
+    assert (tmp_path / f"{log.stem}_sci.png").exists()
 
 
 @pytest.mark.parametrize(
