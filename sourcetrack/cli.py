@@ -6,7 +6,6 @@ Every user error (bad file, field or argument) ends as one line on stderr and ex
 from __future__ import annotations
 
 import contextlib
-import hashlib
 import json
 import os
 import sys
@@ -270,9 +269,7 @@ def trial(
     # a stochastic backend's field is realised from the seed inside the trial
     plume = None if backend_for(sc).stochastic else load_plume(ensure_plume(sc, plumes))
     variant = f"{sc.name}-{start}"
-    # An override run gets its own log name rather than overwriting the plain run's.
-    tag = "_set" + hashlib.sha256("\n".join(sorted(set_)).encode()).hexdigest()[:8] if set_ else ""
-    log_path = out / f"{variant}_{method}_seed{seed}{tag}.h5"
+    log_path = out / trial_log_name(sc, start, method, seed)
     result = run_trial(sc, start, method, seed, plume, log_path=log_path,
                        belief_every=stride if animate is not None else 0)
     mark_compiled(kernels)
@@ -351,6 +348,17 @@ def _film_errors():
     except FilmError as exc:
         typer.echo(f"sourcetrack: error: {exc}", err=True)
         raise typer.Exit(1) from None
+
+
+def trial_log_name(sc, start: int, method: str, seed: int) -> str:
+    """``<variant>_<method>_seed<N>_<content>.h5``: keyed by what the trial depends on, like the
+    study's records, so two scenarios of one name (or one with --set) never share a log, and
+    the same trial run again replaces its own."""
+    from sourcetrack.campaign.store import scenario_trial_config
+    from sourcetrack.hashing import content_hash
+
+    content = content_hash(scenario_trial_config(sc, start, method), digits=8)
+    return f"{sc.name}-{start}_{method}_seed{seed}_{content}.h5"
 
 
 def _int_list(text: str | None, option: str) -> list[int] | None:
@@ -484,6 +492,9 @@ def compare(
     if dry_run:
         _print_preview(args.loaded, scenarios, summary)
     else:
+        from sourcetrack.interrupts import ignore_interrupts_from_now
+
+        ignore_interrupts_from_now()  # saved complete: a Ctrl-C from here has nothing to stop
         _print_compare(summary)
 
 
@@ -538,6 +549,9 @@ def sweep(
         _say(f"{len(summary.points)} points: {total} trials now, at most {at_most} in all; "
              "nothing was run or written (--dry-run)")
         return
+    from sourcetrack.interrupts import ignore_interrupts_from_now
+
+    ignore_interrupts_from_now()  # saved complete: a Ctrl-C from here has nothing to stop
     executed = reused = rows = 0
     for point, s in summary.points:
         typer.echo(f"# {point.name}: {out / point.name}")
@@ -585,19 +599,25 @@ def _run_compare(loaded, out, run):
 
 
 def _print_cells(summary) -> None:
+    from sourcetrack.campaign.progress import plural
+
     for cell in summary.cells:
         typer.echo(
             f"{cell.variant:>6} {cell.method:<9} {cell.successes}/{cell.ok} successes, "
-            f"{cell.localised} localised, {cell.false_convergences} false convergences"
+            f"{cell.localised} localised, "
+            f"{plural(cell.false_convergences, 'false convergence')}"
             + (f", {cell.errors} errored" if cell.errors else "")
         )
 
 
 def _print_compare(summary) -> None:
+    from sourcetrack.campaign.progress import plural
+
     _print_cells(summary)
     typer.echo(
-        f"{summary.rows} trials ({summary.executed} run now, {summary.reused} reused), "
-        f"{summary.successes} successes, {summary.errors} errors, {summary.wall_s:.1f} s; "
+        f"{plural(summary.rows, 'trial')} ({summary.executed} run now, {summary.reused} reused), "
+        f"{plural(summary.successes, 'success', 'successes')}, "
+        f"{plural(summary.errors, 'error')}, {summary.wall_s:.1f} s; "
         f"results: {summary.trials_csv}"
     )
     for msg in summary.error_messages[:10]:

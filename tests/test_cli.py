@@ -215,6 +215,28 @@ def test_ctrl_c_during_compare_exits_130_and_marks_the_study_interrupted(tmp_pat
         raise AssertionError("worker processes are still running after the interrupt")
 
 
+@pytest.mark.parametrize("after_s", [0.0, 0.3])
+def test_ctrl_c_after_a_complete_compare_is_not_an_interruption(tmp_path, after_s):
+    """A Ctrl-C once the study is saved complete and its summary shown (while loky stops its
+    workers and joins its threads at exit): exit 0 as the study, nothing on stderr, never a
+    traceback ("Exception ignored in threading") nor a death by the signal."""
+    args = [sys.executable, "-m", "sourcetrack.cli", "compare", str(SCENARIOS / "a.yaml"),
+            "--methods", "cimb", "--starts", "1", "--jobs", "2", "--out", str(tmp_path / "s"),
+            "--plumes", str(tmp_path / "p")]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=REPO, start_new_session=True)
+    for line in proc.stdout:  # timed from the summary line, not from the start
+        if "results:" in line:
+            time.sleep(after_s)
+            os.killpg(proc.pid, signal.SIGINT)
+            break
+    _, err = proc.communicate(timeout=120)
+    err = "\n".join(e for e in err.splitlines() if "compiling kernels" not in e)
+    assert proc.returncode == 0, (proc.returncode, err)
+    assert err == "", err
+    assert json.loads((tmp_path / "s" / "study.json").read_text())["status"] == "complete"
+
+
 @pytest.mark.parametrize(("args", "needle"), [
     (["trial", str(SCENARIOS / "a.yaml"), "--seed", str(2**70)], "--seed: must be below 2^63"),
     (["compare", str(SCENARIOS / "a.yaml"), "--starts", "3"], "--starts: start index 3"),
@@ -259,8 +281,8 @@ def test_trial_into_a_closed_pipe_still_writes_its_log_and_figures(tmp_path):
     proc.stdout.close()  # the reader is gone before the first line
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err.decode()
-    assert (tmp_path / "t" / "a-1_proposed_seed0.h5").exists()
-    assert (tmp_path / "t" / "a-1_proposed_seed0_trajectory.png").exists()
+    (log,) = (tmp_path / "t").glob("a-1_proposed_seed0_*.h5")
+    assert log.with_name(log.stem + "_trajectory.png").exists()
 
 
 def test_ctrl_c_during_a_plume_solve_exits_130_and_writes_no_plume(tmp_path):
@@ -355,6 +377,26 @@ def test_simulate_refuses_two_scenarios_that_would_write_one_file(tmp_path):
     proc = _cli("simulate", str(SCENARIOS / "a.yaml"), str(other), "--out", str(tmp_path / "p"))
     assert proc.returncode == 2 and "both would write a.h5" in proc.stderr
     assert not (tmp_path / "p").exists() or not list((tmp_path / "p").iterdir())
+
+
+def test_trials_of_two_scenarios_with_one_name_keep_both_logs_and_say_the_plume_changed(
+        tmp_path):
+    """Trial logs are named by content: another scenario called ``a`` gets its own log, the
+    same trial again replaces its own; the plume file (one per name) is recomputed, said."""
+    other = tmp_path / "other.yaml"
+    other.write_text((SCENARIOS / "a.yaml").read_text().replace("rate: 100.0", "rate: 50.0"))
+    args = ("--plumes", str(tmp_path / "p"), "--out", str(tmp_path / "t"))
+    first = _cli("trial", str(SCENARIOS / "a.yaml"), *args)
+    assert first.returncode == 0, first.stderr
+    second = _cli("trial", str(other), *args)
+    assert second.returncode == 0, second.stderr
+    assert "a.h5: holds the plume of other settings of scenario 'a'" in second.stderr
+    logs = sorted((tmp_path / "t").glob("a-1_proposed_seed0_*.h5"))
+    assert len(logs) == 2
+    again = _cli("trial", str(other), *args)  # the same trial: its own log, no new one
+    assert again.returncode == 0 and "holds the plume" not in again.stderr
+    assert sorted((tmp_path / "t").glob("a-1_proposed_seed0_*.h5")) == logs
+    assert json.loads(first.stdout.splitlines()[-1]) != json.loads(second.stdout.splitlines()[-1])
 
 
 @pytest.mark.parametrize("args", [

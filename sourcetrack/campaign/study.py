@@ -52,6 +52,7 @@ from sourcetrack.campaign.backends import (
 from sourcetrack.campaign.checks import (
     BACKENDS,
     check_picklable,
+    refuse_changed_content,
     refuse_narrowing,
     validate_arguments,
 )
@@ -69,6 +70,7 @@ from sourcetrack.campaign.store import (
 )
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
+from sourcetrack.interrupts import held_interrupts
 from sourcetrack.manifest import FILE_NAME, build_manifest, read_manifest, write_manifest
 from sourcetrack.trackers import method_label
 
@@ -251,8 +253,10 @@ def run_study(
     trial's running time (dask: per trial; loky: a round with no result for that long is
     aborted and its running trials rerun alone; not enforced with ``jobs=1``).
     ``replace``: allow a run that covers fewer scenarios, methods or starts than the study
-    already in ``out_dir`` (its trials.csv and study.json then describe the new, smaller set;
-    the stored trials stay on disk). Without it such a run is refused.
+    already in ``out_dir``, or a scenario of the same name whose settings changed (its
+    trials.csv and study.json then describe the new set; the stored trials stay on disk, keyed
+    by content, and are reused if the old settings come back). Without it such a run is
+    refused.
     ``dry_run``: check and plan only; return a ``StudyPreview`` and write nothing.
     """
     target = StudyDir(list(scenarios), Path(out_dir),
@@ -364,6 +368,7 @@ def run_studies(
     if not replace:
         for d in dirs:
             refuse_narrowing(d.out_dir / FILE_NAME, d.scenarios, methods, starts)
+            refuse_changed_content(d.out_dir / FILE_NAME, d.scenarios, methods, starts)
     if runner is None:
         if trial_fn is None or plumes is None:
             raise TypeError("run_study needs a runner (sourcetrack.trial.SimulatedTrials()) "
@@ -479,30 +484,32 @@ def run_studies(
                         seen_keys.add(c.scenario_key)
                         pool.add_plume(c.scenario_key, t.plume_paths[c.scenario.name])
             _execute(targets, pool, staging, bar, runner.name, t_start)
+        summaries = []
+        for t in targets:  # saved complete under the lock, before the pool is shut down
+            summary = _summarise(t.plan, t.out_dir, t.trials_csv, t.study_json,
+                                 t.counts.executed, t.reused, time.perf_counter() - t_start)
+            t.write_outputs("complete", t_start, {
+                "rows": summary.rows, "ok": summary.ok, "errors": summary.errors,
+                "successes": summary.successes,
+                "localised": sum(cs.localised for cs in summary.cells),
+                "executed": summary.executed, "reused": summary.reused,
+            })
+            summaries.append(summary)
         status = "complete"
     finally:
-        bar.close()
-        if pool is not None:
-            pool.close()
-        for t in locked:
-            if status != "complete" and t.started:
-                t.write_outputs(status, t_start)
-            t.lock.release()
-            if t.new_dir and not t.started:
-                with contextlib.suppress(OSError):
-                    t.out_dir.rmdir()  # the lock made it; leave no empty study behind
-
-    summaries = []
-    for t in targets:
-        summary = _summarise(t.plan, t.out_dir, t.trials_csv, t.study_json,
-                             t.counts.executed, t.reused, time.perf_counter() - t_start)
-        t.write_outputs("complete", t_start, {
-            "rows": summary.rows, "ok": summary.ok, "errors": summary.errors,
-            "successes": summary.successes,
-            "localised": sum(cs.localised for cs in summary.cells),
-            "executed": summary.executed, "reused": summary.reused,
-        })
-        summaries.append(summary)
+        # A Ctrl-C during the clean-up must not skip the rest of it (the locks, the status);
+        # once the studies are saved complete, there is nothing left for it to stop.
+        with held_interrupts(drop=status == "complete"):
+            bar.close()
+            if pool is not None:
+                pool.close()
+            for t in locked:
+                if status != "complete" and t.started:
+                    t.write_outputs(status, t_start)
+                t.lock.release()
+                if t.new_dir and not t.started:
+                    with contextlib.suppress(OSError):
+                        t.out_dir.rmdir()  # the lock made it; leave no empty study behind
     return summaries
 
 

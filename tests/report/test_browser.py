@@ -7,8 +7,8 @@ from __future__ import annotations
 import base64
 import io
 import os
-import shutil
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
