@@ -6,17 +6,25 @@ inside the acceptance radius. The water moves it too: a fraction of the surface 
 small random (Ornstein–Uhlenbeck) wave motion. Guided mode compensates drift by steering for
 the ground track, so the commanded water-relative velocity is the desired ground velocity minus
 the estimated drift (the mean part; the random part is not known to the autopilot).
+
+On a site with land or a current that varies (``Surroundings``), the drift is the local current
+at the boat, sampled every sub-step, and the boat never enters land: a sub-step that would end
+on land slides along the shore (keeps the move along the one axis that stays in water) or, if
+neither does, stops where it is; either way the boat loses its forward speed, as it would
+against a quay. A boat placed on land (never, after config validation) may leave it.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
 
 from sourcetrack.config import VehicleSettings as VehicleConfig
+from sourcetrack.errors import InputError
 from sourcetrack.registry import Registry
 
 
@@ -26,6 +34,20 @@ class VehicleState:
     y_m: float
     heading_rad: float
     speed_m_s: float  # water-relative forward speed
+
+
+FlowAt = Callable[[float, float, float], tuple[float, float]]  # (t_s, x_m, y_m) -> (u, v) m/s
+IsLand = Callable[[float, float], bool]  # (x_m, y_m) -> on land
+
+
+@dataclass(frozen=True)
+class Surroundings:
+    """The physical site around the boat: the local current and the land (None: uniform flow,
+    open water, the original model exactly)."""
+
+    flow_at: FlowAt | None = None  # at plume time t_s; None: the constant ``flow_velocity``
+    is_land: IsLand | None = None
+    t0_s: float = 0.0  # plume time when the boat is placed
 
 
 class VehicleModel(Protocol):
@@ -61,8 +83,21 @@ def vehicle_models() -> list[str]:
 
 
 def make_vehicle(config: VehicleConfig, flow_velocity: tuple[float, float],
-                 half_size_m: tuple[float, float], rng: np.random.Generator) -> VehicleModel:
-    return _VEHICLES.lookup(config.model)(config, flow_velocity, half_size_m, rng)
+                 half_size_m: tuple[float, float], rng: np.random.Generator,
+                 surroundings: Surroundings | None = None) -> VehicleModel:
+    """The ``vehicle.model`` boat; ``surroundings`` (a site's current and land) is passed as
+    the keyword ``surroundings`` only when there is one, so a model for open water only keeps
+    working there."""
+    cls = _VEHICLES.lookup(config.model)
+    if surroundings is None:
+        return cls(config, flow_velocity, half_size_m, rng)
+    try:
+        return cls(config, flow_velocity, half_size_m, rng, surroundings=surroundings)
+    except TypeError as e:
+        if "surroundings" not in str(e):
+            raise
+        raise InputError(f"{config.model!r} cannot move in a site with land or a varying "
+                         "current (it takes no 'surroundings')", field="vehicle.model") from None
 
 
 @register_vehicle
@@ -77,20 +112,51 @@ class BlueBoat:
         flow_velocity: tuple[float, float],
         half_size_m: tuple[float, float],
         rng: np.random.Generator,
+        surroundings: Surroundings | None = None,
     ) -> None:
         self.cfg = config
         self.flow = flow_velocity
         self.half = half_size_m
         self.rng = rng
+        site = surroundings if surroundings is not None else Surroundings()
+        self.flow_at = site.flow_at
+        self.is_land = site.is_land
+        self.t0_s = float(site.t0_s)
+        self.t_s = 0.0  # since place()
         self.state = VehicleState(0.0, 0.0, 0.0, 0.0)
         self._noise = [0.0, 0.0]
         self.arrived = False
+        self.groundings = 0  # sub-steps stopped or deflected by land
 
     def place(self, x_m: float, y_m: float) -> None:
-        heading = math.atan2(-self.flow[1], -self.flow[0])  # a moored boat faces the flow
+        fx, fy = self.flow
+        if self.flow_at is not None:
+            fx, fy = self.flow_at(self.t0_s, x_m, y_m)
+        heading = math.atan2(-fy, -fx)  # a moored boat faces the flow
         self.state = VehicleState(x_m, y_m, heading, 0.0)
         self._noise = [0.0, 0.0]
         self.arrived = False
+        self.t_s = 0.0
+        self.groundings = 0
+
+    def local_flow(self, x_m: float, y_m: float) -> tuple[float, float]:
+        """The current at the boat now (m/s)."""
+        if self.flow_at is None:
+            return self.flow
+        return self.flow_at(self.t0_s + self.t_s, x_m, y_m)
+
+    def _ashore(self, x0: float, y0: float, x1: float, y1: float) -> tuple[float, float, bool]:
+        """Where a sub-step x0,y0 → x1,y1 ends with land in the way: the whole move, else the
+        move along one axis (sliding along the shore), else none. Also whether land stopped it."""
+        is_land = self.is_land
+        if not is_land(x1, y1) or is_land(x0, y0):
+            return x1, y1, False
+        self.groundings += 1
+        if not is_land(x1, y0):
+            return x1, y0, True
+        if not is_land(x0, y1):
+            return x0, y1, True
+        return x0, y0, True
 
     @property
     def position(self) -> tuple[float, float]:
@@ -131,9 +197,19 @@ class BlueBoat:
                 self._noise[0] = a * self._noise[0] + b * z[2 * k]
                 self._noise[1] = a * self._noise[1] + b * z[2 * k + 1]
                 nx, ny = self._noise
-            s.x_m += (fraction * self.flow[0] + nx) * dt
-            s.y_m += (fraction * self.flow[1] + ny) * dt
-            self._clamp()
+            if self.flow_at is None and self.is_land is None:
+                s.x_m += (fraction * self.flow[0] + nx) * dt
+                s.y_m += (fraction * self.flow[1] + ny) * dt
+                self._clamp()
+            else:
+                fx, fy = self.local_flow(s.x_m, s.y_m)
+                x0, y0 = s.x_m, s.y_m
+                s.x_m += (fraction * fx + nx) * dt
+                s.y_m += (fraction * fy + ny) * dt
+                self._clamp()
+                if self.is_land is not None:
+                    s.x_m, s.y_m, _ = self._ashore(x0, y0, s.x_m, s.y_m)
+            self.t_s += dt
 
     def advance(
         self, waypoint: tuple[float, float] | None, duration_s: float, acceptance_radius_m: float,
@@ -157,6 +233,9 @@ class BlueBoat:
         neg_hx, neg_hy = -hx, -hy
         mean_x = cfg.drift_fraction * self.flow[0]
         mean_y = cfg.drift_fraction * self.flow[1]
+        flow_at, is_land = self.flow_at, self.is_land
+        fraction = cfg.drift_fraction
+        t_now = self.t0_s + self.t_s
         z = self._normals(n)
         a, b = self._ou_coefficients(dt)
         noise_x, noise_y = self._noise
@@ -172,6 +251,10 @@ class BlueBoat:
         if waypoint is not None:
             wx, wy = waypoint
         for k in range(n):
+            if flow_at is not None:  # the local current, where the boat is now
+                fx, fy = flow_at(t_now + k * dt, x, y)
+                mean_x = fraction * fx
+                mean_y = fraction * fy
             if z is not None:
                 noise_x = a * noise_x + b * z[2 * k]
                 noise_y = a * noise_y + b * z[2 * k + 1]
@@ -213,15 +296,21 @@ class BlueBoat:
             dv = cmd_speed - speed
             dv = neg_max_dv if neg_max_dv > dv else dv
             speed += max_dv if max_dv < dv else dv
+            x_was, y_was = x, y
             x += (speed * cos(heading) + drift_x) * dt
             y += (speed * sin(heading) + drift_y) * dt
             x = neg_hx if neg_hx > x else x
             x = hx if hx < x else x
             y = neg_hy if neg_hy > y else y
             y = hy if hy < y else y
+            if is_land is not None:
+                x, y, grounded = self._ashore(x_was, y_was, x, y)
+                if grounded:
+                    speed = 0.0
             if trace is not None:
                 trace.append((x, y))
         s.x_m, s.y_m, s.heading_rad, s.speed_m_s = x, y, heading, speed
+        self.t_s += duration_s
         if z is not None:
             self._noise = [noise_x, noise_y]
         self.arrived = arrived
