@@ -17,8 +17,8 @@ against a quay. A boat placed on land (never, after config validation) may leave
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
