@@ -158,7 +158,7 @@ class _Scripted:
     def reset(self, start_xy):
         self.resets.append(tuple(start_xy))
 
-    def update(self, position_xy, concentration):
+    def update(self, position_xy, concentration, flow_velocity=None):
         self.updates.append((tuple(position_xy), concentration))
 
     def next_waypoint(self):

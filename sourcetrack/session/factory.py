@@ -7,6 +7,7 @@ from sourcetrack.config import NO_EXPLORATION, Scenario
 from sourcetrack.grid import Grid
 from sourcetrack.session.behaviours.base import Area, make_behaviour
 from sourcetrack.session.guidance import make_guidance
+from sourcetrack.session.navigation import Navigator
 from sourcetrack.session.session import SearchSession
 from sourcetrack.session.stopping import MaxTime, SciClosed
 from sourcetrack.session.switching import BehaviourSwitch
@@ -33,8 +34,8 @@ def build_session(scenario: Scenario, start_xy: tuple[float, float], method: str
                   ) -> SearchSession:
     """The decision side of a trial: tracker, guidance policy and stop rules from a scenario."""
     cfg = scenario.tracker
-    tracker = make_tracker(method, tracker_context(scenario, start_xy),
-                           scenario.tracker.params_for(method))
+    context = tracker_context(scenario, start_xy)
+    tracker = make_tracker(method, context, scenario.tracker.params_for(method))
     guidance = make_guidance(scenario.guidance.policy, timeout_s=scenario.guidance.timeout)
     behaviours = build_behaviours(scenario)
     min_hits = cfg.min_hits
@@ -44,8 +45,11 @@ def build_session(scenario: Scenario, start_xy: tuple[float, float], method: str
         min_hits = max(min_hits, 1)
     stops = [SciClosed(cfg.sci_threshold, min_hits),
              MaxTime(cfg.max_time, scenario.update_interval_s)]
+    navigator = None
+    if context.land is not None and context.land.any():
+        navigator = Navigator(context.grid, context.land, margin_cells=1)
     return SearchSession(tracker, guidance, stops, threshold=scenario.sonde.threshold,
-                         behaviours=behaviours)
+                         behaviours=behaviours, navigator=navigator)
 
 
 def search_area(scenario: Scenario) -> Area:

@@ -10,6 +10,12 @@ calls it exactly as ``run_trial`` does::
         decision = session.observe(observation)     # from the boat's sensors
         if decision.stop is not None: break
         if decision.waypoint is not None: send it to the autopilot
+
+On a site with land (a ``Navigator`` from the chart) the session plans: the goal the tracker or
+a behaviour chooses is reached by legs around land (``session.navigation``), commanded one at a
+time; the next leg follows when the autopilot reports the last one reached. A goal on land, or
+one no water route reaches, is refused: the boat keeps its last waypoint and the decision says
+why (``Decision.refused``). Without land nothing of this runs.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ import numpy as np
 
 from sourcetrack.observation import Observation
 from sourcetrack.session.guidance import GuidancePolicy
+from sourcetrack.session.navigation import Navigator
 from sourcetrack.session.stopping import Progress, Stop, StopRule
 from sourcetrack.session.switching import TRACK, BehaviourSwitch
 from sourcetrack.trackers.base import SCI, Tracker, is_hit
@@ -30,6 +37,7 @@ class Decision:
     waypoint: tuple[float, float] | None  # a new waypoint to command, or None: keep the last
     stop: Stop | None  # the search is over
     sci: SCI  # after this update
+    refused: str | None = None  # why the goal chosen now was not commanded (on land, unreachable)
 
 
 class SearchSession:
@@ -40,9 +48,12 @@ class SearchSession:
         stop_rules: list[StopRule],
         threshold: float,
         behaviours: BehaviourSwitch | None = None,
+        navigator: Navigator | None = None,
     ) -> None:
         """``behaviours``: exploration and re-acquisition around the tracker (None: the
-        paper's search, the tracker steers throughout)."""
+        paper's search, the tracker steers throughout); ``navigator``: routes around land
+        (None: open water, every goal is commanded as it is)."""
+        self.navigator = navigator
         self.tracker = tracker
         self.behaviours = behaviours
         self.guidance = guidance
@@ -51,7 +62,10 @@ class SearchSession:
         self.updates = 0
         self.hits = 0
         self.first_hit_s: float | None = None  # probe time of the first hit (None: none yet)
-        self.waypoint: tuple[float, float] | None = None
+        self.waypoint: tuple[float, float] | None = None  # commanded: the goal or a leg to it
+        self.goal: tuple[float, float] | None = None  # what the tracker or a behaviour chose
+        self._legs: list[tuple[float, float]] = []  # the route's legs after the commanded one
+        self.refusals = 0
         self._waypoint_set_s = 0.0
 
     def start(self, start_xy: tuple[float, float]) -> None:
@@ -60,6 +74,9 @@ class SearchSession:
         self.updates = self.hits = 0
         self.first_hit_s = None
         self.waypoint = None
+        self.goal = None
+        self._legs = []
+        self.refusals = 0
         self._waypoint_set_s = 0.0
         if self.behaviours is not None:
             self.behaviours.start((float(start_xy[0]), float(start_xy[1])))
@@ -74,7 +91,8 @@ class SearchSession:
 
     def observe(self, obs: Observation) -> Decision:
         """Fold in the newest probe, then decide: stop, a new waypoint, or keep going."""
-        self.tracker.update(obs.position_xy, obs.concentration)
+        self.tracker.update(obs.position_xy, obs.concentration,
+                            flow_velocity=obs.flow_velocity)
         self.updates += 1
         hit = obs.new_probe and self.is_hit(obs.concentration)
         if hit:
@@ -91,15 +109,36 @@ class SearchSession:
             if stop is not None:
                 return Decision(None, stop, sci)
         if self.behaviours is not None and self.behaviours.plan is not None:
-            self.waypoint = self.behaviours.waypoint(obs, self.waypoint)
-            self._waypoint_set_s = obs.t_s
+            goal = self.behaviours.waypoint(obs, self.goal)
+            return self._command(goal, obs, sci)
+        if self._legs and obs.arrived:  # a leg of the route reached: on to the next
+            self.waypoint = self._legs.pop(0)
             return Decision(self.waypoint, None, sci)
-        age = None if self.waypoint is None or handover else obs.t_s - self._waypoint_set_s
+        age = None if self.goal is None or handover else obs.t_s - self._waypoint_set_s
         if not self.guidance.wants_waypoint(obs, age):
             return Decision(None, None, sci)
-        self.waypoint = self.tracker.next_waypoint()
+        return self._command(self.tracker.next_waypoint(), obs, sci)
+
+    def _command(self, goal: tuple[float, float], obs: Observation, sci: SCI) -> Decision:
+        """Command ``goal`` (open water), or the first leg of a route to it around land."""
+        if self.navigator is None:
+            self.goal = self.waypoint = goal
+            self._waypoint_set_s = obs.t_s
+            return Decision(goal, None, sci)
+        gx, gy = float(goal[0]), float(goal[1])
+        if self.navigator.on_land((gx, gy)):
+            return self._refuse(f"waypoint ({gx:.1f}, {gy:.1f}) m is on land", sci)
+        legs = self.navigator.route(obs.position_xy, (gx, gy))
+        if legs is None:
+            return self._refuse(f"no water route reaches waypoint ({gx:.1f}, {gy:.1f}) m", sci)
+        self.goal = (gx, gy)
+        self.waypoint, self._legs = legs[0], legs[1:]
         self._waypoint_set_s = obs.t_s
         return Decision(self.waypoint, None, sci)
+
+    def _refuse(self, reason: str, sci: SCI) -> Decision:
+        self.refusals += 1
+        return Decision(None, None, sci, refused=f"{reason}: refused, keeping the last waypoint")
 
     def estimate(self) -> tuple[float, float]:
         return self.tracker.estimate()

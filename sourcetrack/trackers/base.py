@@ -1,19 +1,19 @@
 """The tracker protocol: what every search method offers, and what it may know.
 
 A tracker is built from public information only (``TrackerContext``: the grid, the flow
-vector a boat would measure, its start, the sonde threshold and interval, the search limits)
-and never sees the true source. It is driven step by step, so a ROS node on a real boat can
-call it exactly as the trial loop does::
+vector a boat would measure, its start, the sonde threshold and interval, the search limits,
+the land chart) and never sees the true source. It is driven step by step, so a ROS node on a
+real boat can call it exactly as the trial loop does::
 
     tracker.reset(start_xy)
-    for each probe:  tracker.update(position_xy, concentration)
+    for each probe:  tracker.update(position_xy, concentration, flow_velocity=measured)
                      if done(tracker.sci()): stop
                      waypoint = tracker.next_waypoint()   # when the guidance policy asks
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -35,6 +35,9 @@ class TrackerContext:
     sci_mass: float = 0.99
     sci_threshold_m: float = 10.0
     plume_diffusivity_m2_s: float | None = None  # the site's eddy diffusivity, if estimated
+    #: True on land cells, shape ``grid.shape`` (the nautical chart); None: open water. No
+    #: method puts belief on land or proposes a waypoint there (trackers/land.py).
+    land: np.ndarray | None = field(default=None, compare=False, repr=False)
 
 
 def is_hit(concentration: float, threshold: float) -> bool:
@@ -74,8 +77,11 @@ class Tracker(Protocol):
     def reset(self, start_xy: tuple[float, float]) -> None:
         """Forget everything: uniform belief, last hit at ``start_xy``."""
 
-    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
-        """Fold in one probe taken at ``position_xy``."""
+    def update(self, position_xy: tuple[float, float], concentration: float,
+               flow_velocity: tuple[float, float] | None = None) -> None:
+        """Fold in one probe taken at ``position_xy``; ``flow_velocity`` is the current the boat
+        measured there (None: the context's). With the context's flow every method gives what
+        it gave before the argument existed."""
 
     def next_waypoint(self) -> tuple[float, float]:
         """The candidate cell centre that maximises this method's information criterion."""

@@ -29,7 +29,7 @@ position and candidate.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -42,6 +42,12 @@ from sourcetrack.errors import InputError
 from sourcetrack.grid import Grid
 from sourcetrack.trackers.base import TrackerContext, register
 from sourcetrack.trackers.belief import GridBelief
+from sourcetrack.trackers.land import (
+    land_mask,
+    nearest_water_cell,
+    uniform_over_water,
+    water_candidates,
+)
 
 # --- calibration -----------------------------------------------------------------------------
 # Emission rate used when ``BesselParams.emission_rate`` is null. It is the result of ONE rule,
@@ -69,6 +75,10 @@ _LOG_TINY = -30.0  # below this log-rate, log(1 − e^−μ) = log μ to double 
 # e^−μ is 1 to double precision and the hit branch gets < 1e-18 per unit of belief, so all left-out
 # terms together change ΔS by < 1e-15 nats (far below the 1e-12 tie tolerance).
 SUPPORT_MU = 1e-18
+# A measured flow that is not the context's is rounded to this (a current meter's resolution)
+# before the model's tables are built for it; at most FLOW_TABLES such tables are kept.
+FLOW_RESOLUTION_M_S = 0.01
+FLOW_TABLES = 64
 
 
 # --- the encounter-rate model ----------------------------------------------------------------
@@ -617,6 +627,11 @@ class BesselTracker(GridBelief):
         self.zero_visited = params.zero_visited
         self.move_set = params.move_set
         self.tables = offset_tables(grid, self.model, context.sonde_interval_s)
+        self._context_flow = self.model.flow_velocity_m_s
+        self._context_tables = self.tables
+        self._flow_tables: dict[tuple[float, float], OffsetTables] = {}
+        self.flow_velocity = self._context_flow
+        self.land = land_mask(context.land, grid)
         self._belief = np.empty(grid.shape, dtype=np.float64)
         self._work = np.empty(grid.shape, dtype=np.float64)
         w = context.candidate_window
@@ -628,8 +643,10 @@ class BesselTracker(GridBelief):
 
     # -- protocol --------------------------------------------------------------------------
     def reset(self, start_xy: tuple[float, float]) -> None:
-        """Uniform prior; the boat is at ``start_xy``; no hit seen yet."""
-        self._belief.fill(1.0 / self._belief.size)
+        """Uniform prior over water; the boat is at ``start_xy``; no hit seen yet; the model's
+        flow is the context's again."""
+        uniform_over_water(self._belief, self.land)
+        self.orient(self._context_flow)
         self._rng = np.random.default_rng(self.seed)
         self._position = (float(start_xy[0]), float(start_xy[1]))
         self.last_hit_xy = self._position
@@ -637,8 +654,32 @@ class BesselTracker(GridBelief):
         self.n_hits = 0
         self.last_delta_s = None
 
-    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
-        """Bayes update with the binary likelihood of the cell the probe was taken in.
+    def orient(self, flow_velocity: tuple[float, float]) -> None:
+        """Use Vergassola's model with the flow the boat measured (the model assumes one uniform
+        flow: the local one stands for it, probe by probe). The context's flow gives its own
+        tables; another is rounded to ``FLOW_RESOLUTION_M_S`` and its tables cached."""
+        flow = (float(flow_velocity[0]), float(flow_velocity[1]))
+        if flow == self.flow_velocity:
+            return
+        self.flow_velocity = flow
+        if flow == self._context_flow:
+            self.tables = self._context_tables
+            return
+        r = FLOW_RESOLUTION_M_S
+        key = (round(flow[0] / r) * r, round(flow[1] / r) * r)
+        tables = self._flow_tables.get(key)
+        if tables is None:
+            if len(self._flow_tables) >= FLOW_TABLES:
+                self._flow_tables.pop(next(iter(self._flow_tables)))
+            model = replace(self.model, flow_velocity_m_s=key)
+            tables = self._flow_tables[key] = offset_tables(self.grid, model,
+                                                            self.context.sonde_interval_s)
+        self.tables = tables
+
+    def update(self, position_xy: tuple[float, float], concentration: float,
+               flow_velocity: tuple[float, float] | None = None) -> None:
+        """Bayes update with the binary likelihood of the cell the probe was taken in, under
+        the flow measured there (``flow_velocity``; None: the last one).
 
         With ``zero_visited`` a *miss* also sets the probe's cell to zero (the source would
         have been found there: the plume reads far above threshold at its source); a hit
@@ -646,6 +687,8 @@ class BesselTracker(GridBelief):
         ``neighbours`` move set the visited cell is zeroed after every probe, hit or not, as in
         Vergassola's grid search (OTTO's ``_move``), where reaching the source ends the search.
         """
+        if flow_velocity is not None:
+            self.orient(flow_velocity)
         x, y = float(position_xy[0]), float(position_xy[1])
         iy, ix = self.grid.cell_of(x, y)
         hit = self.is_hit(concentration)
@@ -659,13 +702,25 @@ class BesselTracker(GridBelief):
             self.n_hits += 1
             self.last_hit_xy = (x, y)
 
-    def next_waypoint(self) -> tuple[float, float]:
-        """Centre of the candidate cell with the lowest expected entropy change."""
+    def _candidates(self) -> tuple[np.ndarray, np.ndarray]:
+        """The move set's cells around the boat, water only (if none is water: the water cell
+        nearest the boat's)."""
         iy, ix = self.grid.cell_of(*self._position)
         if self.move_set == "window":
             cy, cx = candidate_cells(self.grid, iy, ix, self.context.candidate_window)
         else:
             cy, cx = neighbour_cells(self.grid, iy, ix, 4 if self.move_set == "neighbours4" else 8)
+        if self.land is None:
+            return cy, cx
+        cy, cx = water_candidates(cy, cx, self.land)
+        if len(cy) == 0:
+            wy, wx = nearest_water_cell(self.land, iy, ix)
+            cy, cx = np.array([wy], dtype=np.int64), np.array([wx], dtype=np.int64)
+        return cy, cx
+
+    def next_waypoint(self) -> tuple[float, float]:
+        """Centre of the candidate cell with the lowest expected entropy change."""
+        cy, cx = self._candidates()
         ds = expected_entropy_change(
             self._belief,
             self.tables,

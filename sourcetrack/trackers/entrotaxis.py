@@ -29,9 +29,7 @@ from sourcetrack.trackers.bessel import (
     BesselParams,
     BesselTracker,
     OffsetTables,
-    candidate_cells,
     choose_candidate,
-    neighbour_cells,
 )
 from sourcetrack.trackers.space_aware_infotaxis import flushed, nonzero_hull
 
@@ -110,11 +108,7 @@ class Entrotaxis(BesselTracker):
     def next_waypoint(self) -> tuple[float, float]:
         """Centre of the candidate with the largest predictive entropy; candidates within
         1e-12 nats tie and are broken as in ``bessel`` (nearest the boat by default)."""
-        iy, ix = self.grid.cell_of(*self._position)
-        if self.move_set == "window":
-            cy, cx = candidate_cells(self.grid, iy, ix, self.context.candidate_window)
-        else:
-            cy, cx = neighbour_cells(self.grid, iy, ix, 4 if self.move_set == "neighbours4" else 8)
+        cy, cx = self._candidates()
         h = predictive_entropy(self._belief, self.tables, cy, cx)
         xy = np.column_stack((self._centres_x[cx], self._centres_y[cy]))
         k = choose_candidate(-h, xy, self._position, tie_break=self.tie_break, rng=self._rng)

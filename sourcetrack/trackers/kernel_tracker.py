@@ -43,6 +43,7 @@ from sourcetrack.trackers.candidate_selection import (
 from sourcetrack.trackers.categorical_kl import CategoricalKL
 from sourcetrack.trackers.kernel_regions import N_REGIONS, wrap_angle
 from sourcetrack.trackers.kernel_work import KernelWork
+from sourcetrack.trackers.land import land_mask, nearest_water_cell, uniform_over_water
 from sourcetrack.trackers.region_sums import binned_prefix_dd, rotated_span, table_shape
 
 EDGE_RULES = ("authors", "symmetric")
@@ -83,9 +84,7 @@ class KernelTracker(GridBelief):
         self._authors = rule == "authors"
         g = context.grid
         self.grid = g
-        vx, vy = context.flow_velocity
-        self.flow_direction_rad = math.atan2(vy, vx)  # only the direction is used
-        self.ideal_hit_rad = self.flow_direction_rad + math.pi  # upstream
+        self.land = land_mask(context.land, g)
         self.sigma_hit = float(self.params.sigma_hit)
         self.sigma_miss = float(self.params.sigma_miss)
         self.threshold = float(context.threshold)
@@ -114,16 +113,13 @@ class KernelTracker(GridBelief):
         # every candidate is the same (as log-densities; off-grid cells are masked per call).
         self._bearing = np.zeros((3, 3))
         self._lw_hit = np.zeros((3, 3))
-        log_norm = math.log(self.sigma_hit * math.sqrt(2.0 * math.pi))
+        self._w_hit = np.zeros((3, 3))
         for a in range(3):
             for b in range(3):
-                if a == 1 and b == 1:
-                    self._lw_hit[a, b] = -log_norm  # N(0; σ_hit)
-                    continue
-                self._bearing[a, b] = math.atan2((a - 1) * g.cell_m, (b - 1) * g.cell_m)
-                d = wrap_angle(self.ideal_hit_rad - self._bearing[a, b]) / self.sigma_hit
-                self._lw_hit[a, b] = -0.5 * d * d - log_norm
-        self._w_hit = np.exp(self._lw_hit)
+                if not (a == 1 and b == 1):
+                    self._bearing[a, b] = math.atan2((a - 1) * g.cell_m, (b - 1) * g.cell_m)
+        self.flow_velocity: tuple[float, float] = (math.nan, math.nan)
+        self.orient(context.flow_velocity)
         self._band_slot = np.full(nc, -1, dtype=np.int64)
         self._band_labels = np.zeros((nc, g.ny, g.nx), dtype=np.int8)
         self._band_masks = np.zeros((nc, N_REGIONS), dtype=np.int32)
@@ -136,18 +132,49 @@ class KernelTracker(GridBelief):
         self.divergence.setup(g.shape, nc, self.half)
         self.reset(context.start_xy)
 
+    def orient(self, flow_velocity: tuple[float, float]) -> None:
+        """Point the hit kernel upstream of ``flow_velocity`` (only its direction is used): the
+        context's flow at construction, then the flow the boat measures at each probe (the
+        same vector leaves everything as it was)."""
+        vx, vy = float(flow_velocity[0]), float(flow_velocity[1])
+        if (vx, vy) == self.flow_velocity:
+            return
+        if vx == 0.0 and vy == 0.0:
+            if math.isnan(self.flow_velocity[0]):
+                raise ValueError("the kernel methods need a non-zero flow direction")
+            return  # slack water: keep the last direction measured
+        self.flow_velocity = (vx, vy)
+        self.flow_direction_rad = math.atan2(vy, vx)
+        self.ideal_hit_rad = self.flow_direction_rad + math.pi  # upstream
+        log_norm = math.log(self.sigma_hit * math.sqrt(2.0 * math.pi))
+        for a in range(3):
+            for b in range(3):
+                if a == 1 and b == 1:
+                    self._lw_hit[a, b] = -log_norm  # N(0; σ_hit)
+                    continue
+                d = wrap_angle(self.ideal_hit_rad - self._bearing[a, b]) / self.sigma_hit
+                self._lw_hit[a, b] = -0.5 * d * d - log_norm
+        np.exp(self._lw_hit, out=self._w_hit)
+
     # -- protocol ---------------------------------------------------------------------------
 
     def reset(self, start_xy: tuple[float, float]) -> None:
-        """Uniform belief; last hit and vehicle position at ``start_xy``."""
-        self._belief.fill(1.0 / self._belief.size)
+        """Uniform belief over water; last hit and vehicle position at ``start_xy``; the
+        kernel oriented by the context's flow again."""
+        uniform_over_water(self._belief, self.land)
+        self.orient(self.context.flow_velocity)
         self.last_hit_xy = (float(start_xy[0]), float(start_xy[1]))
         self.position_xy = self.last_hit_xy
         self.updates = 0
         self.hits = 0
 
-    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
-        """Fold in one probe: hit when concentration ≥ threshold (docs/method.md §4)."""
+    def update(self, position_xy: tuple[float, float], concentration: float,
+               flow_velocity: tuple[float, float] | None = None) -> None:
+        """Fold in one probe: hit when concentration ≥ threshold (docs/method.md §4); a hit's
+        kernel points upstream of the flow measured at the probe (``flow_velocity``; None: the
+        last one), and so do the predicted hits of the next waypoint's choice."""
+        if flow_velocity is not None:
+            self.orient(flow_velocity)
         x, y = float(position_xy[0]), float(position_xy[1])
         self.position_xy = (x, y)
         hit = self.is_hit(concentration)
@@ -206,17 +233,32 @@ class KernelTracker(GridBelief):
     def _fill_candidates(self) -> int:
         g = self.grid
         iy0, ix0 = g.cell_of(*self.position_xy)
-        return fill_candidates(
+        n = fill_candidates(
             iy0, ix0, g.ny, g.nx, self.half, self._authors, self._cand_iy, self._cand_ix
         )
+        return self._drop_land(n, iy0, ix0)
+
+    def _drop_land(self, n: int, iy0: int, ix0: int) -> int:
+        """Keep the water candidates, in order, at the front of the arrays; if the whole window
+        is land, the water cell nearest the boat's."""
+        land = self.land
+        if land is None:
+            return n
+        keep = np.flatnonzero(~land[self._cand_iy[:n], self._cand_ix[:n]])
+        if len(keep) == 0:
+            wy, wx = nearest_water_cell(land, iy0, ix0)
+            self._cand_iy[0], self._cand_ix[0] = wy, wx
+            return 1
+        m = len(keep)
+        self._cand_iy[:m] = self._cand_iy[keep]
+        self._cand_ix[:m] = self._cand_ix[keep]
+        return m
 
     def _evaluate(self) -> int:
         """Score every candidate into the work arrays; return the winner's index."""
         g = self.grid
         iy0, ix0 = g.cell_of(*self.position_xy)
-        n = fill_candidates(
-            iy0, ix0, g.ny, g.nx, self.half, self._authors, self._cand_iy, self._cand_ix
-        )
+        n = self._fill_candidates()
         q = self._belief
         a_lo, b_lo = rotated_span(self._cand_iy, self._cand_ix, n, g.nx)
         binned_prefix_dd(q, a_lo, b_lo, self._p_hi, self._p_lo)

@@ -51,6 +51,7 @@ from sourcetrack.trackers.bessel import (
     candidate_cells,
     choose_candidate,
 )
+from sourcetrack.trackers.land import land_mask, nearest_water_cell, water_candidates
 
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
 _LOG_TINY = -30.0  # below this log μ, log(1 − e^−μ) = log μ to double precision (bessel.py)
@@ -202,6 +203,7 @@ class ParticleFilter(GridBelief):
         self.log_q_bounds = (math.log(centre) - half, math.log(centre) + half)
         self.log_mu1 = unit_rate_log_table(grid, self.model, context.sonde_interval_s)
         self.mu1 = np.exp(self.log_mu1)  # underflows to 0 far upstream: e^−Q·0 = 1 is exact
+        self.land = land_mask(context.land, grid)
         self._belief = np.empty(grid.shape)
         self.reset(context.start_xy)
 
@@ -238,6 +240,13 @@ class ParticleFilter(GridBelief):
         y = g.y0 + self._rng.random(n) * g.ny * g.cell_m
         lo, hi = self.log_q_bounds
         logq = lo + self._rng.random(n) * (hi - lo)
+        if self.land is not None:  # redraw the particles that fell on land
+            ashore = self.land[self._cells(x, y)]
+            while ashore.any():
+                k = int(ashore.sum())
+                x[ashore] = g.x0 + self._rng.random(k) * g.nx * g.cell_m
+                y[ashore] = g.y0 + self._rng.random(k) * g.ny * g.cell_m
+                ashore = self.land[self._cells(x, y)]
         self._set_particles(x, y, logq, np.zeros(n))
         self._position = (float(start_xy[0]), float(start_xy[1]))
         self._hits: dict[tuple[int, int], int] = {}  # hit counts per probe cell
@@ -250,8 +259,13 @@ class ParticleFilter(GridBelief):
         self.last_hit_xy = self._position
         self.last_gain: np.ndarray | None = None
 
-    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
-        """Weight by the probe's likelihood; resample-move when the ESS is low."""
+    def update(self, position_xy: tuple[float, float], concentration: float,
+               flow_velocity: tuple[float, float] | None = None) -> None:
+        """Weight by the probe's likelihood; resample-move when the ESS is low.
+
+        The model keeps the context's flow whatever the boat measures (``flow_velocity`` is
+        not used): every resample-move re-weighs the whole probe history with one unit-rate
+        table, which assumes one uniform, steady flow (docs/harbour.md)."""
         x, y = float(position_xy[0]), float(position_xy[1])
         iy, ix = self.grid.cell_of(x, y)
         hit = self.is_hit(concentration)
@@ -306,6 +320,8 @@ class ParticleFilter(GridBelief):
             inside = ((px >= g.x0) & (px < g.x0 + g.nx * g.cell_m) & (py >= g.y0)
                       & (py < g.y0 + g.ny * g.cell_m) & (pq >= lo) & (pq <= hi))
             psy, psx = self._cells(px, py)
+            if self.land is not None:
+                inside &= ~self.land[psy, psx]  # a move onto land is refused
             self._history_loglik(psy, psx, pq, new_ll)
             u = self._rng.random(n)
             with np.errstate(over="ignore"):
@@ -323,6 +339,11 @@ class ParticleFilter(GridBelief):
         """Centre of the candidate cell with the largest expected information gain."""
         iy, ix = self.grid.cell_of(*self._position)
         cy, cx = candidate_cells(self.grid, iy, ix, self.context.candidate_window)
+        if self.land is not None:
+            cy, cx = water_candidates(cy, cx, self.land)
+            if len(cy) == 0:
+                wy, wx = nearest_water_cell(self.land, iy, ix)
+                cy, cx = np.array([wy], dtype=np.int64), np.array([wx], dtype=np.int64)
         m = min(self.params.planning_particles, len(self.w))
         idx = systematic_indices(self.w, m, 0.5)  # deterministic given the weights
         idx, count = np.unique(idx, return_counts=True)  # copies of one particle: one term

@@ -31,9 +31,7 @@ from sourcetrack.trackers.bessel import (
     BesselParams,
     BesselTracker,
     OffsetTables,
-    candidate_cells,
     choose_candidate,
-    neighbour_cells,
 )
 
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
@@ -198,12 +196,6 @@ class SpaceAwareInfotaxis(BesselTracker):
     def reset(self, start_xy: tuple[float, float]) -> None:
         super().reset(start_xy)
         self.last_j = None
-
-    def _candidates(self) -> tuple[np.ndarray, np.ndarray]:
-        iy, ix = self.grid.cell_of(*self._position)
-        if self.move_set == "window":
-            return candidate_cells(self.grid, iy, ix, self.context.candidate_window)
-        return neighbour_cells(self.grid, iy, ix, 4 if self.move_set == "neighbours4" else 8)
 
     def next_waypoint(self) -> tuple[float, float]:
         """Centre of the candidate cell with the lowest expected J (ties: ``bessel``'s rule)."""

@@ -136,13 +136,14 @@ class Spiral(PlumeFollower):
         self.peak_xy: tuple[float, float] | None = None
         self.set_goal(self.spiral.next(self.start))
 
-    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
+    def update(self, position_xy: tuple[float, float], concentration: float,
+               flow_velocity: tuple[float, float] | None = None) -> None:
         c = float(concentration)
         self._window.append(max(c, 0.0))
         if self.is_hit(c) and c > self.peak:
             self.peak = c
             self.peak_xy = (float(position_xy[0]), float(position_xy[1]))
-        super().update(position_xy, concentration)
+        super().update(position_xy, concentration, flow_velocity)
 
     def _advance(self, hit: bool) -> None:
         if not self.leg_done():

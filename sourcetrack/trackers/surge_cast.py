@@ -37,6 +37,7 @@ from pydantic import Field
 from sourcetrack.config import PositiveFloat, Section
 from sourcetrack.trackers.base import TrackerContext, register
 from sourcetrack.trackers.kernel_tracker import KernelParams, KernelTracker
+from sourcetrack.trackers.land import off_land
 
 SURGE, CAST = "surge", "cast"
 
@@ -71,19 +72,26 @@ class PlumeFollower(KernelTracker):
 
     def __init__(self, context: TrackerContext, params: Section | None = None) -> None:
         p = params if params is not None else self.Params()
-        vx, vy = context.flow_velocity
-        speed = math.hypot(vx, vy)
-        if speed == 0.0:
+        if math.hypot(*context.flow_velocity) == 0.0:
             raise ValueError("a plume follower needs a non-zero flow direction")
-        self.upstream = (-vx / speed, -vy / speed)
-        self.crosswind = (-self.upstream[1], self.upstream[0])  # upstream turned left
+        self._set_upstream(context.flow_velocity)
         g = context.grid
         self._xlim = (g.x0, g.x0 + g.nx * g.cell_m)
         self._ylim = (g.y0, g.y0 + g.ny * g.cell_m)
         self._leg_updates = max(1, math.ceil(p.leg_timeout_s / context.sonde_interval_s))
         super().__init__(context, p)
 
+    def _set_upstream(self, flow_velocity: tuple[float, float]) -> None:
+        """Upstream and crosswind unit vectors of a flow (slack water keeps the last ones)."""
+        vx, vy = float(flow_velocity[0]), float(flow_velocity[1])
+        speed = math.hypot(vx, vy)
+        if speed == 0.0:
+            return
+        self.upstream = (-vx / speed, -vy / speed)
+        self.crosswind = (-self.upstream[1], self.upstream[0])  # upstream turned left
+
     def reset(self, start_xy: tuple[float, float]) -> None:
+        self._set_upstream(self.context.flow_velocity)
         super().reset(start_xy)
         self.start = (float(start_xy[0]), float(start_xy[1]))
         self.best_hit: tuple[float, float] | None = None
@@ -95,8 +103,12 @@ class PlumeFollower(KernelTracker):
     def _begin(self) -> None:
         """Set the first plan (called at reset, after the common state)."""
 
-    def update(self, position_xy: tuple[float, float], concentration: float) -> None:
-        super().update(position_xy, concentration)
+    def update(self, position_xy: tuple[float, float], concentration: float,
+               flow_velocity: tuple[float, float] | None = None) -> None:
+        """The kernel belief's update; surges and casts then follow the flow measured here."""
+        super().update(position_xy, concentration, flow_velocity)
+        if flow_velocity is not None:
+            self._set_upstream(flow_velocity)
         hit = self.is_hit(concentration)
         if hit:
             x, y = self.position_xy
@@ -127,10 +139,10 @@ class PlumeFollower(KernelTracker):
         return (x, y)
 
     def set_goal(self, xy: tuple[float, float]) -> None:
-        """Aim at ``xy`` clipped to the workspace; ``vertex`` keeps it unclipped (a pattern's
-        geometry chains from it)."""
+        """Aim at ``xy`` clipped to the workspace (and moved off land, to the nearest water
+        cell's centre); ``vertex`` keeps it unclipped (a pattern's geometry chains from it)."""
         self.vertex = (float(xy[0]), float(xy[1]))
-        self.goal = self.clip(xy)
+        self.goal = off_land(self.grid, self.land, self.clip(xy))
         self.leg_age = 0
 
     def leg_done(self) -> bool:

@@ -22,7 +22,7 @@ class Script:
     def reset(self, xy):
         self.resets.append(xy)
 
-    def update(self, xy, c):
+    def update(self, xy, c, flow_velocity=None):
         self.updates.append((xy, c))
 
     def next_waypoint(self):

@@ -119,3 +119,48 @@ def test_reset_forgets(method):
         tracker.update(xy, c)
     tracker.reset(start)
     np.testing.assert_array_equal(np.array(tracker.belief), fresh)
+
+
+def _coast(scenario) -> np.ndarray:
+    """Land on scenario a's grid: a coast along the south edge, a headland in the north-west
+    and a breakwater from the east; the walk from start 1 to the source stays on water."""
+    ny = round(scenario.workspace.size[1] / scenario.workspace.cell)
+    nx = round(scenario.workspace.size[0] / scenario.workspace.cell)
+    land = np.zeros((ny, nx), dtype=bool)
+    land[:6, :] = True  # south coast (y < -95 m)
+    land[35:, :30] = True  # north-west headland
+    land[28:31, 60:] = True  # breakwater east of x = 50 m
+    return land
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_no_belief_and_no_waypoint_on_land(method):
+    """On a site with land (TrackerContext.land), every method keeps its belief and its
+    waypoints on water, whatever the probes say; it is handed the measured flow too."""
+    from dataclasses import replace
+
+    sc = load_scenario(SCENARIOS / "a.yaml")
+    land = _coast(sc)
+    start = sc.start(1)
+    context = replace(tracker_context(sc, start), land=land)
+    tracker = make_tracker(method, context, sc.tracker.params_for(method))
+    grid = context.grid
+    tracker.reset(start)
+    assert tracker.belief[land].max() == 0.0
+    flow = tuple(sc.flow.velocity)
+    for k, (xy, c) in enumerate(_probes(sc)):
+        assert not land[grid.cell_of(*xy)]
+        tracker.update(xy, c, flow_velocity=(flow[0], flow[1] * (1.0 + 0.1 * (k % 3))))
+        waypoint = tracker.next_waypoint()
+        belief = np.array(tracker.belief)
+        assert belief[land].max() == 0.0, "belief on land"
+        assert belief.sum() == pytest.approx(1.0, abs=1e-9)
+        assert not land[grid.cell_of(*waypoint)], f"waypoint {waypoint} on land"
+    # a boat hugging the breakwater: its candidate window is mostly land
+    for xy in ((200.0, 22.5), (240.0, 27.5), (-240.0, 70.0)):
+        if land[grid.cell_of(*xy)]:
+            continue
+        tracker.update(xy, 0.0)
+        waypoint = tracker.next_waypoint()
+        assert not land[grid.cell_of(*waypoint)], f"waypoint {waypoint} on land"
+        assert np.array(tracker.belief)[land].max() == 0.0
