@@ -22,6 +22,7 @@ from pydantic import (
     ValidationError,
     ValidationInfo,
     field_validator,
+    model_serializer,
     model_validator,
 )
 
@@ -115,11 +116,73 @@ def _registered_name(name: str, module: str, registry: str) -> str:
     return name
 
 
+def _without_none(handler: Any, model: BaseModel, names: tuple[str, ...]) -> dict[str, Any]:
+    """The model's dump without the optional site fields left unset: a scenario that does not
+    use them keeps its content keys (plume cache, trial keys) exactly as before they existed."""
+    data = handler(model)
+    for name in names:
+        if data.get(name) is None:
+            data.pop(name, None)
+    return data
+
+
+class LandFile(_Model):
+    """Land from a GeoJSON file of (Multi)Polygons, in local metres unless ``crs`` is given."""
+
+    geojson: str = Field(description="GeoJSON file of Polygon/MultiPolygon features, relative "
+                         "to the scenario file")
+    crs: str | None = Field(None, description="CRS of the coordinates (e.g. EPSG:4326); null: "
+                            "local metres (x east, y north, the workspace frame)")
+    origin: Vec2 | None = Field(None, description="the local origin in ``crs`` coordinates "
+                                "(lon, lat for a geographic CRS); needed when crs is given")
+
+    def path(self, base_dir: str) -> Path:
+        return _relative_to(self.geojson, base_dir)
+
+
+class LandFromCurrents(_Model):
+    """Land where the current file (``flow.file``) has NaN velocity."""
+
+    from_currents: Literal[True] = Field(description="true: land = the NaN cells of flow.file")
+
+
+#: A polygon: a closed ring of (x, y) vertices in local metres (first vertex = last vertex).
+Polygon = list[Vec2]
+LandSpec = list[Polygon] | LandFile | LandFromCurrents
+
+
+def _relative_to(name: str, base_dir: str) -> Path:
+    p = Path(name)
+    return p if p.is_absolute() else (Path(base_dir) / p).resolve()
+
+
 class Workspace(_Model):
-    """Rectangular workspace centred on the origin, and the tracker's grid cell."""
+    """Rectangular workspace centred on the origin, the tracker's grid cell, and land."""
 
     size: tuple[PositiveFloat, PositiveFloat] = Field(description="m, (width east, height north)")
     cell: PositiveFloat = Field(5.0, description="m, tracker grid cell")
+    land: LandSpec | None = Field(
+        None, description="land: a list of polygons in local metres (each a closed ring of "
+        "[x, y] vertices, the last equal to the first), {geojson: FILE}, or "
+        "{from_currents: true}; null: open water (docs/site.md)")
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        return _without_none(handler, self, ("land",))
+
+    @field_validator("land", mode="after")
+    @classmethod
+    def _closed_polygons(cls, land: Any) -> Any:
+        if isinstance(land, list):
+            from sourcetrack.site.geometry import check_polygon
+
+            if not land:
+                raise ValueError("is an empty list of polygons (leave it out for open water)")
+            for i, ring in enumerate(land):
+                problem = check_polygon(ring)
+                if problem:
+                    raise FieldError(f"workspace.land.{i}", problem)
+        return land
 
     @model_validator(mode="after")
     def _cells_fit(self) -> Workspace:
@@ -146,19 +209,134 @@ class Source(_Model):
     rate: PositiveFloat = Field(description="kg/s, total release rate into the mixed layer")
 
 
-class Flow(_Model):
-    velocity: Vec2 = Field(description="m/s, where the water moves to")
+class Tidal(_Model):
+    """A uniform tidal current: an ellipse of one constituent plus a steady residual.
 
-    @field_validator("velocity")
-    @classmethod
-    def _nonzero(cls, v: Vec2) -> Vec2:
-        if math.hypot(*v) <= 0:
-            raise ValueError("flow velocity must be non-zero (the trackers need a direction)")
-        return v
+    u(t) = R(orientation) · (major cos(ω t − phase), minor sin(ω t − phase)) + residual,
+    ω = 2π / period, t the plume time (s, 0 when the source starts). A positive ``minor``
+    turns anticlockwise."""
+
+    major_m_s: NonNegFloat = Field(description="m/s, amplitude along the major axis")
+    minor_m_s: FiniteFloat = Field(0.0, description="m/s, amplitude along the minor axis "
+                                   "(signed: > 0 anticlockwise); |minor| <= major")
+    orientation_deg: FiniteFloat = Field(0.0, description="deg, major axis anticlockwise from "
+                                         "east (the direction of flood at phase 0)")
+    period_s: PositiveFloat = Field(44712.0, description="s, M2 by default (12.42 h)")
+    phase_deg: FiniteFloat = Field(0.0, description="deg, phase at t = 0 is −phase")
+    residual_m_s: Vec2 = Field((0.0, 0.0), description="m/s, steady mean current")
+
+    @model_validator(mode="after")
+    def _ellipse(self) -> Tidal:
+        if abs(self.minor_m_s) > self.major_m_s:
+            raise FieldError("flow.tidal.minor_m_s", "must not exceed major_m_s in magnitude")
+        if self.major_m_s <= 0 and math.hypot(*self.residual_m_s) <= 0:
+            raise FieldError("flow.tidal", "has no current: major_m_s and residual_m_s are 0")
+        return self
+
+    def velocity_at(self, t_s: float) -> tuple[float, float]:
+        """(u, v) in m/s at plume time ``t_s``."""
+        arg = 2.0 * math.pi * t_s / self.period_s - math.radians(self.phase_deg)
+        a, b = self.major_m_s * math.cos(arg), self.minor_m_s * math.sin(arg)
+        th = math.radians(self.orientation_deg)
+        return (math.cos(th) * a - math.sin(th) * b + self.residual_m_s[0],
+                math.sin(th) * a + math.cos(th) * b + self.residual_m_s[1])
+
+    @property
+    def max_speed(self) -> float:
+        return self.major_m_s + math.hypot(*self.residual_m_s)
+
+
+class CurrentVariables(_Model):
+    """Names in a current file; null: found by CF standard name (or usual names)."""
+
+    u: str | None = Field(None, description="eastward velocity (standard name "
+                          "eastward_sea_water_velocity)")
+    v: str | None = Field(None, description="northward velocity (standard name "
+                          "northward_sea_water_velocity)")
+    x: str | None = Field(None, description="x / longitude coordinate")
+    y: str | None = Field(None, description="y / latitude coordinate")
+    time: str | None = Field(None, description="time coordinate (absent: a steady field)")
+
+
+#: Names of the ways ``flow`` may give the current (exactly one of them).
+FLOW_KINDS = ("velocity", "tidal", "file")
+_FLOW_OPTIONAL = ("velocity", "tidal", "around_land", "file", "variables", "crs", "origin",
+                  "start_time")
+
+
+class Flow(_Model):
+    """The current: exactly one of ``velocity`` (uniform, constant: the paper's), ``tidal``
+    (uniform, varying in time) or ``file`` (a CF-netCDF field); ``around_land: potential``
+    deflects a ``velocity`` or ``tidal`` far field around the land (docs/site.md)."""
+
+    velocity: Vec2 | None = Field(None, description="m/s, where the water moves to (uniform; "
+                                  "with around_land: the far field)")
+    tidal: Tidal | None = Field(None, description="a uniform tidal ellipse plus residual")
+    around_land: Literal["potential"] | None = Field(
+        None, description="potential: the far field (velocity or tidal) deflected around the "
+        "land by a potential-flow solve; null: the far field everywhere, land faces closed")
+    file: str | None = Field(None, description="CF-netCDF current file, relative to the "
+                             "scenario file")
+    variables: CurrentVariables | None = Field(None, description="file: variable names")
+    crs: str | None = Field(None, description="file: CRS of its x/y (e.g. EPSG:4326 for "
+                            "lon/lat); null: local metres")
+    origin: Vec2 | None = Field(None, description="file: the local origin in crs coordinates "
+                                "(lon, lat for a geographic crs)")
+    start_time: str | None = Field(None, description="file: the file time (ISO 8601) at plume "
+                                   "time 0; null: its first time")
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler: Any) -> dict[str, Any]:
+        return _without_none(handler, self, _FLOW_OPTIONAL)
+
+    @model_validator(mode="after")
+    def _one_kind(self) -> Flow:
+        given = [k for k in FLOW_KINDS if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise FieldError("flow", f"needs exactly one of {', '.join(FLOW_KINDS)}"
+                             + (f" (got {', '.join(given)})" if given else ""))
+        if self.velocity is not None and math.hypot(*self.velocity) <= 0:
+            raise FieldError("flow.velocity", "flow velocity must be non-zero (the trackers "
+                             "need a direction)")
+        if self.file is None:
+            for k in ("variables", "crs", "origin", "start_time"):
+                if getattr(self, k) is not None:
+                    raise FieldError(f"flow.{k}", "only applies to flow.file")
+        else:
+            if self.around_land is not None:
+                raise FieldError("flow.around_land", "does not apply to flow.file (the file's "
+                                 "field is used as it is)")
+            if self.crs is not None and self.origin is None:
+                raise FieldError("flow.origin", "is needed with flow.crs (where the local "
+                                 "frame's origin is)")
+        return self
+
+    @property
+    def kind(self) -> str:
+        """uniform, tidal, potential or file."""
+        if self.file is not None:
+            return "file"
+        if self.around_land is not None:
+            return "potential"
+        return "uniform" if self.velocity is not None else "tidal"
+
+    @property
+    def is_uniform_constant(self) -> bool:
+        """The paper's current: one velocity everywhere and always (``velocity`` holds it)."""
+        return self.kind == "uniform"
 
     @property
     def speed(self) -> float:
-        return math.hypot(*self.velocity)
+        """m/s: the uniform speed, or a bound of the speed of a tidal far field (a file's or a
+        potential flow's own bound is found when the field is built)."""
+        if self.velocity is not None:
+            return math.hypot(*self.velocity)
+        if self.tidal is not None:
+            return self.tidal.max_speed
+        return 0.0
+
+    def file_path(self, base_dir: str) -> Path | None:
+        return None if self.file is None else _relative_to(self.file, base_dir)
 
 
 #: The plume backend of a scenario whose ``plume`` section names none.
@@ -493,6 +671,13 @@ class Scenario(_Model):
             raise FieldError("tracker.max_time", f"makes {updates:,.0f} tracker updates per trial "
                               f"at {interval:g} s each ({limit_text(f'{MAX_UPDATES:,}')})")
         trusted = bool((info.context or {}).get(VALIDATED_BY_PARENT))
+        if not trusted:  # reads the site's files (a dask worker may not see them)
+            from sourcetrack.site import SiteError, check_site
+
+            try:
+                check_site(self)
+            except SiteError as exc:
+                raise FieldError(exc.field, str(exc)) from None
         self.plume.check(self, trusted)
         return self
 

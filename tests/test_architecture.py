@@ -22,6 +22,10 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
                 "sourcetrack.trial", "sourcetrack.cli", "sourcetrack.triallog", "h5py"),
     "sim": ("sourcetrack.trackers", "sourcetrack.session", "sourcetrack.campaign",
             "sourcetrack.report", "sourcetrack.trial", "sourcetrack.cli"),
+    # land and currents: below the simulator and the session, which both use them
+    "site": ("sourcetrack.sim", "sourcetrack.trackers", "sourcetrack.session",
+             "sourcetrack.campaign", "sourcetrack.report", "sourcetrack.trial",
+             "sourcetrack.cli"),
     "report": ("sourcetrack.sim", "sourcetrack.trackers", "sourcetrack.session",
                "sourcetrack.campaign", "sourcetrack.trial"),
     # the campaign runs a TrialRunner: it knows neither the simulator nor the trial; it may use

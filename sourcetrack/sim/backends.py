@@ -108,9 +108,15 @@ def realise(scenario: Scenario, trial_seed: int) -> ConcentrationField:
 
 
 def _base_config(scenario: Scenario) -> dict[str, Any]:
+    from sourcetrack.site import site_key_config
+
     data = scenario.resolved()
-    return {"workspace": {"size": data["workspace"]["size"]}, "source": data["source"],
-            "flow": data["flow"], "plume": dict(data["plume"])}
+    workspace = {"size": data["workspace"]["size"]}
+    if "land" in data["workspace"]:
+        workspace["land"] = data["workspace"]["land"]
+    # the site's files by content (empty for open water and an inline current: keys unchanged)
+    return {"workspace": workspace, "source": data["source"], "flow": data["flow"],
+            "plume": dict(data["plume"]), **site_key_config(scenario)}
 
 
 class FvPlume(PlumeSettings):
