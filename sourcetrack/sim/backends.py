@@ -177,15 +177,49 @@ class FvPlume(PlumeSettings):
             raise FieldError(field, f"with source.rate and plume.depth could give {peak:.3g} "
                              f"kg/m³ (above {MAX_CONCENTRATION:g}, float32 overflows at 3.4e38): "
                              "not a physical release")
+        speed, speed_field = _speed_bound(scenario, trusted)
         updates, advection, diffusion = cell_updates(
-            workspace.size, fine_cell, scenario.flow.speed, self.diffusivity, self.duration)
+            workspace.size, fine_cell, speed, self.diffusivity, self.duration)
         if over_limit(updates, MAX_SOLVER_UPDATES):
-            field = "flow.velocity" if advection >= diffusion else "plume.eddy_diffusivity"
+            field = speed_field if advection >= diffusion else "plume.eddy_diffusivity"
             raise FieldError(field, f"makes the plume solve about {updates:.2g} cell updates "
                              f"(about {updates / SOLVER_UPDATES_PER_S:.2g} s on one core; "
                              f"{limit_text(f'{MAX_SOLVER_UPDATES:.0e}')})")
         if self.scheme == "strang" and self.limiter not in (None, *STRANG_LIMITERS):
             raise FieldError("plume.limiter", "the strang scheme takes van_leer or upwind")
+        needs_field = scenario.workspace.land is not None or scenario.flow.kind in (
+            "potential", "file")
+        if needs_field and self.scheme != "alternating":
+            raise FieldError("plume.scheme", "land and non-uniform currents need the "
+                             "alternating scheme")
+        if scenario.flow.kind == "potential":
+            from sourcetrack.site.potential import MAX_POTENTIAL_CELLS
+
+            fine = (size[0] / fine_cell) * (size[1] / fine_cell)
+            if over_limit(fine, MAX_POTENTIAL_CELLS):
+                raise FieldError("plume.resolution", f"gives {fine:,.0f} solver cells for the "
+                                 f"potential-flow solve ({limit_text(f'{MAX_POTENTIAL_CELLS:,}')})"
+                                 ": use coarser cells")
+
+
+#: Bound of a potential flow's speed over its far field's, for the cost estimate before the
+#: solve (round obstacles: 2; a sharp corner is faster still near its tip, then the estimate is
+#: low and the solve takes longer than estimated, never longer than its real step rule needs).
+POTENTIAL_SPEEDUP_ESTIMATE = 2.0
+
+
+def _speed_bound(scenario: Scenario, trusted: bool) -> tuple[float, str]:
+    """A speed bound for the solver's cost estimate, and the field to blame for it."""
+    flow = scenario.flow
+    if flow.kind == "file":
+        if trusted:
+            return 0.0, "flow.file"
+        from sourcetrack.site import load_site
+
+        return load_site(scenario).flow.max_speed_m_s(scenario.plume.duration), "flow.file"
+    name = "flow.velocity" if flow.velocity is not None else "flow.tidal"
+    gain = POTENTIAL_SPEEDUP_ESTIMATE if flow.kind == "potential" else 1.0
+    return flow.speed * gain, name
 
 
 @register_backend
@@ -206,14 +240,30 @@ class FiniteVolume:
 
         p = scenario.plume
         assert isinstance(p, FvPlume)
+        velocity, field = solver_flow(scenario)
         return solve_plume(
             size_m=scenario.workspace.size, resolution_m=p.resolution,
             source_xy=scenario.source.position, rate_kg_s=scenario.source.rate,
             depth_m=p.depth, diffusivity_m2_s=p.diffusivity,
-            velocity_m_s=scenario.flow.velocity, duration_s=p.duration,
+            velocity_m_s=velocity, duration_s=p.duration,
             output_interval_s=p.output_interval, limiter=p.limiter, scheme=p.scheme,
-            refinement=p.refinement,
+            refinement=p.refinement, flow=field,
         )
+
+
+def solver_flow(scenario: Scenario) -> tuple[Any, Any]:
+    """What the fv solver moves the tracer with: (velocity_m_s, None) for open water in a
+    uniform current (the paper's path: constant, or a function of time for a tide), else
+    (None-equivalent, the site's ``FlowField``) for the face-velocity kernels."""
+    flow = scenario.flow
+    if scenario.workspace.land is None:
+        if flow.kind == "uniform":
+            return flow.velocity, None
+        if flow.kind == "tidal":
+            return flow.tidal.velocity_at, None
+    from sourcetrack.site import load_site
+
+    return (0.0, 0.0), load_site(scenario).flow
 
 
 class FramesPlume(PlumeSettings):

@@ -57,14 +57,19 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sourcetrack.grid import Grid
 from sourcetrack.interrupts import held_interrupts
+from sourcetrack.sim import solver_field_kernels
 from sourcetrack.sim.plume import PlumeField
 from sourcetrack.sim.solver_kernels import LIM_CODE, NG, march
 from sourcetrack.sim.solver_strang_legacy import STRANG_LIMITERS, march_strang, steps_per_interval
+
+if TYPE_CHECKING:
+    from sourcetrack.site.flow import FlowField
 
 Velocity = tuple[float, float] | Callable[[float], tuple[float, float]]
 
@@ -235,6 +240,7 @@ def solve_plume_with_budget(
     limiter: str | None = None,
     scheme: str = "alternating",
     refinement: int | None = None,
+    flow: FlowField | None = None,
 ) -> tuple[PlumeField, MassBudget]:
     """``solve_plume`` plus the per-frame mass budget (for tests and diagnostics)."""
     if scheme not in SCHEMES:
@@ -276,6 +282,11 @@ def solve_plume_with_budget(
 
     cell_m = resolution_m / fac  # internal (solver) cell
     fine = Grid(grid.nx * fac, grid.ny * fac, cell_m)
+    if flow is not None:
+        if scheme != "alternating":
+            raise ValueError("a site's current needs the alternating scheme")
+        return _solve_in_field(flow, grid, fine, fac, source_xy, rate_kg_s, depth_m,
+                               diffusivity_m2_s, n_out, output_interval_s, limiter)
     nsub, hstep, vx, vy = _schedule(
         velocity_m_s, n_out, output_interval_s, diffusivity_m2_s, cell_m, scheme
     )
@@ -338,6 +349,7 @@ def solve_plume(
     limiter: str | None = None,
     scheme: str = "alternating",
     refinement: int | None = None,
+    flow: FlowField | None = None,
 ) -> PlumeField:
     """Concentration (kg/m³) of a point source switched on at t = 0, frames every interval.
 
@@ -364,5 +376,120 @@ def solve_plume(
         limiter=limiter,
         scheme=scheme,
         refinement=refinement,
+        flow=flow,
     )
     return field
+
+
+def water_source_weights(grid: Grid, source_xy: tuple[float, float], land: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``source_weights`` without the land cells among the four (the rest renormalised, so the
+    whole release goes into the water); ValueError when all four are land."""
+    iys, ixs, w = source_weights(grid, source_xy)
+    keep = ~land[iys, ixs]
+    if not keep.any():
+        raise ValueError(f"the source at {list(source_xy)} has only land cells around it on "
+                         f"the {grid.cell_m:g} m solver grid")
+    return iys[keep], ixs[keep], w[keep] / w[keep].sum()
+
+
+def _courant(flow: FlowField, fine: Grid, t_s: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+    ux, uy = flow.face_velocities_m_s(fine, t_s)
+    if not (np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))):
+        raise ValueError(f"the current is not finite at t = {t_s:g} s")
+    return ux * (h / fine.cell_m), uy * (h / fine.cell_m)
+
+
+def _max_face_speed(flow: FlowField, fine: Grid, t_s: float) -> float:
+    ux, uy = flow.face_velocities_m_s(fine, t_s)
+    return max(float(np.max(np.abs(ux))), float(np.max(np.abs(uy))))
+
+
+def _interval_steps(flow: FlowField, fine: Grid, t0: float, interval_s: float) -> int:
+    """Fewest equal substeps with every face's |C| ≤ 1 at every substep's midpoint."""
+    if flow.steady:
+        speed = _max_face_speed(flow, fine, 0.0)
+        return max(1, math.ceil(speed * interval_s / fine.cell_m / _CMAX))
+    speeds = [_max_face_speed(flow, fine, t0 + interval_s * f)
+              for f in np.linspace(0.0, 1.0, 5)]
+    n = max(1, math.ceil(max(speeds) * interval_s / fine.cell_m / _CMAX))
+    while True:  # the midpoint fields actually used must satisfy the rule too
+        mids = [_max_face_speed(flow, fine, t0 + (k + 0.5) * interval_s / n) for k in range(n)]
+        need = max(1, math.ceil(max(mids) * interval_s / fine.cell_m / _CMAX))
+        if need <= n:
+            return n
+        n = need
+
+
+def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
+                    source_xy: tuple[float, float], rate_kg_s: float, depth_m: float,
+                    diffusivity_m2_s: float, n_out: int, interval_s: float, limiter: str
+                    ) -> tuple[PlumeField, MassBudget]:
+    """The alternating scheme with per-face velocities and land faces closed
+    (``solver_field_kernels``); the same step rules, source and frames as the uniform path."""
+    k = solver_field_kernels
+    cell_m = fine.cell_m
+    land = flow.land.mask(fine)
+    ox, oy = (np.ascontiguousarray(a, dtype=float) for a in flow.open_faces(fine))
+    iys, ixs, w = water_source_weights(fine, source_xy, land)
+    cell_volume_m3 = cell_m * cell_m * depth_m
+    src_conc_rate = rate_kg_s / cell_volume_m3
+    corr = 0.0 if limiter == "upwind" else 1.0
+    lim = LIM_CODE[limiter]
+    frames = np.empty((n_out + 1, grid.ny, grid.nx), dtype=np.float32)
+    frames[0] = 0.0
+    out_conc = np.zeros(n_out + 1)
+    mass_conc = np.zeros(n_out + 1)
+    c = np.zeros((fine.ny + 2 * NG, fine.nx + 2 * NG))
+    gx = np.empty(fine.nx + 1)
+    gy = np.empty((fine.ny + 1, fine.nx))
+    colbuf = np.empty(fine.ny + 1)
+    rowbuf = np.empty(grid.nx)
+    frame = np.empty((grid.ny, grid.nx))
+    steady_n = _interval_steps(flow, fine, 0.0, interval_s) if flow.steady else 0
+    steady_c: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+    step, outflow, tiny_min = 0, 0.0, math.inf
+    max_n, max_nd, min_h, max_h = 0, 0, math.inf, 0.0
+    progress = _PROGRESS.get()
+    with held_interrupts() as interrupts:
+        for m in range(n_out):
+            t0 = m * interval_s
+            n = steady_n or _interval_steps(flow, fine, t0, interval_s)
+            h = interval_s / n
+            if flow.steady:
+                if h not in steady_c:
+                    cx0, cy0 = _courant(flow, fine, 0.0, h)
+                    steady_c[h] = (cx0[None].copy(), cy0[None].copy())
+                cxs, cys = steady_c[h]
+                which = np.zeros(n, dtype=np.int64)
+            else:
+                pairs = [_courant(flow, fine, t0 + (j + 0.5) * h, h) for j in range(n)]
+                cxs = np.stack([p[0] for p in pairs])
+                cys = np.stack([p[1] for p in pairs])
+                which = np.arange(n, dtype=np.int64)
+            nd = math.ceil(diffusivity_m2_s * h / (cell_m * cell_m) / _DMAX - 1e-12)
+            nd = max(nd, 1 if diffusivity_m2_s > 0 else 0)
+            dnum = diffusivity_m2_s * h / (cell_m * cell_m) / nd if nd > 0 else 0.0
+            tiny = _FLUSH * src_conc_rate * h if rate_kg_s > 0 else 0.0
+            tiny_min = min(tiny_min, tiny)
+            step, out_m, total = k.march_interval(
+                c, frame, n, h, nd, cxs, cys, which, ox, oy, dnum, lim, corr, iys + NG,
+                ixs + NG, w, src_conc_rate, tiny, fac, gx, gy, colbuf, rowbuf, step)
+            outflow += out_m
+            frames[m + 1] = frame
+            out_conc[m + 1] = outflow
+            mass_conc[m + 1] = total
+            max_n, max_nd = max(max_n, n), max(max_nd, nd)
+            min_h, max_h = min(min_h, h), max(max_h, h)
+            interrupts.check()
+            if progress is not None:
+                progress((m + 1) / n_out)
+    t = np.arange(n_out + 1) * float(interval_s)
+    budget = MassBudget(released_kg=rate_kg_s * t, in_domain_kg=mass_conc * cell_volume_m3,
+                        outflow_kg=out_conc * cell_volume_m3)
+    attrs: dict = {"solver": "fv", "scheme": "alternating", "limiter": limiter,
+                   "refinement": fac, "flow": "field", "land_cells": int(land.sum()),
+                   "diffusion_passes_per_step": int(max_nd), "substeps_per_output": int(max_n),
+                   "max_step_s": float(max_h)}
+    field = PlumeField(concentration=frames, t=t, x=grid.x, y=grid.y, attrs=attrs)
+    return field, budget
