@@ -3,6 +3,8 @@ and the stop rules, as a boat's software would set them up from its survey file.
 
 from __future__ import annotations
 
+import numpy as np
+
 from sourcetrack.config import NO_EXPLORATION, Scenario
 from sourcetrack.grid import Grid
 from sourcetrack.session.behaviours.base import Area, make_behaviour
@@ -14,12 +16,28 @@ from sourcetrack.session.switching import BehaviourSwitch
 from sourcetrack.trackers import TrackerContext, make_tracker
 
 
+def site_chart(scenario: Scenario, start_xy: tuple[float, float]
+               ) -> tuple[tuple[float, float], np.ndarray | None]:
+    """What a survey team knows of a site before launch: the current measured at the start
+    when the boat is launched, and the nautical chart's land on the tracker grid (cell centres
+    on land; None for open water). Open water with one constant current: that current."""
+    if scenario.workspace.land is None and scenario.flow.kind == "uniform":
+        return tuple(scenario.flow.velocity), None
+    from sourcetrack.site import load_site, tracker_grid
+
+    site = load_site(scenario)
+    u, v = site.flow.velocity_m_s(scenario.vehicle.launch_plume_age, *start_xy)
+    land = None if site.land.empty else np.asarray(site.land_mask(tracker_grid(scenario)))
+    return (float(u), float(v)), land
+
+
 def tracker_context(scenario: Scenario, start_xy: tuple[float, float]) -> TrackerContext:
     """The public information a tracker is built from (never the true source)."""
     t = scenario.tracker
+    flow, land = site_chart(scenario, start_xy)
     return TrackerContext(
         grid=Grid.for_workspace(scenario.workspace.size, scenario.workspace.cell),
-        flow_velocity=tuple(scenario.flow.velocity),
+        flow_velocity=flow,
         start_xy=(float(start_xy[0]), float(start_xy[1])),
         threshold=scenario.sonde.threshold,
         sonde_interval_s=scenario.sonde.interval,
@@ -27,6 +45,7 @@ def tracker_context(scenario: Scenario, start_xy: tuple[float, float]) -> Tracke
         sci_mass=t.sci_mass,
         sci_threshold_m=t.sci_threshold,
         plume_diffusivity_m2_s=scenario.plume.diffusivity,
+        land=land,
     )
 
 
@@ -37,7 +56,7 @@ def build_session(scenario: Scenario, start_xy: tuple[float, float], method: str
     context = tracker_context(scenario, start_xy)
     tracker = make_tracker(method, context, scenario.tracker.params_for(method))
     guidance = make_guidance(scenario.guidance.policy, timeout_s=scenario.guidance.timeout)
-    behaviours = build_behaviours(scenario)
+    behaviours = build_behaviours(scenario, start_xy)
     min_hits = cfg.min_hits
     if scenario.search.active:
         # a search with behaviours stops on the SCI only once it has seen the plume: a belief
@@ -52,19 +71,23 @@ def build_session(scenario: Scenario, start_xy: tuple[float, float], method: str
                          behaviours=behaviours, navigator=navigator)
 
 
-def search_area(scenario: Scenario) -> Area:
-    """What the behaviours may know: the workspace bounds and the measured flow; legs end a
-    tracker cell inside the edge."""
-    return Area(half=scenario.workspace.half, flow_velocity=tuple(scenario.flow.velocity),
+def search_area(scenario: Scenario, start_xy: tuple[float, float] | None = None) -> Area:
+    """What the behaviours may know: the workspace bounds and the measured flow (on a site:
+    at the start, ``start_xy``, default the first); legs end a tracker cell inside the edge."""
+    flow = tuple(scenario.flow.velocity) if scenario.flow.velocity is not None else None
+    if scenario.flow.kind != "uniform":
+        flow, _ = site_chart(scenario, start_xy if start_xy is not None else scenario.start(1))
+    return Area(half=scenario.workspace.half, flow_velocity=flow,
                 margin=scenario.workspace.cell)
 
 
-def build_behaviours(scenario: Scenario) -> BehaviourSwitch | None:
+def build_behaviours(scenario: Scenario, start_xy: tuple[float, float] | None = None
+                     ) -> BehaviourSwitch | None:
     """The ``search:`` section's behaviours around the tracker; None for the paper's search."""
     search = scenario.search
     if not search.active:
         return None
-    area = search_area(scenario)
+    area = search_area(scenario, start_xy)
     explore = None
     if search.explore != NO_EXPLORATION:
         explore = make_behaviour(search.explore, area, search.params_for(search.explore))

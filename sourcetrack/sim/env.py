@@ -10,6 +10,11 @@ A sonde with a lag or path averaging is also given the boat's positions at the v
 sub-steps since its previous probe (the vehicle model's ``trace``), so it integrates the
 concentration along the path the boat really took.
 
+On a site (``workspace.land``, or a ``flow`` other than one constant ``velocity``) the boat
+drifts in the local current at its position and plume time and never enters land (the land
+raster at ``sourcetrack.site.point_grid``, a quarter of a tracker cell), and each observation
+carries the current at the probe's position and time, as a boat's current meter would.
+
 It never sees a tracker, and a tracker never sees it: they meet in ``sourcetrack.trial``.
 """
 
@@ -23,7 +28,7 @@ from sourcetrack.config import Scenario
 from sourcetrack.observation import Observation
 from sourcetrack.sim.backends import ConcentrationField
 from sourcetrack.sim.sonde import SondeReader
-from sourcetrack.sim.vehicle import VehicleModel, make_vehicle
+from sourcetrack.sim.vehicle import Surroundings, VehicleModel, make_vehicle
 
 
 @dataclass(frozen=True)
@@ -41,7 +46,13 @@ class SurveyEnv:
         self.step_s = float(step_s)
         self.probe_interval_s = scenario.sonde.interval
         self.acceptance_radius_m = scenario.guidance.acceptance_radius
-        self.flow_velocity = (float(scenario.flow.velocity[0]), float(scenario.flow.velocity[1]))
+        self.site = SiteSampler.for_scenario(scenario)
+        if self.site is None:
+            self.flow_velocity = (float(scenario.flow.velocity[0]),
+                                  float(scenario.flow.velocity[1]))
+        else:
+            self.flow_velocity = self.site.flow_at(scenario.vehicle.launch_plume_age,
+                                                   *scenario.start(1))
         self.vehicle: VehicleModel | None = None
         self.launch: LaunchInfo | None = None
 
@@ -50,8 +61,14 @@ class SurveyEnv:
         sc = self.scenario
         vehicle_rng, sonde_rng = (np.random.default_rng(s)
                                   for s in np.random.SeedSequence(seed).spawn(2))
+        surroundings = None
+        if self.site is not None:
+            surroundings = Surroundings(flow_at=self.site.flow_at if self.site.varies else None,
+                                        is_land=(self.site.is_land if self.site.land is not None
+                                                 else None),
+                                        t0_s=sc.vehicle.launch_plume_age)
         self.vehicle = make_vehicle(sc.vehicle, self.flow_velocity, sc.workspace.half,
-                                    vehicle_rng)
+                                    vehicle_rng, surroundings)
         self.vehicle.place(*start_xy)
         self.sonde = SondeReader(sc.sonde, self.field, sonde_rng)
         lo, hi = sc.vehicle.arming_delay
@@ -110,11 +127,54 @@ class SurveyEnv:
             probe_t = self._probes * self.probe_interval_s
             self._advance_to(probe_t)
             x, y = self.vehicle.position
-            self._probe = (probe_t, (x, y), self._read(probe_t, x, y))
+            flow = self.flow_velocity
+            if self.site is not None and self.site.varies:
+                flow = self.site.flow_at(self.launch.plume_t0_s + probe_t, x, y)
+            self._probe = (probe_t, (x, y), self._read(probe_t, x, y), flow)
             self._probes += 1
             new = True
         self._advance_to(t_s)
-        probe_t, xy, c = self._probe
+        probe_t, xy, c, flow = self._probe
         return Observation(t_s=t_s, position_xy=xy, concentration=c, probe_t_s=probe_t,
-                           new_probe=new, flow_velocity=self.flow_velocity,
-                           arrived=self.vehicle.arrived)
+                           new_probe=new, flow_velocity=flow, arrived=self.vehicle.arrived)
+
+
+class SiteSampler:
+    """A site's current and land as the boat meets them: scalar look-ups, fast enough for every
+    vehicle sub-step (the land is a raster: a dict-free index into a boolean array)."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        from sourcetrack.site import load_site, point_grid
+
+        site = load_site(scenario)
+        self._flow = site.flow
+        self.varies = not (site.flow.uniform and site.flow.steady)
+        self._uniform = None if self.varies else site.flow.uniform_velocity_m_s(0.0)
+        self.grid = point_grid(scenario)
+        self.land = None if site.land.empty else np.asarray(site.land.mask(self.grid))
+
+    @classmethod
+    def for_scenario(cls, scenario: Scenario) -> SiteSampler | None:
+        """None for open water with one constant current (the original model, bit for bit)."""
+        if scenario.workspace.land is None and scenario.flow.kind == "uniform":
+            return None
+        return cls(scenario)
+
+    def flow_at(self, t_s: float, x_m: float, y_m: float) -> tuple[float, float]:
+        """The current (m/s) at plume time ``t_s`` and a point."""
+        if self._uniform is not None:
+            return (float(self._uniform[0]), float(self._uniform[1]))
+        u, v = self._flow.velocity_m_s(t_s, x_m, y_m)
+        return (float(u), float(v))
+
+    def is_land(self, x_m: float, y_m: float) -> bool:
+        """On land (the raster's cell containing the point is land); outside the grid: no."""
+        land = self.land
+        if land is None:
+            return False
+        g = self.grid
+        ix = int((x_m - g.x0) // g.cell_m)
+        iy = int((y_m - g.y0) // g.cell_m)
+        if 0 <= iy < g.ny and 0 <= ix < g.nx:
+            return bool(land[iy, ix])
+        return False
