@@ -283,6 +283,41 @@ def trial(
     _say(json.dumps(result.to_dict()))
 
 
+scenario_app = typer.Typer(no_args_is_help=True, help="Scenario files: check a site.")
+app.add_typer(scenario_app, name="scenario")
+
+
+@scenario_app.command("check")
+def scenario_check(
+    scenario: Annotated[Path, typer.Argument(help="Scenario YAML file.")],
+    out: Annotated[Path | None, typer.Option(
+        help="PNG to write (default: results/site/<name>.png).")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help=SET_HELP)] = None,
+) -> None:
+    """Validate a scenario and draw its site (land, currents as arrows, source, starts) to a
+    PNG, before anything is simulated. Bad input: one line naming the file and field, exit 2."""
+    (sc,) = _load([scenario], set_)  # validates the site too: files, land, starts, source
+    png = out if out is not None else Path("results/site") / f"{sc.name}.png"
+    if png.suffix.lower() != ".png":
+        raise InputError(f"{png} must end in .png", field="--out")
+    _check_dirs(out=png.parent)
+    from sourcetrack.plotting import plot_site
+    from sourcetrack.site import load_site, tracker_grid
+
+    site = load_site(sc)
+    grid = tracker_grid(sc)
+    land = site.land_mask(grid)
+    speed = site.flow.max_speed_m_s(sc.plume.duration)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    plot_site(sc, png)
+    _say(f"{scenario}: valid; workspace {sc.workspace.size[0]:g} x {sc.workspace.size[1]:g} m, "
+         f"{grid.nx} x {grid.ny} tracker cells, {int(land.sum())} on land "
+         f"({100.0 * land.mean():.1f} %); current {sc.flow.kind}"
+         f"{'' if site.flow.steady else ', time-varying'}, at most {speed:.2f} m/s; "
+         f"source and {len(sc.starts)} start(s) on water")
+    _say(f"figure: {png}")
+
+
 def _int_list(text: str | None, option: str) -> list[int] | None:
     if text is None:
         return None

@@ -170,13 +170,15 @@ def plume_snapshots_figure(
     im = None
     for ax, age, frame in zip(axes.ravel(), ages, frames, strict=False):
         im = _show_concentration(ax, plume, frame, norm)
+        if scenario.workspace.land is not None:
+            draw_land(ax, scenario)
         _threshold_contour(ax, plume, frame, thr)
         ax.plot(*scenario.source.position, marker="*", color="r", mec="k", ms=11, ls="none",
                 label="source")
         _mark_starts(ax, scenario)
         iy, ix = np.nonzero(frame >= thr)
         starts = np.asarray(scenario.starts, float).reshape(-1, 2)
-        flow_arrow(ax, scenario.flow.velocity, _extent(plume),
+        flow_arrow(ax, scenario_flow_arrow_velocity(scenario), _extent(plume),
                    avoid=(np.concatenate([plume.x[ix], starts[:, 0]]),
                           np.concatenate([plume.y[iy], starts[:, 1]])))
         ax.set_title(f"{scenario.name}: {_age_title(age, scenario, plume)}", fontsize=10)
@@ -332,6 +334,8 @@ def trial_figure(log_path: Path, plume: PlumeField, scenario: Scenario):
     frame = plume.frame(age)
     norm = _concentration_norm([frame], thr)
     im = _show_concentration(ax, plume, frame, norm)
+    if scenario.workspace.land is not None:
+        draw_land(ax, scenario)
     _threshold_contour(ax, plume, frame, thr)
     ax.plot(ts["x"], ts["y"], color="w", lw=0.8, alpha=0.8, label="USV track (probes)")
     steered = ts["behaviour"] != "track"  # exploring or re-acquiring (docs/exploration.md)
@@ -358,7 +362,7 @@ def trial_figure(log_path: Path, plume: PlumeField, scenario: Scenario):
                                    ec="m", ls=":", lw=1.0,
                                    label=f"final {scenario.tracker.sci_mass:.0%}-SCI"))
     iy, ix = np.nonzero(frame >= thr)
-    flow_arrow(ax, scenario.flow.velocity, _extent(plume),
+    flow_arrow(ax, scenario_flow_arrow_velocity(scenario), _extent(plume),
                avoid=(np.concatenate([ts["x"], wx, plume.x[ix]]),
                       np.concatenate([ts["y"], wy, plume.y[iy]])))
     ax.set_xlim(_extent(plume)[:2])
@@ -438,3 +442,96 @@ def plot_trial(log_path: Path, plume: PlumeField, scenario: Scenario) -> list[Pa
         outputs.append(_save(fig, Path(f"{stem}_{suffix}.png")))
         plt.close(fig)
     return outputs
+
+
+# ----------------------------------------------------------------------------- sites
+#: Arrows across the workspace's longer side in a site drawing.
+SITE_ARROWS = 24
+
+
+def scenario_flow_arrow_velocity(scenario: Scenario) -> tuple[float, float]:
+    """The one vector the plume and trial figures' arrow shows: the constant current, or on a
+    site the current at the source when the boat is launched."""
+    if scenario.flow.velocity is not None and scenario.flow.kind == "uniform":
+        return tuple(scenario.flow.velocity)
+    from sourcetrack.site import load_site
+
+    u, v = load_site(scenario).flow.velocity_m_s(scenario.vehicle.launch_plume_age,
+                                                 *scenario.source.position)
+    return float(u), float(v)
+
+
+def draw_land(ax, scenario: Scenario) -> bool:
+    """Land in grey at a quarter of the tracker cell; False when the site has none."""
+    from sourcetrack.site import load_site, point_grid
+
+    site = load_site(scenario)
+    if site.land.empty:
+        return False
+    g = point_grid(scenario)
+    mask = np.asarray(site.land.mask(g), dtype=float)
+    ax.imshow(np.ma.masked_equal(mask, 0.0), origin="lower", cmap="Greys", vmin=0.0, vmax=1.6,
+              extent=[g.x0, g.x0 + g.nx * g.cell_m, g.y0, g.y0 + g.ny * g.cell_m],
+              interpolation="nearest", aspect="equal", zorder=1)
+    return True
+
+
+def draw_currents(ax, scenario: Scenario, t_s: float):
+    """The current at plume time ``t_s`` as arrows on a regular lattice over the water (their
+    length is the speed, one scale for the figure); returns the quiver."""
+    from sourcetrack.site import load_site
+
+    site = load_site(scenario)
+    hx, hy = scenario.workspace.half
+    step = 2 * max(hx, hy) / SITE_ARROWS
+    xs = np.arange(-hx + step / 2, hx, step)
+    ys = np.arange(-hy + step / 2, hy, step)
+    xx, yy = np.meshgrid(xs, ys)
+    u, v = (np.broadcast_to(np.asarray(a, float), xx.shape).copy()
+            for a in site.flow.velocity_m_s(t_s, xx, yy))
+    water = ~np.asarray(site.land.contains(xx, yy), dtype=bool)
+    speed = np.hypot(u, v)[water]
+    typical = float(np.median(speed)) if speed.size else 0.0
+    # the median current is 0.8 of the lattice step long (the fastest may overlap)
+    return ax.quiver(xx[water], yy[water], u[water], v[water], speed, cmap="viridis",
+                     angles="xy", scale_units="xy", scale=max(typical, 1e-9) / (0.8 * step),
+                     width=0.0025, zorder=2)
+
+
+def plot_site(scenario: Scenario, out_png: Path) -> Path:
+    """The site before anything is simulated: land, the current as arrows (at the launch age,
+    and at the end of the longest search when the current changes in time), the source, the
+    starts and the tracker grid's extent."""
+    from sourcetrack.site import load_site
+
+    plt = _pyplot()
+    site = load_site(scenario)
+    t0 = scenario.vehicle.launch_plume_age
+    times = [t0] if site.flow.steady else [t0, t0 + scenario.tracker.max_time]
+    hx, hy = scenario.workspace.half
+    fig, axes = plt.subplots(1, len(times), figsize=(6.4 * len(times), 6.4 * hy / hx + 1.2),
+                             squeeze=False)
+    for ax, t in zip(axes[0], times, strict=True):
+        has_land = draw_land(ax, scenario)
+        q = draw_currents(ax, scenario, t)
+        ax.plot(*scenario.source.position, marker="*", color="r", mec="k", ms=13, ls="none",
+                label="source", zorder=4)
+        for k, (sx, sy) in enumerate(scenario.starts, start=1):
+            ax.plot(sx, sy, marker="o", mfc="c", mec="k", ms=8, ls="none", zorder=4,
+                    label="starts" if k == 1 else "_nolegend_")
+            ax.annotate(str(k), (sx, sy), xytext=(5, 4), textcoords="offset points",
+                        color="k", fontsize=8, zorder=5)
+        ax.set_xlim(-hx, hx)
+        ax.set_ylim(-hy, hy)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("y (m)")
+        kind = scenario.flow.kind
+        ax.set_title(f"{scenario.name}: current ({kind}) at plume age {t:.0f} s"
+                     + (", land grey" if has_land else ""), fontsize=10)
+        fig.colorbar(q, ax=ax, shrink=0.8, label="current speed (m/s)")
+        ax.legend(loc="upper left", fontsize=8, framealpha=0.8)
+    fig.tight_layout()
+    out = _save(fig, Path(out_png))
+    plt.close(fig)
+    return out

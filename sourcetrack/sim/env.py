@@ -12,7 +12,8 @@ concentration along the path the boat really took.
 
 On a site (``workspace.land``, or a ``flow`` other than one constant ``velocity``) the boat
 drifts in the local current at its position and plume time and never enters land (the land
-raster at ``sourcetrack.site.point_grid``, a quarter of a tracker cell), and each observation
+exact test of the site's land, consulted only near the shore of a raster a quarter of a tracker
+cell fine), and each observation
 carries the current at the probe's position and time, as a boat's current meter would.
 
 It never sees a tracker, and a tracker never sees it: they meet in ``sourcetrack.trial``.
@@ -141,7 +142,10 @@ class SurveyEnv:
 
 class SiteSampler:
     """A site's current and land as the boat meets them: scalar look-ups, fast enough for every
-    vehicle sub-step (the land is a raster: a dict-free index into a boolean array)."""
+    vehicle sub-step. Land: a raster (``site.point_grid``) says "water" or "land" away from the
+    shore; in the raster cells at the shore (a land cell with a water neighbour, or the reverse)
+    the site's exact test (``Land.contains``: the polygons, or a current file's NaN nodes)
+    decides."""
 
     def __init__(self, scenario: Scenario) -> None:
         from sourcetrack.site import load_site, point_grid
@@ -151,7 +155,21 @@ class SiteSampler:
         self.varies = not (site.flow.uniform and site.flow.steady)
         self._uniform = None if self.varies else site.flow.uniform_velocity_m_s(0.0)
         self.grid = point_grid(scenario)
-        self.land = None if site.land.empty else np.asarray(site.land.mask(self.grid))
+        self._land = site.land
+        self.land = None
+        if not site.land.empty:
+            raster = np.asarray(site.land.mask(self.grid))
+            grown = np.pad(raster, 1, mode="edge")
+            any_land = np.zeros_like(raster)
+            all_land = np.ones_like(raster)
+            ny, nx = raster.shape
+            for dy in range(3):
+                for dx in range(3):
+                    window = grown[dy:dy + ny, dx:dx + nx]
+                    any_land |= window
+                    all_land &= window
+            # 0 water, 1 land, 2 shore (ask the exact test)
+            self.land = np.where(all_land, 1, np.where(any_land, 2, 0)).astype(np.int8)
 
     @classmethod
     def for_scenario(cls, scenario: Scenario) -> SiteSampler | None:
@@ -175,6 +193,9 @@ class SiteSampler:
         g = self.grid
         ix = int((x_m - g.x0) // g.cell_m)
         iy = int((y_m - g.y0) // g.cell_m)
-        if 0 <= iy < g.ny and 0 <= ix < g.nx:
-            return bool(land[iy, ix])
-        return False
+        if not (0 <= iy < g.ny and 0 <= ix < g.nx):
+            return False
+        kind = land[iy, ix]
+        if kind == 2:
+            return bool(self._land.contains(x_m, y_m))
+        return bool(kind)
