@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 
-.PHONY: install test lint bench reproduce extended methods clean
+.PHONY: install test lint bench reproduce extended methods site clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -51,6 +51,16 @@ ALTERNATIVES := \
 	bessel-D0.125:bessel:tracker.bessel.diffusivity=0.125 \
 	bessel-D2:bessel:tracker.bessel.diffusivity=2 \
 	bessel-neighbours4:bessel:tracker.bessel.move_set=neighbours4
+
+# The harbour (issue 14, docs/harbour.md): check and draw the site, then every method x start
+# with a fixed number of trials per cell, and the table. Not part of `make reproduce`.
+SITE ?= results/site
+SITE_TRIALS ?= 6
+site: $(STAMP)
+	$(BIN)/sourcetrack scenario check scenarios/site/harbour.yaml --out $(SITE)/harbour.png
+	$(BIN)/sourcetrack simulate scenarios/site/harbour.yaml --out $(PLUMES) --plot
+	$(BIN)/python bench/harbour_study.py --out $(SITE)/study --plumes $(PLUMES) \
+		--trials $(SITE_TRIALS) --jobs $(JOBS) --table $(SITE)/table.md
 
 reproduce: $(STAMP)
 	$(BIN)/sourcetrack simulate $(SCENARIOS) --out $(PLUMES) --plot
