@@ -165,6 +165,71 @@ def _integrate(pos, exit_step, release_t, n_released, src_x, src_y, vel_x, vel_y
         off += n_released[k]
 
 
+@njit(cache=True, error_model="numpy")
+def _step_in_site(k, pos, exit_step, release_t, n_rel, src_x, src_y, mean_u, mean_v, shift_x,
+                  shift_y, dt, half_x, half_y, kx, ky, phase, dir_x, dir_y, amp_a, amp_b,
+                  mode_speed, walk_scale, noise, off, land, x0g, y0g, cell
+                  ):  # pragma: no cover - compiled
+    """One step of ``_integrate`` in a site's current: puff j moves with the mean current
+    ``mean_u[j], mean_v[j]`` at its centre (evaluated by the caller), and a move that ends on
+    land (a True cell of ``land``, a grid of ``cell`` m from (x0g, y0g)) is reflected."""
+    n_modes = kx.shape[0]
+    for j in range(n_rel):
+        if exit_step[j] <= k:
+            pos[k + 1, j, 0] = pos[k, j, 0]
+            pos[k + 1, j, 1] = pos[k, j, 1]
+            continue
+        t_k = k * dt
+        if release_t[j] > t_k:
+            h = (k + 1) * dt - release_t[j]
+            x0 = src_x
+            y0 = src_y
+        else:
+            h = dt
+            x0 = pos[k, j, 0]
+            y0 = pos[k, j, 1]
+        ux = mean_u[j]
+        uy = mean_v[j]
+        for m in range(n_modes):
+            th = kx[m] * (x0 - shift_x) + ky[m] * (y0 - shift_y) + phase[m]
+            s = mode_speed * (amp_b[k, m] * math.cos(th) - amp_a[k, m] * math.sin(th))
+            ux += s * dir_x[m]
+            uy += s * dir_y[m]
+        w = walk_scale * math.sqrt(h)
+        x1 = x0 + ux * h + w * noise[off + j, 0]
+        y1 = y0 + uy * h + w * noise[off + j, 1]
+        if _on_land(x1, y1, land, x0g, y0g, cell):
+            x1, y1 = _reflect(x0, y0, x1, y1, land, x0g, y0g, cell)
+        pos[k + 1, j, 0] = x1
+        pos[k + 1, j, 1] = y1
+        if x1 < -half_x or x1 > half_x or y1 < -half_y or y1 > half_y:
+            exit_step[j] = k + 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _on_land(x, y, land, x0g, y0g, cell):  # pragma: no cover - compiled
+    ix = int(math.floor((x - x0g) / cell))
+    iy = int(math.floor((y - y0g) / cell))
+    if ix < 0 or iy < 0 or iy >= land.shape[0] or ix >= land.shape[1]:
+        return False  # outside the workspace: the puff leaves
+    return land[iy, ix]
+
+
+@njit(cache=True, error_model="numpy")
+def _reflect(x0, y0, x1, y1, land, x0g, y0g, cell):  # pragma: no cover - compiled
+    """A move (x0, y0) -> (x1, y1) ending on land, reflected: mirror the x part of the move
+    (a coast across x), else the y part, else both; if every mirror is land too, stay."""
+    dx = x1 - x0
+    dy = y1 - y0
+    if not _on_land(x0 - dx, y1, land, x0g, y0g, cell):
+        return x0 - dx, y1
+    if not _on_land(x1, y0 - dy, land, x0g, y0g, cell):
+        return x1, y0 - dy
+    if not _on_land(x0 - dx, y0 - dy, land, x0g, y0g, cell):
+        return x0 - dx, y0 - dy
+    return x0, y0
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _centre(j, k, t, pos, release_t, dt, src_x, src_y):  # pragma: no cover - compiled
     """Centre of puff j at time t in step k (linear between stored steps; from the source for
@@ -349,12 +414,17 @@ def realise_puffs(scenario: Scenario, rng: np.random.Generator) -> PuffField:
     pos[:] = scenario.source.position
     exit_step = np.full(n_p, n_st + 1, dtype=np.int64)
     hx, hy = scenario.workspace.half
-    vx, vy = (float(v) for v in scenario.flow.velocity)
-    _integrate(pos, exit_step, release_t, n_released, float(scenario.source.position[0]),
-               float(scenario.source.position[1]), vx, vy, dt, hx, hy,
-               kvec[:, 0].copy(), kvec[:, 1].copy(), phase, kvec[:, 1] / knorm,
-               -kvec[:, 0] / knorm, amps[0], amps[1], p.meander_speed * math.sqrt(2.0 / m),
-               math.sqrt(2.0 * p.relative_diffusivity), noise)
+    modes = (kvec[:, 0].copy(), kvec[:, 1].copy(), phase, kvec[:, 1] / knorm,
+             -kvec[:, 0] / knorm, amps[0], amps[1], p.meander_speed * math.sqrt(2.0 / m),
+             math.sqrt(2.0 * p.relative_diffusivity), noise)
+    sx, sy = (float(v) for v in scenario.source.position)
+    attrs: dict[str, Any] = {"solver": "puff"}
+    if scenario.flow.is_uniform_constant and scenario.workspace.land is None:
+        vx, vy = (float(v) for v in scenario.flow.velocity)
+        _integrate(pos, exit_step, release_t, n_released, sx, sy, vx, vy, dt, hx, hy, *modes)
+    else:
+        _integrate_in_site(scenario, pos, exit_step, release_t, n_released, sx, sy, dt, modes)
+        attrs["land"] = "reflecting"
     cell = scenario.workspace.cell
     xs = np.arange(-hx + cell / 2, hx, cell)
     ys = np.arange(-hy + cell / 2, hy, cell)
@@ -364,7 +434,36 @@ def realise_puffs(scenario: Scenario, rng: np.random.Generator) -> PuffField:
                      puff_mass_kg=scenario.source.rate / p.puff_rate, depth_m=p.depth,
                      initial_radius_m=p.initial_radius, growth_rate_m2_s=p.growth_rate,
                      puff_rate_per_s=p.puff_rate, x=xs, y=ys, t=frames_t,
-                     attrs={"solver": "puff"})
+                     attrs=attrs)
+
+
+def _integrate_in_site(scenario: Scenario, pos: np.ndarray, exit_step: np.ndarray,
+                       release_t: np.ndarray, n_released: np.ndarray, sx: float, sy: float,
+                       dt: float, modes: tuple) -> None:
+    """``_integrate`` in the site's current (``sourcetrack.site``): step by step, the mean
+    current at each present puff's centre, moves onto land reflected (docs/site.md). The
+    meander pattern is carried by the current at the source (integrated over time)."""
+    from sourcetrack.site import load_site, point_grid
+
+    site = load_site(scenario)
+    grid = point_grid(scenario)
+    land = np.ascontiguousarray(site.land.mask(grid))
+    hx, hy = scenario.workspace.half
+    shift_x = shift_y = 0.0
+    off = 0
+    for k in range(pos.shape[0] - 1):
+        t_k = k * dt
+        n_rel = int(n_released[k])
+        start = np.where((release_t[:n_rel] > t_k)[:, None], (sx, sy), pos[k, :n_rel])
+        mean_u, mean_v = site.flow.velocity_m_s(t_k, start[:, 0], start[:, 1])
+        _step_in_site(k, pos, exit_step, release_t, n_rel, sx, sy,
+                      np.ascontiguousarray(mean_u, dtype=float),
+                      np.ascontiguousarray(mean_v, dtype=float), shift_x, shift_y, dt, hx, hy,
+                      *modes, off, land, grid.x0, grid.y0, grid.cell_m)
+        off += n_rel
+        su, sv = site.flow.velocity_m_s(t_k, sx, sy)
+        shift_x += float(su) * dt
+        shift_y += float(sv) * dt
 
 
 @register_backend

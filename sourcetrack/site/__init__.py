@@ -28,7 +28,7 @@ if TYPE_CHECKING:
     from sourcetrack.config import Scenario
 
 __all__ = ["FlowField", "Land", "Site", "load_site", "open_faces", "site_key_config",
-           "tracker_grid", "check_site", "SiteError"]
+           "tracker_grid", "point_grid", "check_site", "SiteError"]
 
 #: Bump when a change of the land or flow code changes the fields it produces.
 SITE_REVISION = 1
