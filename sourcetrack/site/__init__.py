@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sourcetrack.errors import InputError
@@ -82,7 +83,27 @@ def _cache_key(scenario: Scenario) -> tuple:
 
     data = scenario.resolved()
     return (content_hash({"w": data["workspace"], "f": data["flow"], "p": data["plume"]}),
-            scenario.base_dir)
+            scenario.base_dir, *(_stamp(p) for p in _site_files(scenario)))
+
+
+def _site_files(scenario: Scenario) -> list[Path]:
+    from sourcetrack.config import LandFile
+
+    files = []
+    if scenario.flow.file is not None:
+        files.append(scenario.flow.file_path(scenario.base_dir))
+    if isinstance(scenario.workspace.land, LandFile):
+        files.append(scenario.workspace.land.path(scenario.base_dir))
+    return files
+
+
+def _stamp(path: Path) -> tuple:
+    """A file's identity for the in-process cache: an edited file is read again."""
+    try:
+        st = path.stat()
+    except OSError:
+        return (str(path), None)
+    return (str(path), st.st_size, st.st_mtime_ns)
 
 
 def load_site(scenario: Scenario) -> Site:
