@@ -240,9 +240,19 @@ def ensure_plume_status(
 
 
 def downstream_edge_m(scenario: Scenario) -> float:
-    """Distance (m) from the source to the workspace edge along the flow."""
-    (sx, sy), (vx, vy) = scenario.source.position, scenario.flow.velocity
+    """Distance (m) from the source to the workspace edge along the flow (at the source, at
+    plume time 0 for a current that varies; inf when it is still there)."""
+    sx, sy = scenario.source.position
+    if scenario.flow.is_uniform_constant:
+        vx, vy = scenario.flow.velocity
+    else:
+        from sourcetrack.site import load_site
+
+        u, v = load_site(scenario).flow.velocity_m_s(0.0, sx, sy)
+        vx, vy = float(u), float(v)
     speed = math.hypot(vx, vy)
+    if speed <= 0.0:
+        return math.inf
     ux, uy = vx / speed, vy / speed
     hx, hy = scenario.workspace.half
     out = math.inf
