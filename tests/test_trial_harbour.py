@@ -86,3 +86,27 @@ def test_the_session_plans_around_the_breakwater(harbour):
         x, y = here[0] + f * (p[0] - here[0]), here[1] + f * (p[1] - here[1])
         assert not land.contains(x, y).any()
         here = p
+
+
+def test_commanded_through_the_breakwater_the_boat_stops_at_its_shore(harbour, monkeypatch):
+    """No session: the environment is told to go straight through the breakwater. The physics
+    alone keep the boat off land (it ends against the breakwater's south face)."""
+    sc, plume = harbour
+    land = load_site(sc).land
+    positions: list[tuple[float, float]] = []
+    advance = vehicle_module.BlueBoat.advance
+
+    def recording(self, waypoint, duration_s, acceptance_radius_m, trace=None):
+        steps: list[tuple[float, float]] = []
+        advance(self, waypoint, duration_s, acceptance_radius_m, steps)
+        positions.extend(steps)
+
+    monkeypatch.setattr(vehicle_module.BlueBoat, "advance", recording)
+    env = SurveyEnv(sc, plume, sc.update_interval_s)
+    env.reset(0, sc.start(3))
+    for _ in range(60):
+        env.step((10.0, 25.0))
+    xy = np.array(positions)
+    assert not land.contains(xy[:, 0], xy[:, 1]).any()
+    assert env.vehicle.groundings > 0
+    assert -10.0 < env.vehicle.position[1] < -5.0  # at the breakwater's south face (y = -5)
