@@ -133,21 +133,29 @@ def _coast(scenario) -> np.ndarray:
     return land
 
 
+@pytest.mark.parametrize("site", ["coast", "harbour"])
 @pytest.mark.parametrize("method", METHODS)
-def test_no_belief_and_no_waypoint_on_land(method):
+def test_no_belief_and_no_waypoint_on_land(method, site):
     """On a site with land (TrackerContext.land), every method keeps its belief and its
-    waypoints on water, whatever the probes say; it is handed the measured flow too."""
+    waypoints on water, whatever the probes say; it is handed the measured flow too. Sites: a
+    coast drawn on scenario a's grid, and the shipped harbour (its chart from the scenario)."""
     from dataclasses import replace
 
-    sc = load_scenario(SCENARIOS / "a.yaml")
-    land = _coast(sc)
-    start = sc.start(1)
-    context = replace(tracker_context(sc, start), land=land)
+    if site == "coast":
+        sc = load_scenario(SCENARIOS / "a.yaml")
+        start = sc.start(1)
+        context = replace(tracker_context(sc, start), land=_coast(sc))
+    else:
+        sc = load_scenario(SCENARIOS / "site" / "harbour.yaml")
+        start = sc.start(1)
+        context = tracker_context(sc, start)
+    land = context.land
+    assert land is not None and land.any()
     tracker = make_tracker(method, context, sc.tracker.params_for(method))
     grid = context.grid
     tracker.reset(start)
     assert tracker.belief[land].max() == 0.0
-    flow = tuple(sc.flow.velocity)
+    flow = context.flow_velocity
     for k, (xy, c) in enumerate(_probes(sc)):
         assert not land[grid.cell_of(*xy)]
         tracker.update(xy, c, flow_velocity=(flow[0], flow[1] * (1.0 + 0.1 * (k % 3))))
@@ -157,7 +165,8 @@ def test_no_belief_and_no_waypoint_on_land(method):
         assert belief.sum() == pytest.approx(1.0, abs=1e-9)
         assert not land[grid.cell_of(*waypoint)], f"waypoint {waypoint} on land"
     # a boat hugging the breakwater: its candidate window is mostly land
-    for xy in ((200.0, 22.5), (240.0, 27.5), (-240.0, 70.0)):
+    for xy in ((200.0, 22.5), (240.0, 27.5), (-240.0, 70.0), (10.0, -7.5), (-115.0, -60.0),
+               (0.0, 7.5)):
         if land[grid.cell_of(*xy)]:
             continue
         tracker.update(xy, 0.0)
