@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import statistics
 import subprocess
 import sys
@@ -34,6 +35,15 @@ def run(out: Path, plumes: Path, trials: int, jobs: int) -> None:
            "--max-trials", str(trials)]
     print(" ".join(cmd), flush=True)
     subprocess.run(cmd, check=True, cwd=REPO)
+
+
+def _number(text: str | None) -> float | None:
+    """A CSV number; None when empty or NaN (a trial without a first hit)."""
+    try:
+        value = float(text) if text else math.nan
+    except ValueError:
+        return None
+    return None if math.isnan(value) else value
 
 
 def _mean(values: list[float]) -> str:
@@ -61,7 +71,7 @@ def table(out: Path) -> str:
                 continue
             ok = [r for r in rs if r["success"] == "True"]
             loc = [r for r in ok if r["localised"] == "True"]
-            hits = [float(r["first_hit_s"]) for r in rs if r.get("first_hit_s")]
+            hits = [h for h in (_number(r.get("first_hit_s")) for r in rs) if h is not None]
             lines.append(
                 f"| {method_label(m)} | {v.rsplit('-', 1)[1]} | {len(rs)} | {len(ok)} | "
                 f"{len(loc)} | {_mean([float(r['runtime_s']) for r in ok])} | "
