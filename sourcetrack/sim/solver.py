@@ -421,6 +421,17 @@ def _interval_steps(flow: FlowField, fine: Grid, t0: float, interval_s: float) -
         n = need
 
 
+def divergence_rel(flow: FlowField, fine: Grid, land: np.ndarray) -> float:
+    """Largest |net face outflow| of a water cell over the largest face flow, at t = 0: 0 for a
+    divergence-free field, about 1 where the flow runs into a wall (docs/site.md)."""
+    ux, uy = flow.face_velocities_m_s(fine, 0.0)
+    top = max(float(np.max(np.abs(ux))), float(np.max(np.abs(uy))))
+    if top <= 0.0:
+        return 0.0
+    net = (ux[:, 1:] - ux[:, :-1]) + (uy[1:] - uy[:-1])
+    return float(np.max(np.abs(net[~land]), initial=0.0) / top)
+
+
 def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
                     source_xy: tuple[float, float], rate_kg_s: float, depth_m: float,
                     diffusivity_m2_s: float, n_out: int, interval_s: float, limiter: str
@@ -489,6 +500,7 @@ def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
                         outflow_kg=out_conc * cell_volume_m3)
     attrs: dict = {"solver": "fv", "scheme": "alternating", "limiter": limiter,
                    "refinement": fac, "flow": "field", "land_cells": int(land.sum()),
+                   "divergence_rel": divergence_rel(flow, fine, land),
                    "diffusion_passes_per_step": int(max_nd), "substeps_per_output": int(max_n),
                    "max_step_s": float(max_h)}
     field = PlumeField(concentration=frames, t=t, x=grid.x, y=grid.y, attrs=attrs)

@@ -107,8 +107,10 @@ class GriddedCurrents:
             u = (1.0 - a) * self.u[k] + a * self.u[k + 1]
             v = (1.0 - a) * self.v[k] + a * self.v[k + 1]
         out = (np.nan_to_num(u, nan=0.0), np.nan_to_num(v, nan=0.0))
-        if len(self._weights) > 64:  # a small cache: the solver asks for the same t twice
-            self._weights.clear()
+        times = [x for x in self._weights if isinstance(x, tuple) and x[0] == "t"]
+        if len(times) > 64:  # a small cache of node fields (point queries repeat t)
+            for x in times:
+                del self._weights[x]
         self._weights[key] = out
         return out
 
@@ -125,15 +127,37 @@ class GriddedCurrents:
         return self._bilinear(u, *st), self._bilinear(v, *st)
 
     def face_velocities_m_s(self, grid: Grid, t_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Normal velocities at the face centres of ``grid`` (stencils cached per grid)."""
+        """Normal velocities at the face centres of ``grid``: each record's faces are
+        interpolated once (the last few kept), then linear in time between two records (the
+        same as interpolating the nodes in time first: both steps are linear)."""
+        if self.steady or t_s <= self.t_s[0]:
+            return self._record_faces(grid, 0)
+        if t_s >= self.t_s[-1]:
+            return self._record_faces(grid, len(self.t_s) - 1)
+        k = int(np.searchsorted(self.t_s, t_s, side="right") - 1)
+        a = (t_s - self.t_s[k]) / (self.t_s[k + 1] - self.t_s[k])
+        (ux0, uy0), (ux1, uy1) = self._record_faces(grid, k), self._record_faces(grid, k + 1)
+        return (1.0 - a) * ux0 + a * ux1, (1.0 - a) * uy0 + a * uy1
+
+    def _record_faces(self, grid: Grid, k: int) -> tuple[np.ndarray, np.ndarray]:
+        key = ("faces", grid, k)
+        hit = self._weights.get(key)
+        if hit is not None:
+            return hit
         st = self._weights.get(grid)
         if st is None:
             from sourcetrack.site.flow import _face_points
 
             (xfx, xfy), (yfx, yfy) = _face_points(grid)
             st = self._weights[grid] = (self._stencil(xfx, yfx), self._stencil(xfy, yfy))
-        u, v = self._records(t_s)
-        return self._bilinear(u, *st[0]), self._bilinear(v, *st[1])
+        u = np.nan_to_num(self.u[k], nan=0.0)
+        v = np.nan_to_num(self.v[k], nan=0.0)
+        faces = (self._bilinear(u, *st[0]), self._bilinear(v, *st[1]))
+        for old in [x for x in self._weights if isinstance(x, tuple) and x[:2] == ("faces", grid)
+                    and abs(x[2] - k) > 2]:
+            del self._weights[old]  # a few records per grid: the run moves forward in time
+        self._weights[key] = faces
+        return faces
 
     def nan_at(self, x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
         """True where the nearest node (in native coordinates) is NaN at the first record."""
