@@ -844,6 +844,13 @@ def parse_overrides(items: list[str], *, option: str = "--set") -> dict[str, Any
     return out
 
 
+def _unset_site_field(head: list[str], last: str) -> bool:
+    """A site field left out of the dump because it is unset (``workspace.land``,
+    ``flow.tidal``, ...): ``--set`` may still give it."""
+    model = {("workspace",): Workspace, ("flow",): Flow}.get(tuple(head))
+    return model is not None and last in model.model_fields
+
+
 def with_overrides(scenario: Scenario, overrides: dict[str, Any], *, path: str) -> Scenario:
     """A copy of ``scenario`` with dotted fields replaced, validated again like the file.
 
@@ -865,7 +872,7 @@ def with_overrides(scenario: Scenario, overrides: dict[str, Any], *, path: str) 
             if not isinstance(node, dict) or k not in node:
                 raise InputError("is not a known field", path=path, field=f"--set {cut(dotted)}")
             node = node[k]
-        new_setting = switched and head == ["plume"]
+        new_setting = (switched and head == ["plume"]) or _unset_site_field(head, last)
         if not isinstance(node, dict) or (last not in node and not new_setting):
             raise InputError("is not a known field", path=path, field=f"--set {cut(dotted)}")
         node[last] = value

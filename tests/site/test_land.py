@@ -135,3 +135,23 @@ def test_open_water_scenarios_dump_no_site_fields():
     data = sc.resolved()
     assert data["flow"] == {"velocity": [1.2247, 1.2247]}
     assert set(data["workspace"]) == {"size", "cell"}
+
+
+def test_set_may_give_an_unset_site_field(tmp_path):
+    from sourcetrack.config import with_overrides
+
+    sc = load_scenario(scenario_file(tmp_path))
+    tide = with_overrides(sc, {"flow.velocity": None, "flow.tidal": {"major_m_s": 0.5}},
+                          path="s.yaml")
+    assert tide.flow.kind == "tidal"
+    walled = with_overrides(sc, {"workspace.land": [SQUARE]}, path="s.yaml")
+    assert walled.workspace.land is not None
+
+
+def test_a_missing_optional_package_says_how_to_install_it(tmp_path, monkeypatch):
+    write_geojson(tmp_path / "coast.geojson", [SQUARE])
+    monkeypatch.setitem(sys.modules, "shapely", None)  # import shapely now fails
+    with pytest.raises(InputError) as err:
+        load_scenario(scenario_file(tmp_path, workspace__land={"geojson": "coast.geojson"}))
+    assert err.value.field == "workspace.land" and "pip install 'sourcetrack[site]'" in str(
+        err.value)
