@@ -83,12 +83,15 @@ def _wall_land() -> Land:
     return Land(polygons=([ring],))
 
 
-@pytest.mark.parametrize("kind", ["potential", "uniform"])
+@pytest.mark.parametrize("kind", ["potential", "tidal-potential", "uniform"])
 def test_no_mass_enters_land_and_mass_is_conserved(kind):
     land = _wall_land()
     grid = Grid.for_workspace((200.0, 100.0), 1.25)
     if kind == "potential":
         flow = PotentialFlow(lambda t: (1.0, 0.0), 1.0, land, grid, steady=True)
+    elif kind == "tidal-potential":  # the far field turns and slackens: faces per substep
+        flow = PotentialFlow(lambda t: (1.2 * math.cos(t / 40.0), 0.6 * math.sin(t / 40.0)),
+                             1.4, land, grid, steady=False)
     else:  # the far field everywhere, land faces closed: the water stops at the wall
         flow = UniformFlow((1.0, 0.0), land)
     field, budget = _solve(flow, res=1.25, refinement=1, source=(-30.0, -10.0), duration=90.0)
@@ -98,9 +101,13 @@ def test_no_mass_enters_land_and_mass_is_conserved(kind):
     assert field.concentration.min() >= 0.0
     assert budget.imbalance_rel < 1e-6
     # the plume does reach the wall (so "nothing in land" is a real constraint)
-    coast = np.zeros_like(mask)
-    coast[:, :-1] |= mask[:, 1:] & ~mask[:, :-1]
-    assert field.concentration[-1][coast].max() > 0.01
+    coast = np.zeros_like(mask)  # water cells beside the wall, on any side
+    coast[:, :-1] |= mask[:, 1:]
+    coast[:, 1:] |= mask[:, :-1]
+    coast[:-1] |= mask[1:]
+    coast[1:] |= mask[:-1]
+    coast &= ~mask
+    assert field.concentration[:, coast].max() > 0.01
 
 
 def test_a_divergent_field_stays_non_negative_and_conserves_mass():
