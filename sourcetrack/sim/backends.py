@@ -192,6 +192,8 @@ class FvPlume(PlumeSettings):
         if needs_field and self.scheme != "alternating":
             raise FieldError("plume.scheme", "land and non-uniform currents need the "
                              "alternating scheme")
+        if scenario.workspace.land is not None and not trusted:
+            _check_source_in_water(scenario, fine_cell)
         if scenario.flow.kind == "potential":
             from sourcetrack.site.potential import MAX_POTENTIAL_CELLS
 
@@ -200,6 +202,21 @@ class FvPlume(PlumeSettings):
                 raise FieldError("plume.resolution", f"gives {fine:,.0f} solver cells for the "
                                  f"potential-flow solve ({limit_text(f'{MAX_POTENTIAL_CELLS:,}')})"
                                  ": use coarser cells")
+
+
+def _check_source_in_water(scenario: Scenario, fine_cell: float) -> None:
+    """The solver spreads the release over the water cells among the four around the source:
+    there must be one (a source in a gap narrower than a solver cell has none)."""
+    from sourcetrack.grid import Grid
+    from sourcetrack.sim.solver import source_weights
+    from sourcetrack.site import load_site
+
+    fine = Grid.for_workspace(scenario.workspace.size, fine_cell)
+    land = load_site(scenario).land.mask(fine)
+    iys, ixs, _ = source_weights(fine, scenario.source.position)
+    if land[iys, ixs].all():
+        raise FieldError("source.position", f"has only land cells around it on the "
+                         f"{fine_cell:g} m solver grid: move it into open water")
 
 
 #: Bound of a potential flow's speed over its far field's, for the cost estimate before the

@@ -182,8 +182,11 @@ def check_site(scenario: Scenario) -> None:
     or source on land, a workspace all land, a bad file. Called by the config's cross-checks."""
     if scenario.workspace.land is None and scenario.flow.file is None:
         return
+    key = _cache_key(scenario)
+    with _LOCK:
+        cached = _CACHE.get(key)
     try:
-        site = _build(scenario)
+        site = cached or _build(scenario)
     except SiteError:
         raise
     except ValueError as exc:  # a missing optional package, a bad CRS
@@ -203,7 +206,7 @@ def check_site(scenario: Scenario) -> None:
         if bool(land.contains(*start)):
             raise SiteError(f"starts.{i}", f"{list(start)} is on land (workspace.land)")
     with _LOCK:
-        _CACHE[_cache_key(scenario)] = site
+        _CACHE[key] = site
 
 
 def site_key_config(scenario: Scenario) -> dict[str, Any]:

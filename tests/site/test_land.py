@@ -155,3 +155,14 @@ def test_a_missing_optional_package_says_how_to_install_it(tmp_path, monkeypatch
         load_scenario(scenario_file(tmp_path, workspace__land={"geojson": "coast.geojson"}))
     assert err.value.field == "workspace.land" and "pip install 'sourcetrack[site]'" in str(
         err.value)
+
+
+def test_a_source_in_a_gap_narrower_than_a_solver_cell_is_refused(tmp_path):
+    # two walls 0.5 m apart around the source: its four solver cells (1.25 m) are all land
+    left = [[-60.0, -20.0], [-50.3, -20.0], [-50.3, 20.0], [-60.0, 20.0], [-60.0, -20.0]]
+    right = [[-49.8, -20.0], [-40.0, -20.0], [-40.0, 20.0], [-49.8, 20.0], [-49.8, -20.0]]
+    path = scenario_file(tmp_path, workspace__land=[left, right],
+                         source={"position": [-50.0, 2.5], "rate": 1.0})
+    with pytest.raises(InputError) as err:
+        load_scenario(path)
+    assert err.value.field == "source.position" and "only land cells" in str(err.value)
