@@ -393,31 +393,30 @@ def water_source_weights(grid: Grid, source_xy: tuple[float, float], land: np.nd
     return iys[keep], ixs[keep], w[keep] / w[keep].sum()
 
 
-def _courant(flow: FlowField, fine: Grid, t_s: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+def _faces_at(flow: FlowField, fine: Grid, t_s: float) -> tuple[np.ndarray, np.ndarray]:
     ux, uy = flow.face_velocities_m_s(fine, t_s)
     if not (np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))):
         raise ValueError(f"the current is not finite at t = {t_s:g} s")
-    return ux * (h / fine.cell_m), uy * (h / fine.cell_m)
+    return ux, uy
 
 
-def _max_face_speed(flow: FlowField, fine: Grid, t_s: float) -> float:
-    ux, uy = flow.face_velocities_m_s(fine, t_s)
-    return max(float(np.max(np.abs(ux))), float(np.max(np.abs(uy))))
+def _max_speed(faces: tuple[np.ndarray, np.ndarray]) -> float:
+    return max(float(np.max(np.abs(faces[0]))), float(np.max(np.abs(faces[1]))))
 
 
-def _interval_steps(flow: FlowField, fine: Grid, t0: float, interval_s: float) -> int:
-    """Fewest equal substeps with every face's |C| ≤ 1 at every substep's midpoint."""
-    if flow.steady:
-        speed = _max_face_speed(flow, fine, 0.0)
+def _interval_faces(flow: FlowField, fine: Grid, t0: float, interval_s: float
+                    ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Face velocities at the midpoints of the fewest equal substeps of an output interval
+    with every face's |C| ≤ 1 at each of them (their count is the substep count)."""
+    def steps_for(speed: float) -> int:
         return max(1, math.ceil(speed * interval_s / fine.cell_m / _CMAX))
-    speeds = [_max_face_speed(flow, fine, t0 + interval_s * f)
-              for f in np.linspace(0.0, 1.0, 5)]
-    n = max(1, math.ceil(max(speeds) * interval_s / fine.cell_m / _CMAX))
-    while True:  # the midpoint fields actually used must satisfy the rule too
-        mids = [_max_face_speed(flow, fine, t0 + (k + 0.5) * interval_s / n) for k in range(n)]
-        need = max(1, math.ceil(max(mids) * interval_s / fine.cell_m / _CMAX))
+
+    n = steps_for(max(_max_speed(_faces_at(flow, fine, t0 + interval_s * f)) for f in (0, 1)))
+    while True:  # the midpoint fields actually used must satisfy the rule
+        mids = [_faces_at(flow, fine, t0 + (k + 0.5) * interval_s / n) for k in range(n)]
+        need = steps_for(max(_max_speed(f) for f in mids))
         if need <= n:
-            return n
+            return mids
         n = need
 
 
@@ -457,27 +456,30 @@ def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
     colbuf = np.empty(fine.ny + 1)
     rowbuf = np.empty(grid.nx)
     frame = np.empty((grid.ny, grid.nx))
-    steady_n = _interval_steps(flow, fine, 0.0, interval_s) if flow.steady else 0
-    steady_c: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+    steady_c: tuple[np.ndarray, np.ndarray] | None = None
+    if flow.steady:
+        faces = _faces_at(flow, fine, 0.0)
+        steady_n = max(1, math.ceil(_max_speed(faces) * interval_s / cell_m / _CMAX))
+        h = interval_s / steady_n
+        steady_c = (faces[0][None] * (h / cell_m), faces[1][None] * (h / cell_m))
     step, outflow, tiny_min = 0, 0.0, math.inf
     max_n, max_nd, min_h, max_h = 0, 0, math.inf, 0.0
     progress = _PROGRESS.get()
     with held_interrupts() as interrupts:
         for m in range(n_out):
             t0 = m * interval_s
-            n = steady_n or _interval_steps(flow, fine, t0, interval_s)
-            h = interval_s / n
-            if flow.steady:
-                if h not in steady_c:
-                    cx0, cy0 = _courant(flow, fine, 0.0, h)
-                    steady_c[h] = (cx0[None].copy(), cy0[None].copy())
-                cxs, cys = steady_c[h]
+            if steady_c is not None:
+                n = steady_n
+                cxs, cys = steady_c
                 which = np.zeros(n, dtype=np.int64)
             else:
-                pairs = [_courant(flow, fine, t0 + (j + 0.5) * h, h) for j in range(n)]
-                cxs = np.stack([p[0] for p in pairs])
-                cys = np.stack([p[1] for p in pairs])
+                mids = _interval_faces(flow, fine, t0, interval_s)
+                n = len(mids)
+                scale = interval_s / n / cell_m
+                cxs = np.stack([f[0] for f in mids]) * scale
+                cys = np.stack([f[1] for f in mids]) * scale
                 which = np.arange(n, dtype=np.int64)
+            h = interval_s / n
             nd = math.ceil(diffusivity_m2_s * h / (cell_m * cell_m) / _DMAX - 1e-12)
             nd = max(nd, 1 if diffusivity_m2_s > 0 else 0)
             dnum = diffusivity_m2_s * h / (cell_m * cell_m) / nd if nd > 0 else 0.0
