@@ -57,7 +57,8 @@ def test_a_uniform_field_gives_the_uniform_path_plume(velocity):
 
 def test_solid_body_rotation_draws_the_arc():
     """Released at r0 from t = 0, the tracer covers the arc 0 .. Ωt uniformly in angle: its
-    centroid is at angle Ωt/2 and radius r0 sin(Ωt/2)/(Ωt/2), its mean radius is r0."""
+    centroid is at angle Ωt/2 and radius r0 sin(Ωt/2)/(Ωt/2), its mean radius is r0.
+    Measured: centroid 0.10 m off, mean radius 0.04 m off (1 m cells)."""
     omega, r0, t_end = 0.02, 50.0, 78.0  # a quarter turn, 1 m/s at r0
     flow = _Analytic(lambda x, y: (-omega * y, omega * x), max_speed=omega * 150.0)
     field, budget = _solve(flow, size=(200.0, 200.0), res=1.0, source=(r0, 0.0),
@@ -68,9 +69,9 @@ def test_solid_body_rotation_draws_the_arc():
     cx, cy = (c * xx).sum() / m, (c * yy).sum() / m
     phi = omega * t_end
     r_c = r0 * math.sin(phi / 2) / (phi / 2)
-    assert math.hypot(cx - r_c * math.cos(phi / 2), cy - r_c * math.sin(phi / 2)) < 1.0
+    assert math.hypot(cx - r_c * math.cos(phi / 2), cy - r_c * math.sin(phi / 2)) < 0.5
     mean_r = (c * np.hypot(xx, yy)).sum() / m
-    assert abs(mean_r - r0) < 0.5  # no spiralling out (or in) of the split scheme
+    assert abs(mean_r - r0) < 0.2  # no spiralling out (or in) of the split scheme
     # the front: nothing has gone past the angle the first release reached (beyond 5°)
     angle = np.arctan2(yy, xx)
     ahead = (angle > phi + math.radians(5)) | (angle < -math.radians(5))
