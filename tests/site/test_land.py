@@ -166,3 +166,16 @@ def test_a_source_in_a_gap_narrower_than_a_solver_cell_is_refused(tmp_path):
     with pytest.raises(InputError) as err:
         load_scenario(path)
     assert err.value.field == "source.position" and "only land cells" in str(err.value)
+
+
+def test_open_water_plume_keys_hold_nothing_of_the_site():
+    """The plume key (and so every trial key) of an open-water scenario in a uniform current
+    hashes what it hashed before sites existed."""
+    from sourcetrack.sim.store import plume_config
+
+    for name in ("a.yaml", "turbulent/a.yaml"):
+        cfg = plume_config(load_scenario(REPO / "scenarios" / name))
+        assert set(cfg) <= {"workspace", "source", "flow", "plume", "solver_revision",
+                            "puff_revision"}
+        assert cfg["workspace"] == {"size": [500.0, 250.0]}
+        assert cfg["flow"] == {"velocity": [1.2247, 1.2247]}
