@@ -135,3 +135,47 @@ def test_open_water_scenarios_dump_no_site_fields():
     data = sc.resolved()
     assert data["flow"] == {"velocity": [1.2247, 1.2247]}
     assert set(data["workspace"]) == {"size", "cell"}
+
+
+def test_set_may_give_an_unset_site_field(tmp_path):
+    from sourcetrack.config import with_overrides
+
+    sc = load_scenario(scenario_file(tmp_path))
+    tide = with_overrides(sc, {"flow.velocity": None, "flow.tidal": {"major_m_s": 0.5}},
+                          path="s.yaml")
+    assert tide.flow.kind == "tidal"
+    walled = with_overrides(sc, {"workspace.land": [SQUARE]}, path="s.yaml")
+    assert walled.workspace.land is not None
+
+
+def test_a_missing_optional_package_says_how_to_install_it(tmp_path, monkeypatch):
+    write_geojson(tmp_path / "coast.geojson", [SQUARE])
+    monkeypatch.setitem(sys.modules, "shapely", None)  # import shapely now fails
+    with pytest.raises(InputError) as err:
+        load_scenario(scenario_file(tmp_path, workspace__land={"geojson": "coast.geojson"}))
+    assert err.value.field == "workspace.land" and "pip install 'sourcetrack[site]'" in str(
+        err.value)
+
+
+def test_a_source_in_a_gap_narrower_than_a_solver_cell_is_refused(tmp_path):
+    # two walls 0.5 m apart around the source: its four solver cells (1.25 m) are all land
+    left = [[-60.0, -20.0], [-50.3, -20.0], [-50.3, 20.0], [-60.0, 20.0], [-60.0, -20.0]]
+    right = [[-49.8, -20.0], [-40.0, -20.0], [-40.0, 20.0], [-49.8, 20.0], [-49.8, -20.0]]
+    path = scenario_file(tmp_path, workspace__land=[left, right],
+                         source={"position": [-50.0, 2.5], "rate": 1.0})
+    with pytest.raises(InputError) as err:
+        load_scenario(path)
+    assert err.value.field == "source.position" and "only land cells" in str(err.value)
+
+
+def test_open_water_plume_keys_hold_nothing_of_the_site():
+    """The plume key (and so every trial key) of an open-water scenario in a uniform current
+    hashes what it hashed before sites existed."""
+    from sourcetrack.sim.store import plume_config
+
+    for name in ("a.yaml", "turbulent/a.yaml"):
+        cfg = plume_config(load_scenario(REPO / "scenarios" / name))
+        assert set(cfg) <= {"workspace", "source", "flow", "plume", "solver_revision",
+                            "puff_revision"}
+        assert cfg["workspace"] == {"size": [500.0, 250.0]}
+        assert cfg["flow"] == {"velocity": [1.2247, 1.2247]}
