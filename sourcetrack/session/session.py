@@ -32,6 +32,19 @@ from sourcetrack.session.switching import TRACK, BehaviourSwitch
 from sourcetrack.trackers.base import SCI, Tracker, is_hit
 
 
+def takes_measured_flow(tracker: Tracker) -> bool:
+    """Whether ``tracker.update`` takes the ``flow_velocity`` keyword (every built-in does; a
+    plug-in written before it existed does not, and is called as it was)."""
+    import inspect
+
+    try:
+        params = inspect.signature(tracker.update).parameters.values()
+    except (TypeError, ValueError):
+        return False
+    return any(p.name == "flow_velocity" or p.kind is inspect.Parameter.VAR_KEYWORD
+               for p in params)
+
+
 @dataclass(frozen=True)
 class Decision:
     waypoint: tuple[float, float] | None  # a new waypoint to command, or None: keep the last
@@ -54,6 +67,7 @@ class SearchSession:
         paper's search, the tracker steers throughout); ``navigator``: routes around land
         (None: open water, every goal is commanded as it is)."""
         self.navigator = navigator
+        self._tell_flow = takes_measured_flow(tracker)
         self.tracker = tracker
         self.behaviours = behaviours
         self.guidance = guidance
@@ -91,8 +105,11 @@ class SearchSession:
 
     def observe(self, obs: Observation) -> Decision:
         """Fold in the newest probe, then decide: stop, a new waypoint, or keep going."""
-        self.tracker.update(obs.position_xy, obs.concentration,
-                            flow_velocity=obs.flow_velocity)
+        if self._tell_flow:
+            self.tracker.update(obs.position_xy, obs.concentration,
+                                flow_velocity=obs.flow_velocity)
+        else:  # a method written before the argument: it keeps its context's flow
+            self.tracker.update(obs.position_xy, obs.concentration)
         self.updates += 1
         hit = obs.new_probe and self.is_hit(obs.concentration)
         if hit:

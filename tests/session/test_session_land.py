@@ -118,3 +118,15 @@ def test_open_water_sessions_command_the_goal_itself():
     s = SearchSession(tr, EveryUpdate(), [MaxTime(100.0, 1.0)], threshold=0.1)
     s.start((-10.0, -5.0))
     assert s.observe(_obs(0.0)).waypoint == (0.5, -5.0)
+
+
+def test_a_method_without_the_flow_argument_is_called_as_before():
+    class Old(Goals):
+        def update(self, xy, c):
+            self.flows.append("old")
+
+    tr = Old([(-5.0, -5.0)])
+    s = _session(tr)
+    s.start((-10.0, -5.0))
+    s.observe(_obs(0.0))
+    assert tr.flows == ["old"]
