@@ -75,10 +75,16 @@ def search_area(scenario: Scenario, start_xy: tuple[float, float] | None = None)
     """What the behaviours may know: the workspace bounds and the measured flow (on a site:
     at the start, ``start_xy``, default the first); legs end a tracker cell inside the edge."""
     flow = tuple(scenario.flow.velocity) if scenario.flow.velocity is not None else None
-    if scenario.flow.kind != "uniform":
-        flow, _ = site_chart(scenario, start_xy if start_xy is not None else scenario.start(1))
+    on_land = None
+    if scenario.flow.kind != "uniform" or scenario.workspace.land is not None:
+        flow, land = site_chart(scenario, start_xy if start_xy is not None else scenario.start(1))
+        if land is not None:
+            grid = Grid.for_workspace(scenario.workspace.size, scenario.workspace.cell)
+
+            def on_land(xy: tuple[float, float]) -> bool:
+                return bool(land[grid.cell_of(*xy)])
     return Area(half=scenario.workspace.half, flow_velocity=flow,
-                margin=scenario.workspace.cell)
+                margin=scenario.workspace.cell, on_land=on_land)
 
 
 def build_behaviours(scenario: Scenario, start_xy: tuple[float, float] | None = None

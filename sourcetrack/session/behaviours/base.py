@@ -12,8 +12,8 @@ selects it. Adding one is one file in this package (or a plug-in with ``@registe
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 from sourcetrack.registry import Registry, package_preloader
@@ -28,6 +28,9 @@ class Area:
     half: XY  # m, half width and half height of the workspace
     flow_velocity: XY  # m/s, measured on site
     margin: float = 5.0  # m, legs end at least this far inside the workspace edge
+    #: the chart: True where a point is on land (None: open water); leg ends on land are
+    #: skipped (docs/harbour.md)
+    on_land: Callable[[XY], bool] | None = field(default=None, compare=False, repr=False)
 
     @property
     def upstream(self) -> XY:
@@ -84,7 +87,8 @@ class LegPlan:
     Subclasses define ``legs(anchor, position)``: an endless generator of end points (before
     clipping). ``begin`` starts the plan; ``waypoint`` returns the current end point, moving on
     once the boat is within ``arrive_m`` of it. End points are clipped into the workspace and
-    repeated points skipped, so every commanded waypoint lies inside it.
+    repeated points skipped, so every commanded waypoint lies inside it; on a site, end points on
+    land are skipped too.
     """
 
     name: ClassVar[str]
@@ -113,8 +117,11 @@ class LegPlan:
     def _advance(self, position: XY) -> None:
         assert self._legs is not None, "begin() first"
         last = self.target if self.target is not None else position
+        on_land = self.area.on_land
         for _ in range(self.MAX_SKIP):
             nxt = self.area.clip(next(self._legs))
+            if on_land is not None and on_land(nxt):
+                continue  # a leg end on land: on to the next one
             if math.hypot(nxt[0] - last[0], nxt[1] - last[1]) > 1e-6:
                 break
         self.target = nxt
