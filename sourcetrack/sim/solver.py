@@ -453,7 +453,6 @@ def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
     c = np.zeros((fine.ny + 2 * NG, fine.nx + 2 * NG))
     gx = np.empty(fine.nx + 1)
     gy = np.empty((fine.ny + 1, fine.nx))
-    colbuf = np.empty(fine.ny + 1)
     rowbuf = np.empty(grid.nx)
     frame = np.empty((grid.ny, grid.nx))
     steady_c: tuple[np.ndarray, np.ndarray] | None = None
@@ -487,7 +486,7 @@ def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
             tiny_min = min(tiny_min, tiny)
             step, out_m, total = k.march_interval(
                 c, frame, n, h, nd, cxs, cys, which, ox, oy, dnum, lim, corr, iys + NG,
-                ixs + NG, w, src_conc_rate, tiny, fac, gx, gy, colbuf, rowbuf, step)
+                ixs + NG, w, src_conc_rate, tiny, fac, gx, gy, rowbuf, step)
             outflow += out_m
             frames[m + 1] = frame
             out_conc[m + 1] = outflow

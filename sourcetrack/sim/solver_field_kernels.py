@@ -161,7 +161,7 @@ def _ghost_rows(c, cy):  # pragma: no cover - compiled
 
 
 @njit(cache=True, error_model="numpy")
-def _pass_y(c, gy, colbuf, advect, cy, oy, lim, corr, dnum, tiny):  # pragma: no cover
+def _pass_y(c, gy, advect, cy, oy, lim, corr, dnum, tiny):  # pragma: no cover
     """One y pass over the whole field: all face fluxes from the old values, then the update."""
     ny = c.shape[0] - 2 * NG
     nx = c.shape[1] - 2 * NG
@@ -180,13 +180,18 @@ def _pass_y(c, gy, colbuf, advect, cy, oy, lim, corr, dnum, tiny):  # pragma: no
             for i in range(nx):
                 ci = c0 + i
                 gk[i] = dnum * (c[r - 1, ci] - c[r, ci]) * oy[k, i]
-    if advect:  # divergent cells, column by column (through a buffer: gy is row-major)
-        for i in range(nx):
-            for k in range(ny + 1):
-                colbuf[k] = gy[k, i]
-            _limit_divergent(colbuf, c[lo : lo + ny, c0 + i])
-            for k in range(ny + 1):
-                gy[k, i] = colbuf[k]
+    if advect:  # divergent cells (both y faces outgoing), row by row
+        for j in range(ny):
+            below = gy[j]
+            above = gy[j + 1]
+            row = c[lo + j, c0 : c0 + nx]
+            for i in range(nx):
+                if below[i] < 0.0 and above[i] > 0.0:
+                    total = above[i] - below[i]
+                    if total > row[i]:
+                        s = row[i] / total
+                        below[i] *= s
+                        above[i] *= s
     out = 0.0
     for i in range(nx):
         out += gy[ny, i] - gy[0, i]
@@ -201,20 +206,20 @@ def _pass_y(c, gy, colbuf, advect, cy, oy, lim, corr, dnum, tiny):  # pragma: no
 
 
 @njit(cache=True, error_model="numpy")
-def sweep_y(c, gy, colbuf, cy, oy, dnum, nd, lim, corr, diff_first, tiny):  # pragma: no cover
+def sweep_y(c, gy, cy, oy, dnum, nd, lim, corr, diff_first, tiny):  # pragma: no cover
     out = 0.0
     for p in range(2):
         if (p == 0) != diff_first:
-            out += _pass_y(c, gy, colbuf, True, cy, oy, lim, corr, 0.0, tiny)
+            out += _pass_y(c, gy, True, cy, oy, lim, corr, 0.0, tiny)
         else:
             for _ in range(nd):
-                out += _pass_y(c, gy, colbuf, False, cy, oy, lim, corr, dnum, tiny)
+                out += _pass_y(c, gy, False, cy, oy, lim, corr, dnum, tiny)
     return out
 
 
 @njit(cache=True, error_model="numpy")
 def march_interval(c, frame, n, h, nd, cxs, cys, which, ox, oy, dnum, lim, corr, src_iy,
-                   src_ix, src_w, src_conc_rate, tiny, fac, gx, gy, colbuf, rowbuf, step
+                   src_ix, src_w, src_conc_rate, tiny, fac, gx, gy, rowbuf, step
                    ):  # pragma: no cover - compiled
     """March one output interval of ``n`` substeps of ``h`` seconds; substep k moves with the
     Courant numbers ``cxs[which[k]]``, ``cys[which[k]]``. Fills ``frame`` with the fac × fac
@@ -227,9 +232,9 @@ def march_interval(c, frame, n, h, nd, cxs, cys, which, ox, oy, dnum, lim, corr,
             c[src_iy[s], src_ix[s]] += src_w[s] * src_conc_rate * 0.5 * h
         if step % 2 == 0:
             outflow += sweep_x(c, gx, cx, ox, dnum, nd, lim, corr, False, tiny)
-            outflow += sweep_y(c, gy, colbuf, cy, oy, dnum, nd, lim, corr, False, tiny)
+            outflow += sweep_y(c, gy, cy, oy, dnum, nd, lim, corr, False, tiny)
         else:
-            outflow += sweep_y(c, gy, colbuf, cy, oy, dnum, nd, lim, corr, True, tiny)
+            outflow += sweep_y(c, gy, cy, oy, dnum, nd, lim, corr, True, tiny)
             outflow += sweep_x(c, gx, cx, ox, dnum, nd, lim, corr, True, tiny)
         for s in range(src_w.shape[0]):
             c[src_iy[s], src_ix[s]] += src_w[s] * src_conc_rate * 0.5 * h
