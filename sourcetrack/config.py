@@ -170,19 +170,40 @@ class Workspace(_Model):
     def _dump(self, handler: Any) -> dict[str, Any]:
         return _without_none(handler, self, ("land",))
 
-    @field_validator("land", mode="after")
+    @field_validator("land", mode="before")
     @classmethod
-    def _closed_polygons(cls, land: Any) -> Any:
-        if isinstance(land, list):
-            from sourcetrack.site.geometry import check_polygon
+    def _land_form(cls, land: Any) -> Any:
+        """Validate the one form ``land`` takes (its errors name the field plainly, not the
+        union's every branch) and the closing rule of inline polygons."""
+        if land is None or isinstance(land, LandFile | LandFromCurrents):
+            return land
+        if isinstance(land, dict) and "geojson" in land:
+            return _validate_section(LandFile, land, "workspace.land")
+        if isinstance(land, dict) and "from_currents" in land:
+            return _validate_section(LandFromCurrents, land, "workspace.land")
+        if not isinstance(land, list | tuple):
+            raise FieldError("workspace.land", "expected a list of polygons, {geojson: FILE} "
+                             f"or {{from_currents: true}}, got {cut(repr(land))}")
+        if not land:
+            raise FieldError("workspace.land", "is an empty list of polygons (leave it out for "
+                             "open water)")
+        from pydantic import TypeAdapter
 
-            if not land:
-                raise ValueError("is an empty list of polygons (leave it out for open water)")
-            for i, ring in enumerate(land):
-                problem = check_polygon(ring)
-                if problem:
-                    raise FieldError(f"workspace.land.{i}", problem)
-        return land
+        try:
+            rings = TypeAdapter(list[Polygon]).validate_python(land)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            loc = ".".join(str(p) for p in err["loc"])
+            raise FieldError(f"workspace.land.{loc}", f"{err['msg'][0].lower()}"
+                             f"{err['msg'][1:]} (a polygon is a list of [x, y] vertices)"
+                             ) from None
+        from sourcetrack.site.geometry import check_polygon
+
+        for i, ring in enumerate(rings):
+            problem = check_polygon(ring)
+            if problem:
+                raise FieldError(f"workspace.land.{i}", problem)
+        return rings
 
     @model_validator(mode="after")
     def _cells_fit(self) -> Workspace:

@@ -179,3 +179,16 @@ def test_open_water_plume_keys_hold_nothing_of_the_site():
                             "puff_revision"}
         assert cfg["workspace"] == {"size": [500.0, 250.0]}
         assert cfg["flow"] == {"velocity": [1.2247, 1.2247]}
+
+
+@pytest.mark.parametrize(("land", "field", "needle"), [
+    ("coast.geojson", "workspace.land", "expected a list of polygons"),
+    ([[1.0, 2.0]], "workspace.land.0.0", "valid tuple"),
+    ([[[0, 0], [1, 0], [1, 1], [0, "a"], [0, 0]]], "workspace.land.0.3.1", "valid number"),
+    ({"geojson": "a.json", "extra": 1}, "workspace.land.extra", "not a known field"),
+    ([], "workspace.land", "empty list"),
+])
+def test_a_malformed_land_names_the_element(tmp_path, land, field, needle):
+    with pytest.raises(InputError) as err:
+        load_scenario(scenario_file(tmp_path, workspace__land=land))
+    assert err.value.field == field and needle in str(err.value), str(err.value)
