@@ -122,3 +122,18 @@ def test_a_divergent_field_stays_non_negative_and_conserves_mass():
     assert field.concentration.min() >= 0.0
     assert budget.imbalance_rel < 1e-9
     assert budget.outflow_kg[-1] > 0.0
+
+
+def test_a_tidal_field_gives_the_plume_of_the_uniform_time_varying_path():
+    """Face velocities per substep (the field path) against the uniform path's velocity
+    function, for the same tidal ellipse: the same plume to round-off."""
+    from sourcetrack.config import Tidal
+    from sourcetrack.site.flow import TidalFlow
+
+    tide = Tidal(major_m_s=1.5, minor_m_s=0.4, orientation_deg=30.0, period_s=80.0)
+    ref, _ = _solve(None, velocity=tide.velocity_at)
+    got, budget = _solve(TidalFlow(tide.velocity_at, tide.max_speed))
+    assert ref.attrs["substeps_per_output"] == got.attrs["substeps_per_output"]
+    peak = float(ref.concentration.max())
+    assert np.max(np.abs(got.concentration - ref.concentration)) <= 1e-9 * peak
+    assert budget.imbalance_rel < 1e-9
