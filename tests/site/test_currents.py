@@ -165,3 +165,20 @@ def test_the_plume_key_follows_the_files_content(tmp_path):
     assert plume_key(load_scenario(path)) == key
     uniform_currents(nc, 1.1, 0.0)  # same name, other values
     assert plume_key(load_scenario(path)) != key
+
+
+def test_a_projected_crs_is_shifted_to_the_origin(tmp_path):
+    pytest.importorskip("pyproj")
+    x0, y0 = 594_000.0, 5_757_000.0  # UTM 31N metres
+    x = x0 + np.arange(-120.0, 121.0, 40.0)
+    y = y0 + np.arange(-80.0, 81.0, 40.0)
+    u = np.tile((x - x0) / 100.0, (len(y), 1))  # u = local x / 100
+    write_currents(tmp_path / "c.nc", u, np.zeros_like(u), x=x, y=y)
+    sc = load_scenario(scenario_file(tmp_path, flow={"file": "c.nc", "crs": "EPSG:32631",
+                                                     "origin": [x0, y0]}))
+    uu, _ = load_site(sc).flow.velocity_m_s(0.0, np.array([-50.0, 30.0]), np.array([0.0, 5.0]))
+    np.testing.assert_allclose(uu, [-0.5, 0.3])
+    with pytest.raises(InputError) as err:  # a CRS in feet is refused
+        load_scenario(scenario_file(tmp_path, "ft.yaml", flow={
+            "file": "c.nc", "crs": "EPSG:2229", "origin": [x0, y0]}))
+    assert err.value.field == "flow.crs" and "not metres" in str(err.value)
