@@ -154,6 +154,7 @@ class SiteSampler:
         self._flow = site.flow
         self.varies = not (site.flow.uniform and site.flow.steady)
         self._uniform = None if self.varies else site.flow.uniform_velocity_m_s(0.0)
+        self._lookup = _PotentialLookup.for_site(site, scenario)
         self.grid = point_grid(scenario)
         self._land = site.land
         self.land = None
@@ -182,6 +183,8 @@ class SiteSampler:
         """The current (m/s) at plume time ``t_s`` and a point."""
         if self._uniform is not None:
             return (float(self._uniform[0]), float(self._uniform[1]))
+        if self._lookup is not None:
+            return self._lookup(t_s, x_m, y_m)
         u, v = self._flow.velocity_m_s(t_s, x_m, y_m)
         return (float(u), float(v))
 
@@ -199,3 +202,55 @@ class SiteSampler:
         if kind == 2:
             return bool(self._land.contains(x_m, y_m))
         return bool(kind)
+
+
+class _PotentialLookup:
+    """``PotentialFlow.velocity_m_s`` for one point, in plain floats: the same bilinear
+    interpolation of the unit-far-field solutions and the same far field, operation for
+    operation (so the same numbers; tests/sim/test_env_site.py), without numpy's per-call cost
+    at every vehicle sub-step."""
+
+    def __init__(self, flow, far) -> None:
+        from sourcetrack.site.flow import PotentialFlow
+
+        assert isinstance(flow, PotentialFlow)
+        sol = flow.unit_solution(flow.point_grid)
+        g = sol.grid
+        self.x0, self.y0, self.cell = g.x0, g.y0, g.cell_m
+        self.nx, self.ny = g.nx, g.ny
+        self.fields = [a.tolist() for a in sol.centre_velocities()]  # u_x, v_x, u_y, v_y
+        self.far = far
+
+    @classmethod
+    def for_site(cls, site, scenario: Scenario) -> _PotentialLookup | None:
+        from sourcetrack.site.flow import PotentialFlow
+
+        if not isinstance(site.flow, PotentialFlow):
+            return None
+        flow = scenario.flow
+        if flow.tidal is not None:
+            far = flow.tidal.velocity_at
+        else:
+            velocity = flow.velocity
+
+            def far(t_s: float, v=velocity):
+                return v
+        return cls(site.flow, far)
+
+    def __call__(self, t_s: float, x_m: float, y_m: float) -> tuple[float, float]:
+        gx = (float(x_m) - self.x0) / self.cell - 0.5
+        gy = (float(y_m) - self.y0) / self.cell - 0.5
+        hi_x, hi_y = self.nx - 1.0, self.ny - 1.0
+        gx = 0.0 if gx < 0.0 else (hi_x if gx > hi_x else gx)
+        gy = 0.0 if gy < 0.0 else (hi_y if gy > hi_y else gy)
+        ix = min(int(gx), self.nx - 2)
+        iy = min(int(gy), self.ny - 2)
+        wx, wy = gx - ix, gy - iy
+        r0, r1 = iy, iy + 1
+        out = []
+        for a in self.fields:
+            out.append((1 - wy) * ((1 - wx) * a[r0][ix] + wx * a[r0][ix + 1])
+                       + wy * ((1 - wx) * a[r1][ix] + wx * a[r1][ix + 1]))
+        u_x, v_x, u_y, v_y = out
+        u, v = self.far(float(t_s))
+        return (float(u * u_x + v * u_y), float(u * v_x + v * v_y))

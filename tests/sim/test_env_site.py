@@ -68,3 +68,24 @@ def test_the_land_test_is_exact_at_the_shore():
     ys = np.concatenate([rng.uniform(-6.0, -4.0, 200), rng.uniform(-76.0, -74.0, 200)])
     for x, y in zip(xs, ys, strict=True):
         assert sampler.is_land(x, y) == bool(land.contains(x, y))
+
+
+@pytest.mark.parametrize("flow", [None, {"velocity": [-0.5, 0.1], "around_land": "potential"}])
+def test_the_scalar_current_lookup_is_the_fields_own(flow):
+    """The boat's per-sub-step look-up gives the potential flow's own numbers, bit for bit
+    (the harbour's tidal far field, and a steady one)."""
+    from sourcetrack.config import with_overrides
+
+    sc = load_scenario(SCENARIOS / "site" / "harbour.yaml")
+    if flow is not None:
+        sc = with_overrides(sc, {"flow": flow}, path="harbour.yaml")
+    sampler = SiteSampler(sc)
+    assert sampler._lookup is not None
+    flow = load_site(sc).flow
+    rng = np.random.default_rng(1)
+    xs = np.concatenate([rng.uniform(-210.0, 210.0, 1500), [-200.0, 200.0, 0.0, -99.9, 80.1]])
+    ys = np.concatenate([rng.uniform(-130.0, 130.0, 1500), [-125.0, 125.0, -5.0, 4.9, -75.0]])
+    ts = rng.uniform(0.0, 2000.0, len(xs))
+    for t, x, y in zip(ts, xs, ys, strict=True):
+        u, v = flow.velocity_m_s(t, x, y)
+        assert sampler._lookup(t, x, y) == (float(u), float(v))
