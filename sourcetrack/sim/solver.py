@@ -57,14 +57,19 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from contextvars import ContextVar
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from sourcetrack.grid import Grid
 from sourcetrack.interrupts import held_interrupts
+from sourcetrack.sim import solver_field_kernels
 from sourcetrack.sim.plume import PlumeField
 from sourcetrack.sim.solver_kernels import LIM_CODE, NG, march
 from sourcetrack.sim.solver_strang_legacy import STRANG_LIMITERS, march_strang, steps_per_interval
+
+if TYPE_CHECKING:
+    from sourcetrack.site.flow import FlowField
 
 Velocity = tuple[float, float] | Callable[[float], tuple[float, float]]
 
@@ -235,6 +240,7 @@ def solve_plume_with_budget(
     limiter: str | None = None,
     scheme: str = "alternating",
     refinement: int | None = None,
+    flow: FlowField | None = None,
 ) -> tuple[PlumeField, MassBudget]:
     """``solve_plume`` plus the per-frame mass budget (for tests and diagnostics)."""
     if scheme not in SCHEMES:
@@ -276,6 +282,11 @@ def solve_plume_with_budget(
 
     cell_m = resolution_m / fac  # internal (solver) cell
     fine = Grid(grid.nx * fac, grid.ny * fac, cell_m)
+    if flow is not None:
+        if scheme != "alternating":
+            raise ValueError("a site's current needs the alternating scheme")
+        return _solve_in_field(flow, grid, fine, fac, source_xy, rate_kg_s, depth_m,
+                               diffusivity_m2_s, n_out, output_interval_s, limiter)
     nsub, hstep, vx, vy = _schedule(
         velocity_m_s, n_out, output_interval_s, diffusivity_m2_s, cell_m, scheme
     )
@@ -338,6 +349,7 @@ def solve_plume(
     limiter: str | None = None,
     scheme: str = "alternating",
     refinement: int | None = None,
+    flow: FlowField | None = None,
 ) -> PlumeField:
     """Concentration (kg/m³) of a point source switched on at t = 0, frames every interval.
 
@@ -364,5 +376,133 @@ def solve_plume(
         limiter=limiter,
         scheme=scheme,
         refinement=refinement,
+        flow=flow,
     )
     return field
+
+
+def water_source_weights(grid: Grid, source_xy: tuple[float, float], land: np.ndarray
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``source_weights`` without the land cells among the four (the rest renormalised, so the
+    whole release goes into the water); ValueError when all four are land."""
+    iys, ixs, w = source_weights(grid, source_xy)
+    keep = ~land[iys, ixs]
+    if not keep.any():
+        raise ValueError(f"the source at {list(source_xy)} has only land cells around it on "
+                         f"the {grid.cell_m:g} m solver grid")
+    return iys[keep], ixs[keep], w[keep] / w[keep].sum()
+
+
+def _faces_at(flow: FlowField, fine: Grid, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+    ux, uy = flow.face_velocities_m_s(fine, t_s)
+    if not (np.all(np.isfinite(ux)) and np.all(np.isfinite(uy))):
+        raise ValueError(f"the current is not finite at t = {t_s:g} s")
+    return ux, uy
+
+
+def _max_speed(faces: tuple[np.ndarray, np.ndarray]) -> float:
+    return max(float(np.max(np.abs(faces[0]))), float(np.max(np.abs(faces[1]))))
+
+
+def _interval_faces(flow: FlowField, fine: Grid, t0: float, interval_s: float
+                    ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Face velocities at the midpoints of the fewest equal substeps of an output interval
+    with every face's |C| ≤ 1 at each of them (their count is the substep count)."""
+    def steps_for(speed: float) -> int:
+        return max(1, math.ceil(speed * interval_s / fine.cell_m / _CMAX))
+
+    n = steps_for(max(_max_speed(_faces_at(flow, fine, t0 + interval_s * f)) for f in (0, 1)))
+    while True:  # the midpoint fields actually used must satisfy the rule
+        mids = [_faces_at(flow, fine, t0 + (k + 0.5) * interval_s / n) for k in range(n)]
+        need = steps_for(max(_max_speed(f) for f in mids))
+        if need <= n:
+            return mids
+        n = need
+
+
+def divergence_rel(flow: FlowField, fine: Grid, land: np.ndarray) -> float:
+    """Largest |net face outflow| of a water cell over the largest face flow, at t = 0: 0 for a
+    divergence-free field, about 1 where the flow runs into a wall (docs/site.md)."""
+    ux, uy = flow.face_velocities_m_s(fine, 0.0)
+    top = max(float(np.max(np.abs(ux))), float(np.max(np.abs(uy))))
+    if top <= 0.0:
+        return 0.0
+    net = (ux[:, 1:] - ux[:, :-1]) + (uy[1:] - uy[:-1])
+    return float(np.max(np.abs(net[~land]), initial=0.0) / top)
+
+
+def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
+                    source_xy: tuple[float, float], rate_kg_s: float, depth_m: float,
+                    diffusivity_m2_s: float, n_out: int, interval_s: float, limiter: str
+                    ) -> tuple[PlumeField, MassBudget]:
+    """The alternating scheme with per-face velocities and land faces closed
+    (``solver_field_kernels``); the same step rules, source and frames as the uniform path."""
+    k = solver_field_kernels
+    cell_m = fine.cell_m
+    land = flow.land.mask(fine)
+    ox, oy = (np.ascontiguousarray(a, dtype=float) for a in flow.open_faces(fine))
+    iys, ixs, w = water_source_weights(fine, source_xy, land)
+    cell_volume_m3 = cell_m * cell_m * depth_m
+    src_conc_rate = rate_kg_s / cell_volume_m3
+    corr = 0.0 if limiter == "upwind" else 1.0
+    lim = LIM_CODE[limiter]
+    frames = np.empty((n_out + 1, grid.ny, grid.nx), dtype=np.float32)
+    frames[0] = 0.0
+    out_conc = np.zeros(n_out + 1)
+    mass_conc = np.zeros(n_out + 1)
+    c = np.zeros((fine.ny + 2 * NG, fine.nx + 2 * NG))
+    gx = np.empty(fine.nx + 1)
+    gy = np.empty((fine.ny + 1, fine.nx))
+    rowbuf = np.empty(grid.nx)
+    frame = np.empty((grid.ny, grid.nx))
+    steady_c: tuple[np.ndarray, np.ndarray] | None = None
+    if flow.steady:
+        faces = _faces_at(flow, fine, 0.0)
+        steady_n = max(1, math.ceil(_max_speed(faces) * interval_s / cell_m / _CMAX))
+        h = interval_s / steady_n
+        steady_c = (faces[0][None] * (h / cell_m), faces[1][None] * (h / cell_m))
+    step, outflow, tiny_min = 0, 0.0, math.inf
+    max_n, max_nd, min_h, max_h = 0, 0, math.inf, 0.0
+    progress = _PROGRESS.get()
+    with held_interrupts() as interrupts:
+        for m in range(n_out):
+            t0 = m * interval_s
+            if steady_c is not None:
+                n = steady_n
+                cxs, cys = steady_c
+                which = np.zeros(n, dtype=np.int64)
+            else:
+                mids = _interval_faces(flow, fine, t0, interval_s)
+                n = len(mids)
+                scale = interval_s / n / cell_m
+                cxs = np.stack([f[0] for f in mids]) * scale
+                cys = np.stack([f[1] for f in mids]) * scale
+                which = np.arange(n, dtype=np.int64)
+            h = interval_s / n
+            nd = math.ceil(diffusivity_m2_s * h / (cell_m * cell_m) / _DMAX - 1e-12)
+            nd = max(nd, 1 if diffusivity_m2_s > 0 else 0)
+            dnum = diffusivity_m2_s * h / (cell_m * cell_m) / nd if nd > 0 else 0.0
+            tiny = _FLUSH * src_conc_rate * h if rate_kg_s > 0 else 0.0
+            tiny_min = min(tiny_min, tiny)
+            step, out_m, total = k.march_interval(
+                c, frame, n, h, nd, cxs, cys, which, ox, oy, dnum, lim, corr, iys + NG,
+                ixs + NG, w, src_conc_rate, tiny, fac, gx, gy, rowbuf, step)
+            outflow += out_m
+            frames[m + 1] = frame
+            out_conc[m + 1] = outflow
+            mass_conc[m + 1] = total
+            max_n, max_nd = max(max_n, n), max(max_nd, nd)
+            min_h, max_h = min(min_h, h), max(max_h, h)
+            interrupts.check()
+            if progress is not None:
+                progress((m + 1) / n_out)
+    t = np.arange(n_out + 1) * float(interval_s)
+    budget = MassBudget(released_kg=rate_kg_s * t, in_domain_kg=mass_conc * cell_volume_m3,
+                        outflow_kg=out_conc * cell_volume_m3)
+    attrs: dict = {"solver": "fv", "scheme": "alternating", "limiter": limiter,
+                   "refinement": fac, "flow": "field", "land_cells": int(land.sum()),
+                   "divergence_rel": divergence_rel(flow, fine, land),
+                   "diffusion_passes_per_step": int(max_nd), "substeps_per_output": int(max_n),
+                   "max_step_s": float(max_h)}
+    field = PlumeField(concentration=frames, t=t, x=grid.x, y=grid.y, attrs=attrs)
+    return field, budget
