@@ -210,7 +210,12 @@ class SimulatedTrials:
         return run_trial(scenario, start, method, seed, plume, log_path=log_path)
 
     def prepare(self, methods: list[str]) -> None:
-        if self.on_compile is not None and not kernels_compiled(methods):
+        """Compile the methods' kernels here unless this source version already did: then
+        the workers load them from numba's cache, and the parent skips the warm-up trial
+        runs (about 0.4 s per study process)."""
+        if kernels_compiled(methods):
+            return
+        if self.on_compile is not None:
             self.on_compile(COMPILING_NOTE)
         warm_up(methods)
         mark_compiled(methods)

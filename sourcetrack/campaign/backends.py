@@ -45,11 +45,11 @@ from typing import Any, Protocol
 from sourcetrack.campaign.runner import TrialRunner, TrialSpec
 from sourcetrack.campaign.worker import (
     InstalledPlume,
-    PlumeInstaller,
     PlumePath,
     error_outcome,
     execute_trial,
     one_line,
+    plume_installer,
 )
 from sourcetrack.errors import InputError
 
@@ -315,7 +315,7 @@ class DaskRunner:
         # One name per study run, so concurrent studies on one cluster never share a plugin.
         cache_key = hashlib.sha256(ident.encode()).hexdigest()[:16] + "-" + self._nonce
         if cache_key not in self._plugins:
-            plugin = PlumeInstaller(cache_key, self.runner.plumes.load(path))
+            plugin = plume_installer(cache_key, self.runner.plumes.load(path))
             self.client.register_plugin(plugin, name=plugin.name)
             self._plugins[cache_key] = plugin.name
         self._refs[scenario_key] = InstalledPlume(cache_key)

@@ -35,34 +35,24 @@ class PlumePath:
 
 @dataclass(frozen=True)
 class InstalledPlume:
-    """A plume installed in the worker process by ``PlumeInstaller`` (dask)."""
+    """A plume installed in the worker process by ``PlumeInstaller`` (dask, see
+    ``dask_plugin``)."""
 
     cache_key: str
 
 
-try:  # dask is an optional extra
-    from distributed.diagnostics.plugin import WorkerPlugin as _WorkerPlugin
-except ImportError:  # pragma: no cover - without the extra, the dask backend is refused
-    _WorkerPlugin = object  # type: ignore[assignment,misc]
+def plume_installer(cache_key: str, plume: Any) -> Any:
+    """A dask worker plugin that hands one plume to every worker process, current and future.
 
+    Built on first use: importing ``distributed`` takes over a second, which every loky worker
+    and every study process would otherwise pay at import time."""
+    from sourcetrack.campaign.dask_plugin import PlumeInstaller
 
-class PlumeInstaller(_WorkerPlugin):  # type: ignore[misc,valid-type]
-    """dask worker plugin: hands one plume to every worker process, current and future."""
-
-    def __init__(self, cache_key: str, plume: Any):
-        self.cache_key = cache_key
-        self.plume = plume
-        self.name = f"sourcetrack-plume-{cache_key}"
-
-    def setup(self, worker: Any) -> None:
-        _INSTALLED[self.cache_key] = self.plume
-
-    def teardown(self, worker: Any) -> None:
-        _INSTALLED.pop(self.cache_key, None)
+    return PlumeInstaller(cache_key, plume)
 
 
 _SCENARIOS: dict[str, Scenario] = {}
-_INSTALLED: dict[str, Any] = {}  # dask: plumes installed by PlumeInstaller, by cache key
+INSTALLED: dict[str, Any] = {}  # dask: plumes installed by PlumeInstaller, by cache key
 _PLUMES: OrderedDict[tuple[str, int, int], Any] = OrderedDict()
 PLUME_CACHE_SIZE = 4  # plumes held per worker process (about 50 MB each at 2.5 m)
 
@@ -81,7 +71,7 @@ def _scenario(spec: TrialSpec) -> Scenario:
 def _plume(ref: Any, plumes: PlumeProvider | None) -> Any:
     if isinstance(ref, InstalledPlume):
         try:
-            return _INSTALLED[ref.cache_key]
+            return INSTALLED[ref.cache_key]
         except KeyError:
             raise RuntimeError(
                 f"plume {ref.cache_key} is not installed in this dask worker"

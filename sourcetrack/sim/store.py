@@ -16,6 +16,7 @@ Layout of ``<name>.h5``:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -29,7 +30,7 @@ import h5py
 import numpy as np
 
 from sourcetrack import __version__
-from sourcetrack.atomic import atomic_path
+from sourcetrack.atomic import atomic_path, write_text_atomic
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
 from sourcetrack.hashing import content_hash
@@ -177,6 +178,35 @@ def is_intact(path: Path) -> bool:
     return digest is None or str(digest) == _data_digest(data)
 
 
+def _identity(path: Path) -> str:
+    """What changes whenever the file is rewritten, replaced or touched."""
+    st = path.stat()
+    return f"{st.st_size}:{st.st_mtime_ns}:{st.st_ino}:{st.st_ctime_ns}"
+
+
+def verified_stamp(path: Path) -> Path:
+    """``<name>.h5.verified``: the identity of the plume file when it was last verified."""
+    return path.with_name(path.name + ".verified")
+
+
+def is_intact_cached(path: Path) -> bool:
+    """``is_intact``, remembered across processes: a file whose identity (size, mtime, inode,
+    ctime) is the one recorded when it last verified is not read and hashed again (about
+    0.2 s per 48 MB plume, paid by every study before). Any rewrite, copy or touch changes
+    the identity and the file is verified in full again."""
+    stamp = verified_stamp(path)
+    try:
+        if stamp.read_text(encoding="utf-8") == _identity(path):
+            return True
+    except OSError:
+        pass
+    if not is_intact(path):
+        return False
+    with contextlib.suppress(OSError):  # only a speed-up: a read-only cache still works
+        write_text_atomic(stamp, _identity(path))
+    return True
+
+
 def read_key(path: Path) -> str | None:
     """The content key stored in a plume file, or None when it is missing or unreadable."""
     try:
@@ -229,7 +259,7 @@ def ensure_plume_status(
     config = plume_config(scenario)
     key = _key_of(config)
     if not force and path.exists() and read_key(path) == key:
-        if is_intact(path):
+        if is_intact_cached(path):
             _warn_if_implausible(scenario, _stored_peak(path))  # on every use, not only once
             return path, True
         warnings.warn(f"{path}: the cached plume is damaged; recomputing it", stacklevel=2)

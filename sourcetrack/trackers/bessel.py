@@ -29,6 +29,7 @@ position and candidate.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from typing import ClassVar, Literal
 
@@ -69,6 +70,11 @@ _LOG_TINY = -30.0  # below this log-rate, log(1 − e^−μ) = log μ to double 
 # e^−μ is 1 to double precision and the hit branch gets < 1e-18 per unit of belief, so all left-out
 # terms together change ΔS by < 1e-15 nats (far below the 1e-12 tie tolerance).
 SUPPORT_MU = 1e-18
+# Belief values below this are read as 0 by the entropy sums. Their products with the tables
+# (≥ SUPPORT_MU within the support) would fall below 1e-298, near or into subnormal numbers,
+# whose arithmetic is 10–100× slower; and they cannot change any sum at double precision once it
+# holds one value above ~1e-264. The belief itself keeps them (the updates are untouched).
+FLUSH_BELIEF = 1e-280
 
 
 # --- the encounter-rate model ----------------------------------------------------------------
@@ -222,6 +228,27 @@ def offset_tables(grid: Grid, model: BesselModel, interval_s: float) -> OffsetTa
     return tables
 
 
+#: Tables per process, by what they depend on (grid shape and cell, model, interval): every
+#: trial of a scenario builds the same ones (2 ms at 100 × 50 cells, ~40 ms at 400 × 200).
+#: A few are kept (about 1.4 MB each at 100 × 50 cells, 23 MB at 400 × 200).
+_TABLE_CACHE: OrderedDict[tuple, OffsetTables] = OrderedDict()
+TABLE_CACHE_SIZE = 4
+
+
+def shared_offset_tables(grid: Grid, model: BesselModel, interval_s: float) -> OffsetTables:
+    """``offset_tables`` computed once per process for each (grid, model, interval); the
+    tables are read-only, so trackers share them."""
+    key = (grid.ny, grid.nx, float(grid.cell_m), model, float(interval_s))
+    tables = _TABLE_CACHE.get(key)
+    if tables is None:
+        tables = _TABLE_CACHE[key] = offset_tables(grid, model, interval_s)
+        while len(_TABLE_CACHE) > TABLE_CACHE_SIZE:
+            _TABLE_CACHE.popitem(last=False)
+    else:
+        _TABLE_CACHE.move_to_end(key)
+    return tables
+
+
 # --- hot loops -------------------------------------------------------------------------------
 _FAST = {"reassoc", "contract", "nsz", "arcp"}  # reassociation lets the reductions vectorise
 
@@ -252,7 +279,8 @@ def _dot(a, b, n):
 
 
 @njit(cache=True, fastmath=_FAST)
-def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, plogp, out):
+def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, plogp, pf,
+                     plogpf, row_lo, row_hi, out):
     """Expected entropy change ΔS(c) for every candidate cell c (Vergassola's eq., binary z).
 
     q = p with the candidate's own cell removed (the source is not there, else it is "found").
@@ -261,18 +289,38 @@ def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, 
     Poisson: ΔS = −p_c S + (1 − p_c) [e^−h̄ (S_miss − S) + (1 − e^−h̄)(S_hit − S)], h̄ = Σ q μ / Σ q.
     Only the hit sums are accumulated (over the rows' support); the miss ones follow from
     L_miss = 1 − L_hit: A_miss = Σ q − A_hit, Σ q log q · L_miss = Σ q log q − Σ q log q · L_hit.
+
+    The candidate sums read ``pf``/``plogpf``: the belief with values below ``FLUSH_BELIEF``
+    set to 0 (their products with the likelihoods would be subnormal, 10–100× slower, and
+    they change no sum at double precision), and each row is read only between its first
+    and last non-zero column (``row_lo``/``row_hi``): a segment outside that range is all
+    zeros and adds exactly 0. After hits the belief is concentrated, so a decision costs
+    less than on the uniform prior. S, Σ p and p_c come from ``p`` itself.
     Returns the current entropy S.
     """
     ny, nx = p.shape
     s_now = 0.0
     tot_p = 0.0
     for iy in range(ny):
+        first = nx
+        last = -1
         for ix in range(nx):
             v = p[iy, ix]
             pl = v * math.log(v) if v > 0.0 else 0.0
             plogp[iy, ix] = pl
             s_now -= pl
             tot_p += v
+            if v >= FLUSH_BELIEF:
+                pf[iy, ix] = v
+                plogpf[iy, ix] = pl
+                if first == nx:
+                    first = ix
+                last = ix
+            else:
+                pf[iy, ix] = 0.0
+                plogpf[iy, ix] = 0.0
+        row_lo[iy] = first
+        row_hi[iy] = last + 1
     for k in range(cand_y.shape[0]):
         cy = cand_y[k]
         cx = cand_x[k]
@@ -287,8 +335,8 @@ def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, 
             ky = oy + iy
             a = max(lo[ky] - ox, 0)
             b = min(hi[ky] - ox, nx)
-            if a >= b:
-                continue
+            if a >= b or b <= row_lo[iy] or a >= row_hi[iy]:
+                continue  # no support, or only zeros of pf there
             if iy == cy:  # the candidate's own cell is the "found" branch: leave it out
                 segs = ((a, min(cx, b)), (max(cx + 1, a), b))
             else:
@@ -300,14 +348,14 @@ def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, 
                     continue
                 k0 = ox + s0
                 t = _hit_sums(
-                    p[iy, s0:], plogp[iy, s0:], ph[ky, k0:], hlh[ky, k0:], mlm[ky, k0:], n
+                    pf[iy, s0:], plogpf[iy, s0:], ph[ky, k0:], hlh[ky, k0:], mlm[ky, k0:], n
                 )
                 ah += t[0]
                 bh += t[1]
                 ch += t[2]
                 cm += t[3]
                 if poisson_mean:
-                    hm += _dot(p[iy, s0:], mu[ky, k0:], n)
+                    hm += _dot(pf[iy, s0:], mu[ky, k0:], n)
         p_c = p[cy, cx]
         q_tot = tot_p - p_c
         q_logq = -s_now - plogp[cy, cx]
@@ -395,6 +443,22 @@ def neighbour_cells(grid: Grid, iy: int, ix: int, n: int) -> tuple[np.ndarray, n
     return np.asarray(cy, dtype=np.int64), np.asarray(cx, dtype=np.int64)
 
 
+@dataclass(frozen=True)
+class EntropyScratch:
+    """Buffers of ``_entropy_changes``: the flushed belief, its p log p, each row's non-zero
+    column range."""
+
+    belief: np.ndarray
+    plogp: np.ndarray
+    row_lo: np.ndarray
+    row_hi: np.ndarray
+
+    @classmethod
+    def for_shape(cls, shape: tuple[int, int]) -> EntropyScratch:
+        return cls(np.empty(shape), np.empty(shape), np.empty(shape[0], dtype=np.int64),
+                   np.empty(shape[0], dtype=np.int64))
+
+
 def expected_entropy_change(
     belief: np.ndarray,
     tables: OffsetTables,
@@ -404,13 +468,18 @@ def expected_entropy_change(
     outcome_model: str = "exact",
     work: np.ndarray | None = None,
     out: np.ndarray | None = None,
+    scratch: EntropyScratch | None = None,
 ) -> np.ndarray:
-    """ΔS(c) (nats) for each candidate (cand_y[k], cand_x[k]); lower is better."""
+    """ΔS(c) (nats) for each candidate (cand_y[k], cand_x[k]); lower is better.
+
+    ``work`` and ``scratch`` are buffers of the belief's shape (allocated when omitted)."""
     if outcome_model not in ("exact", "poisson_mean"):
         raise ValueError(f"unknown outcome_model {outcome_model!r}")
     p = np.ascontiguousarray(belief, dtype=np.float64)
     if work is None:
         work = np.empty_like(p)
+    if scratch is None:
+        scratch = EntropyScratch.for_shape(p.shape)
     if out is None:
         out = np.empty(len(cand_y), dtype=np.float64)
     _entropy_changes(
@@ -425,6 +494,10 @@ def expected_entropy_change(
         np.asarray(cand_x, dtype=np.int64),
         outcome_model == "poisson_mean",
         work,
+        scratch.belief,
+        scratch.plogp,
+        scratch.row_lo,
+        scratch.row_hi,
         out[: len(cand_y)],
     )
     return out[: len(cand_y)]
@@ -616,9 +689,10 @@ class BesselTracker(GridBelief):
         self.outcome_model = params.outcome_model
         self.zero_visited = params.zero_visited
         self.move_set = params.move_set
-        self.tables = offset_tables(grid, self.model, context.sonde_interval_s)
+        self.tables = shared_offset_tables(grid, self.model, context.sonde_interval_s)
         self._belief = np.empty(grid.shape, dtype=np.float64)
         self._work = np.empty(grid.shape, dtype=np.float64)
+        self._scratch = EntropyScratch.for_shape(grid.shape)
         w = context.candidate_window
         self._dS = np.empty(max(w * w, len(NEIGHBOUR_OFFSETS)), dtype=np.float64)
         self._centres_x = grid.x
@@ -674,6 +748,7 @@ class BesselTracker(GridBelief):
             outcome_model=self.outcome_model,
             work=self._work,
             out=self._dS,
+            scratch=self._scratch,
         )
         xy = np.column_stack((self._centres_x[cx], self._centres_y[cy]))
         k = choose_candidate(ds, xy, self._position, tie_break=self.tie_break, rng=self._rng)

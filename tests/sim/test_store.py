@@ -280,3 +280,25 @@ def test_a_reader_without_sourcetrack_needs_only_h5py_and_hdf5plugin(tmp_path):
     out = subprocess.run([sys.executable, "-I", "-c", code, str(path)], capture_output=True,
                          text=True, timeout=120, cwd=tmp_path)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_a_verified_plume_is_not_hashed_again_until_the_file_changes(tmp_path, monkeypatch):
+    sc = _sc()
+    path, cached = store.ensure_plume_status(sc, tmp_path)
+    assert not cached
+    assert store.ensure_plume_status(sc, tmp_path)[1]  # verified in full, stamp written
+    assert store.verified_stamp(path).is_file()
+    calls = []
+    real = store.is_intact
+    monkeypatch.setattr(store, "is_intact", lambda p: calls.append(p) or real(p))
+    assert store.ensure_plume_status(sc, tmp_path)[1]
+    assert calls == []  # same file: the stamp stands for the verification
+    raw = bytearray(path.read_bytes())  # damaged in place, same size and inode
+    mid = len(raw) // 2
+    raw[mid:mid + 2048] = bytes(2048)
+    path.write_bytes(bytes(raw))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _, cached = store.ensure_plume_status(sc, tmp_path)
+    assert calls == [path]  # changed: verified again, found damaged, recomputed
+    assert not cached and any("damaged" in str(w.message) for w in caught)

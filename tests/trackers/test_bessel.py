@@ -254,6 +254,46 @@ def test_entropy_change_equals_brute_force_shipped_physics(poisson: bool) -> Non
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.parametrize("poisson", [False, True])
+def test_entropy_change_of_a_concentrated_belief_with_tiny_values_equals_brute_force(
+    poisson: bool,
+) -> None:
+    """The decision reads only rows and columns that hold mass, and values below
+    FLUSH_BELIEF as 0: against the brute force, which reads every cell as it is."""
+    g = Grid(24, 14, 5.0)
+    t = B.offset_tables(g, SHIPPED, 1.0)
+    rng = np.random.default_rng(7)
+    p = np.zeros(g.shape)
+    p[4:8, 3:12] = rng.random((4, 9)) ** 3  # the mass: a block of rows
+    p[9, 20] = 0.3  # a row whose mass sits at its east end only
+    p[0:3, :] = 1e-300  # tiny, never zero: the brute force sums them
+    p[12, ::3] = 5e-290
+    p /= p.sum()
+    assert (p[0:3] > 0).all() and (p[0:3] < B.FLUSH_BELIEF).all()
+    cy, cx = B.candidate_cells(g, 6, 7, 7)
+    got = B.expected_entropy_change(
+        p, t, cy, cx, outcome_model="poisson_mean" if poisson else "exact"
+    )
+    want = [
+        brute_entropy_change(p, SHIPPED, g, 1.0, y, x, poisson) for y, x in zip(cy, cx, strict=True)
+    ]
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+    assert np.ptp(got) > 1e-3
+
+
+def test_offset_tables_are_shared_per_grid_model_and_interval() -> None:
+    g = Grid(12, 8, 5.0)
+    a = B.shared_offset_tables(g, BROAD, 1.0)
+    assert B.shared_offset_tables(Grid(12, 8, 5.0), BROAD, 1.0) is a
+    other = B.shared_offset_tables(g, BROAD, 0.5)
+    assert other is not a
+    np.testing.assert_array_equal(other.mu, B.offset_tables(g, BROAD, 0.5).mu)
+    assert not a.mu.flags.writeable  # shared, so read-only
+    tr1 = B.BesselTracker(context(g), B.BesselParams(diffusivity=0.5))
+    tr2 = B.BesselTracker(context(g), B.BesselParams(diffusivity=0.5))
+    assert tr1.tables is tr2.tables
+
+
 def test_entropy_change_of_a_certain_belief_is_zero() -> None:
     g = Grid(12, 8, 5.0)
     t = B.offset_tables(g, BROAD, 1.0)
