@@ -52,21 +52,20 @@ ALTERNATIVES := \
 	bessel-D2:bessel:tracker.bessel.diffusivity=2 \
 	bessel-neighbours4:bessel:tracker.bessel.move_set=neighbours4
 
+# One compare process runs the study and then each alternative (--alternative), so its workers,
+# and the scenarios, plumes and compiled kernels they hold, serve all of them (a process per
+# study paid its start-up, worker start and plume loads sixteen times).
 reproduce: $(STAMP)
 	$(BIN)/sourcetrack simulate $(SCENARIOS) --out $(PLUMES) --plot
-	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS)
+	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS) \
+		$(foreach alt,$(ALTERNATIVES),--alternative $(alt))
 	alts=""; for alt in $(ALTERNATIVES); do \
-		label=$${alt%%:*}; rest=$${alt#*:}; methods=$${rest%%:*}; field=$${rest#*:}; \
-		if [ "$$methods" = "-" ]; then m=""; else m="--methods $$methods"; fi; \
-		$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY)-$$label --plumes $(PLUMES) \
-			--jobs $(JOBS) $$m --set $$field || exit 1; \
-		alts="$$alts --alternative $$label=$(STUDY)-$$label"; \
+		label=$${alt%%:*}; alts="$$alts --alternative $$label=$(STUDY)-$$label"; \
 	done; \
 	if [ -d $(PAPER_FRAMES) ]; then \
 		$(BIN)/sourcetrack compare $(PAPER_SCENARIOS) --out $(STUDY)-paper-plume \
-			--plumes $(PLUMES) --jobs $(JOBS) || exit 1; \
-		$(BIN)/sourcetrack compare $(PAPER_SCENARIOS) --out $(STUDY)-paper-plume-wave-0.15 \
-			--plumes $(PLUMES) --jobs $(JOBS) --set vehicle.drift_noise=0.15 || exit 1; \
+			--plumes $(PLUMES) --jobs $(JOBS) \
+			--alternative wave-0.15:-:vehicle.drift_noise=0.15 || exit 1; \
 		alts="$$alts --alternative paper-plume=$(STUDY)-paper-plume"; \
 		alts="$$alts --alternative paper-plume-wave-0.15=$(STUDY)-paper-plume-wave-0.15"; \
 	else echo "reproduce: $(PAPER_FRAMES) absent, skipping the paper-plume study"; fi; \

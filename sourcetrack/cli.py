@@ -328,10 +328,17 @@ def compare(
     dry_run: Annotated[bool, typer.Option(
         help="Print the resolved scenarios and the planned trials; run and write nothing.")
     ] = False,
+    alternative: Annotated[list[str] | None, typer.Option(
+        metavar="LABEL:METHODS:FIELD=VALUE",
+        help="After the study, run a named alternative of it into OUT-LABEL, the same as "
+             "'compare ... --out OUT-LABEL [--methods METHODS] --set FIELD=VALUE' (METHODS '-': "
+             "the same methods), in this process: its workers, and the scenarios, plumes and "
+             "compiled kernels they hold, serve every study (repeatable).")] = None,
 ) -> None:
     """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
 
     loaded = _load(scenarios, set_)
+    alternatives = [_parse_alternative(a, out, scenarios, set_) for a in alternative or []]
     _check_dirs(out=out, plumes=plumes)
     cores = os.cpu_count() or 1
     if jobs is not None and jobs > cores and backend == "loky":
@@ -367,16 +374,47 @@ def compare(
              else (first, f"study.{k}") for k, v in given.items()}
     names["start"] = (None, "--starts")
     names["replace"] = (str(out), "--force")
-    try:
-        summary = _run_compare(loaded, method_list, starts, out, plumes, jobs, backend,
-                               scheduler, study, seed, min_trials, min_successes, max_trials,
-                               force, dry_run)
-    except InputError as exc:
-        raise renamed(exc, names) from None
-    if dry_run:
-        _print_preview(loaded, scenarios, summary)
-    else:
-        _print_compare(summary)
+    runs = [(out, loaded, method_list)]
+    for _label, alt_out, alt_loaded, alt_methods in alternatives:
+        runs.append((alt_out, alt_loaded, method_list if alt_methods is None else alt_methods))
+    status = 0
+    for i, (run_out, run_loaded, run_methods) in enumerate(runs):
+        if i and dry_run:
+            break  # a dry run previews the study itself
+        if i:
+            _say(f"# alternative {alternatives[i - 1][0]}: {run_out}")
+        names["replace"] = (str(run_out), "--force")
+        try:
+            summary = _run_compare(run_loaded, run_methods, starts, run_out, plumes, jobs,
+                                   backend, scheduler, run_loaded[0].study, seed, min_trials,
+                                   min_successes, max_trials, force, dry_run)
+        except InputError as exc:
+            raise renamed(exc, names) from None
+        if dry_run:
+            _print_preview(run_loaded, scenarios, summary)
+        else:
+            status = max(status, _print_compare(summary))
+    if status:
+        raise typer.Exit(status)
+
+
+def _parse_alternative(text: str, out: Path, paths: list[Path], set_: list[str] | None):
+    """``LABEL:METHODS:FIELD=VALUE`` → (label, OUT-LABEL, its scenarios, methods or None);
+    checked (scenarios and override included) before any study runs."""
+    parts = text.split(":", 2)
+    if len(parts) != 3 or not parts[0] or "=" not in parts[2]:
+        raise InputError(f"expected LABEL:METHODS:FIELD=VALUE, got {text!r}",
+                         field="--alternative")
+    label, methods, field = parts
+    if not all(ch.isalnum() or ch in "-_." for ch in label) or label.startswith("."):
+        raise InputError(f"label {label!r} must be letters, digits, '-', '_' or '.' (it names "
+                         "a directory)", field="--alternative")
+    method_list = None if methods == "-" else [m.strip() for m in methods.split(",") if m.strip()]
+    if method_list is not None and not method_list:
+        raise InputError(f"no methods in {text!r} ('-': the study's)", field="--alternative")
+    alt_out = out.parent / f"{out.name}-{label}"
+    _check_dirs(out=alt_out)
+    return label, alt_out, _load(paths, [*(set_ or []), field]), method_list
 
 
 def _print_preview(loaded, paths, preview) -> None:
@@ -423,7 +461,8 @@ def _run_compare(loaded, method_list, starts, out, plumes, jobs, backend, schedu
     )
 
 
-def _print_compare(summary) -> None:
+def _print_compare(summary) -> int:
+    """Print the summary; return the exit code it calls for."""
     for cell in summary.cells:
         typer.echo(
             f"{cell.variant:>6} {cell.method:<9} {cell.successes}/{cell.ok} successes, "
@@ -437,8 +476,7 @@ def _print_compare(summary) -> None:
     )
     for msg in summary.error_messages[:10]:
         typer.echo(f"error: {msg}", err=True)
-    if summary.exit_code:
-        raise typer.Exit(summary.exit_code)
+    return summary.exit_code
 
 
 @app.command()

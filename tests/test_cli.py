@@ -385,3 +385,49 @@ def test_ctrl_c_while_numba_compiles_still_exits_130(tmp_path, command):
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "Exception ignored" not in err, err
+
+
+QUICK = ["--set", "tracker.max_time=30", "--set", "plume.duration=150", "--starts", "1",
+         "--min-trials", "2", "--min-successes", "1", "--max-trials", "2", "--jobs", "1"]
+
+
+def _rows(study_dir: Path) -> list[list[str]]:
+    import csv
+
+    with open(study_dir / "trials.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    return [[v for k, v in r.items() if k != "wall_s"] for r in rows]
+
+
+def test_compare_alternatives_give_the_rows_of_separate_studies(tmp_path):
+    plumes = str(tmp_path / "p")
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), *QUICK, "--methods", "proposed,bessel",
+                "--out", str(tmp_path / "s"), "--plumes", plumes,
+                "--alternative", "r20:bessel:tracker.bessel.emission_rate=20",
+                "--alternative", "arrival:-:guidance.policy=on_arrival")
+    assert proc.returncode == 0, proc.stderr
+    assert "# alternative r20" in proc.stdout and "# alternative arrival" in proc.stdout
+    for label, methods, field in (("r20", "bessel", "tracker.bessel.emission_rate=20"),
+                                  ("arrival", "proposed,bessel", "guidance.policy=on_arrival")):
+        alone = _cli("compare", str(SCENARIOS / "a.yaml"), *QUICK, "--methods", methods,
+                     "--set", field, "--out", str(tmp_path / f"alone-{label}"), "--plumes",
+                     plumes)
+        assert alone.returncode == 0, alone.stderr
+        got, want = _rows(tmp_path / f"s-{label}"), _rows(tmp_path / f"alone-{label}")
+        assert got == want and len(got) == 2 * len(methods.split(","))
+    assert _rows(tmp_path / "s") != _rows(tmp_path / "s-arrival")  # the override took effect
+
+
+@pytest.mark.parametrize(("alternative", "needle"), [
+    ("nolabel", "LABEL:METHODS:FIELD=VALUE"),
+    ("x:-:guidance.policy", "LABEL:METHODS:FIELD=VALUE"),
+    ("../up:-:guidance.policy=on_arrival", "names a directory"),
+    ("x:-:guidance.nope=1", "guidance.nope"),
+])
+def test_compare_refuses_a_bad_alternative_before_running_anything(tmp_path, alternative, needle):
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--out", str(tmp_path / "s"), "--plumes",
+                str(tmp_path / "p"), "--alternative", alternative)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr
+    assert not list(tmp_path.iterdir())

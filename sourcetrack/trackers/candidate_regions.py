@@ -199,19 +199,27 @@ def prepare_band(
     w: np.ndarray,
     lw: np.ndarray,
 ) -> None:
-    """Region masses and posterior ratios of the edge-band candidates (cached flood fills)."""
+    """Region masses and posterior ratios of the edge-band candidates (cached flood fills).
+
+    The masses of all band candidates are summed in one pass over the cells: each region's
+    sum still adds its cells in row-major order (the same result to the bit as one pass per
+    candidate), but the candidates' independent sums overlap instead of each waiting on the
+    previous addition to the same region.
+    """
     ny, nx = q.shape
+    for j in range(n_band):
+        M[band_k[j]][:] = 0.0
+    for r in range(ny):
+        for c in range(nx):
+            v = q[r, c]
+            for j in range(n_band):
+                M[band_k[j], band_labels[j, r, c]] += v
     for j in range(n_band):
         k = band_k[j]
         iy = cand_iy[k]
         ix = cand_ix[k]
-        labels = band_labels[j]
         n_reg = band_nreg[j]
         m = M[k]
-        m[:] = 0.0
-        for r in range(ny):
-            for c in range(nx):
-                m[labels[r, c]] += q[r, c]
         r_lo, r_hi = axis_range(iy, ny, 1, authors)
         c_lo, c_hi = axis_range(ix, nx, 1, authors)
         cx = x0 + (ix + 0.5) * cell

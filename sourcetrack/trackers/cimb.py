@@ -194,9 +194,12 @@ def bernoulli_second_term(
     ratio: np.ndarray,
     heavy: np.ndarray,
     tsum: np.ndarray,
+    band_tsum: np.ndarray,
     out: np.ndarray,
 ) -> tuple[int, int]:
     """out[k, o] += Σ_i (1 − q_i)φ(u_i) for every candidate (closed-form and edge-band).
+
+    ``band_tsum[j]``: the power sums per label of band slot j (work array).
 
     Returns (series order N, number of heavy cells) for diagnostics.
     """
@@ -285,12 +288,15 @@ def bernoulli_second_term(
                 acc += cell_term(q[hr, hc], S[k, o, region_label(dr, dc)])
             out[k, o] += acc
     m = order - 1
-    for k in range(n):  # edge-band candidates: cached flood-fill labels instead of tables
-        j = band_slot[k]
-        if j < 0:
-            continue
-        labels = band_labels[j]
-        tsum[:, :m] = 0.0
+    # Edge-band candidates: cached flood-fill labels instead of tables. One pass over the
+    # cells serves all of them (each sum still adds its cells in row-major order).
+    n_band = 0
+    for k in range(n):
+        if band_slot[k] >= 0:
+            band_tsum[band_slot[k], :, :m] = 0.0
+            n_band += 1
+    if n_band > 0:
+        tp = np.empty(N_MAX)
         for r in range(ny):
             for c in range(nx):
                 nd = need[r, c]
@@ -298,10 +304,22 @@ def bernoulli_second_term(
                     continue
                 rt = ratio[r, c]
                 t = q[r, c] * rt
-                lab = labels[r, c]
                 for p in range(nd - 1):
-                    tsum[lab, p] += t
+                    tp[p] = t
                     t *= rt
+                for k in range(n):
+                    j = band_slot[k]
+                    if j < 0:
+                        continue
+                    lab = band_labels[j, r, c]
+                    for p in range(nd - 1):
+                        band_tsum[j, lab, p] += tp[p]
+    for k in range(n):
+        j = band_slot[k]
+        if j < 0:
+            continue
+        labels = band_labels[j]
+        tsum = band_tsum[j]
         for o in range(2):
             acc = 0.0
             for r in range(N_REGIONS):
@@ -333,6 +351,7 @@ class BernoulliKL(CategoricalKL):
         self._need = np.zeros(grid_shape, dtype=np.int8)
         self._ratio = np.zeros(grid_shape)
         self._tsum = np.zeros((N_REGIONS, N_MAX - 1))
+        self._band_tsum = np.zeros((n_candidates, N_REGIONS, N_MAX - 1))
         self.last_order = 0  # series order and heavy-cell count of the last call
         self.last_heavy = 0
 
@@ -342,7 +361,7 @@ class BernoulliKL(CategoricalKL):
         self.last_order, self.last_heavy = bernoulli_second_term(
             job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n, job.regular, job.M,
             job.S, job.band_slot, job.band_labels, self._T, self._need, self._ratio,
-            self._heavy, self._tsum, out,
+            self._heavy, self._tsum, self._band_tsum, out,
         )  # fmt: skip
 
 

@@ -1,0 +1,246 @@
+"""The speed figures of issue 18, each printed beside its goal (part of `make bench`).
+
+    OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 .venv/bin/python bench/bench_goals.py [--parts ...]
+
+Parts (all by default; each prints `figure | measured | goal | met | load`):
+- ``methods``: every method's real-time factor, simulated search seconds over the wall time of
+  ``run_trial`` *set-up included*, one core, after one warm-up trial per method (numba's cache
+  loaded): the median over the trials that ran the full 600 s (failures) and the sum over all
+  (a, b, c × both starts × seeds 0, 1). Goal ≥ 10,000× (proposed, cimb, bessel), ≥ 1,000× (the
+  methods library).
+- ``fixed``: a trial's fixed cost, ``run_trial`` with ``tracker.max_time`` = one sonde interval
+  (one update), median of 15, without and with its log. Goal ≤ 5 ms.
+- ``bessel``: Bessel's decision (``next_waypoint``) after 40 updates with hits against a fresh
+  decision (uniform prior), median of 200 calls each, on the model-consistent plume of
+  ``bench_bessel.py``. Goal ≤ 1.2×.
+- ``study``: the paper's study (``compare scenarios/{a,b,c}.yaml``, plumes cached) in fresh
+  directories with ``--jobs 1`` and ``--jobs 2``, alternating, whole-process wall time; the
+  ratio (goal ≤ 0.6×), the study's rate (Σ simulated s / wall; goal ≥ 15,000×), the parallel
+  efficiency (Σ trial wall / (2 × wall)) and the study's rate against the slowest method's own
+  rate (Σ runtime / Σ trial wall of that method; goal ≥ 1.6×).
+- ``dask``: the same study with ``--backend dask --jobs 2`` (a LocalCluster of 2 workers).
+
+Timings on a shared machine carry other processes' load (printed beside each figure): compare
+pairs, and repeat on a quiet machine for absolute figures. Nothing here is a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import os
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+MAIN = ["proposed", "cimb", "bessel"]
+LIBRARY = ["proposed_predictive", "surge_cast", "spiral", "surge_spiral",
+           "space_aware_infotaxis", "entrotaxis", "particle_filter"]
+ROWS: list[tuple[str, str, str, str, str]] = []
+
+
+def load() -> str:
+    return f"{os.getloadavg()[0]:.1f}"
+
+
+def say(figure: str, measured: str, goal: str, met: bool | None) -> None:
+    mark = "—" if met is None else ("yes" if met else "NO")
+    ROWS.append((figure, measured, goal, mark, load()))
+    print(f"{figure} | {measured} | {goal} | {mark} | load {load()}", flush=True)
+
+
+def _scenarios(plumes: Path, overrides: dict | None = None):
+    from sourcetrack.config import load_scenario, with_overrides
+    from sourcetrack.sim.store import ensure_plume, load_plume
+
+    out = []
+    for name in "abc":
+        sc = load_scenario(ROOT / "scenarios" / f"{name}.yaml")
+        if overrides:
+            sc = with_overrides(sc, overrides, path=name)
+        out.append((sc, load_plume(Path(ensure_plume(sc, plumes)))))
+    return out
+
+
+def part_methods(plumes: Path, seeds: int) -> None:
+    from sourcetrack.trial import run_trial
+
+    scen = _scenarios(plumes)
+    for method in MAIN + LIBRARY:
+        run_trial(scen[0][0], 1, method, 99, scen[0][1])  # warm-up: numba's cache loaded
+        full, sim_s, wall_s = [], 0.0, 0.0
+        for sc, field in scen:
+            for start in (1, 2):
+                for seed in range(seeds):
+                    t0 = time.perf_counter()
+                    r = run_trial(sc, start, method, seed, field)
+                    w = time.perf_counter() - t0
+                    sim_s += r.runtime_s
+                    wall_s += w
+                    if not r.success:
+                        full.append(r.runtime_s / w)
+        goal = 10_000 if method in MAIN else 1_000
+        med = statistics.median(full) if full else math.nan
+        say(f"{method}: 600 s trial, real-time factor (median of {len(full)} full trials)",
+            f"{med:,.0f}×" if full else "no full-length trial", f"≥ {goal:,}×",
+            (med >= goal) if full else None)
+        say(f"{method}: all {seeds * 6} trials, Σ simulated s / Σ wall", f"{sim_s / wall_s:,.0f}×",
+            f"≥ {goal:,}×", sim_s / wall_s >= goal)
+
+
+def part_fixed(plumes: Path) -> None:
+    from sourcetrack.trial import run_trial
+
+    (sc, field), *_ = _scenarios(plumes, {"tracker.max_time": 1.0})
+    tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
+    try:
+        for method in MAIN:
+            for log in (False, True):
+                times = []
+                for i in range(16):
+                    path = tmp / f"{i}.h5" if log else None
+                    t0 = time.perf_counter()
+                    run_trial(sc, 1, method, i, field, log_path=path)
+                    times.append(time.perf_counter() - t0)
+                ms = 1e3 * statistics.median(times[1:])
+                say(f"{method}: fixed cost of a trial (one update){' + its log' if log else ''}",
+                    f"{ms:.2f} ms", "≤ 5 ms", ms <= 5.0)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def part_bessel() -> None:
+    import numpy as np
+
+    from sourcetrack.grid import Grid
+    from sourcetrack.trackers import bessel as B
+    from sourcetrack.trackers.base import TrackerContext
+
+    grid = Grid(100, 50, 5.0)
+    ctx = TrackerContext(grid=grid, flow_velocity=(1.2247, 1.2247), start_xy=(60.0, 60.0),
+                         threshold=0.1, sonde_interval_s=1.0)
+    tr = B.BesselTracker(ctx, B.BesselParams(diffusivity=0.5))
+    t = tr.tables
+    hit_map = t.source_map(t.p_hit, *grid.cell_of(2.5, 2.5)) >= 0.5
+
+    def decision_ms() -> float:
+        tr.next_waypoint()
+        times = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            tr.next_waypoint()
+            times.append(time.perf_counter() - t0)
+        return 1e3 * statistics.median(times)
+
+    fresh = decision_ms()
+    xy = np.array((60.0, 60.0))
+    hits = 0
+    while tr.n_updates < 40:
+        conc = 1.0 if hit_map[grid.cell_of(*xy)] else 0.0
+        hits += conc >= 0.1
+        tr.update((float(xy[0]), float(xy[1])), conc)
+        wp = np.array(tr.next_waypoint())
+        step = wp - xy
+        dist = math.hypot(*step)
+        xy = wp if dist <= 2.0 else xy + step / dist * 2.0
+    after = decision_ms()
+    say(f"bessel: decision after 40 updates ({hits} hits) / fresh decision",
+        f"{after:.3f} / {fresh:.3f} ms = {after / fresh:.2f}×", "≤ 1.2×", after / fresh <= 1.2)
+
+
+def _study(out: Path, plumes: Path, extra: list[str]) -> tuple[float, list[dict]]:
+    shutil.rmtree(out, ignore_errors=True)
+    cmd = [sys.executable, "-m", "sourcetrack.cli", "compare",
+           *(str(ROOT / "scenarios" / f"{n}.yaml") for n in "abc"),
+           "--out", str(out), "--plumes", str(plumes), *extra]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, cwd=tempfile.gettempdir(), stdout=subprocess.DEVNULL,
+                   env={**os.environ, "PYTHONPATH": str(ROOT)})
+    wall = time.perf_counter() - t0
+    with open(out / "trials.csv", newline="") as fh:
+        return wall, list(csv.DictReader(fh))
+
+
+def _rate(rows: list[dict], wall: float) -> float:
+    return sum(float(r["runtime_s"]) for r in rows) / wall
+
+
+def part_study(plumes: Path, reps: int) -> None:
+    tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
+    try:
+        one, two = [], []
+        for _ in range(reps):
+            one.append(_study(tmp / "j1", plumes, ["--jobs", "1"]))
+            two.append(_study(tmp / "j2", plumes, ["--jobs", "2"]))
+        w1 = statistics.median(w for w, _ in one)
+        w2 = statistics.median(w for w, _ in two)
+        say(f"paper's study, --jobs 2 / --jobs 1 (whole command, median of {reps})",
+            f"{w2:.2f} / {w1:.2f} s = {w2 / w1:.2f}×", "≤ 0.6×", w2 / w1 <= 0.6)
+        rows2 = two[-1][1]
+        rate2 = statistics.median(_rate(r, w) for w, r in two)
+        say("paper's study, --jobs 2: Σ simulated s / wall", f"{rate2:,.0f}×", "≥ 15,000×",
+            rate2 >= 15_000)
+        eff = statistics.median(sum(float(x["wall_s"]) for x in r) / (2 * w) for w, r in two)
+        say("paper's study, --jobs 2: parallel efficiency Σ trial wall / (2 × wall)",
+            f"{100 * eff:.0f} %", "≥ 80 %", eff >= 0.8)
+        rows1 = one[-1][1]
+        per_method = {}
+        for m in sorted({r["method"] for r in rows1}):
+            mine = [r for r in rows1 if r["method"] == m]
+            per_method[m] = (sum(float(r["runtime_s"]) for r in mine)
+                             / sum(float(r["wall_s"]) for r in mine))
+        slowest = min(per_method, key=per_method.get)
+        say(f"paper's study, --jobs 2 rate / slowest method's own rate ({slowest}, "
+            f"{per_method[slowest]:,.0f}×)", f"{rate2 / per_method[slowest]:.2f}×", "≥ 1.6×",
+            rate2 / per_method[slowest] >= 1.6)
+        del rows2
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def part_dask(plumes: Path) -> None:
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        say("paper's study, --backend dask --jobs 2", "dask not installed", "reported", None)
+        return
+    tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
+    try:
+        wall, rows = _study(tmp / "dask", plumes, ["--backend", "dask", "--jobs", "2"])
+        say("paper's study, --backend dask --jobs 2 (LocalCluster): Σ simulated s / wall",
+            f"{_rate(rows, wall):,.0f}× ({wall:.2f} s)", "reported", None)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--parts", nargs="+", default=["methods", "fixed", "bessel", "study", "dask"],
+                    choices=["methods", "fixed", "bessel", "study", "dask"])
+    ap.add_argument("--plumes", type=Path, default=ROOT / "results" / "plumes")
+    ap.add_argument("--seeds", type=int, default=2, help="seeds per variant (methods)")
+    ap.add_argument("--reps", type=int, default=3, help="study runs per --jobs value")
+    args = ap.parse_args()
+    print("figure | measured | goal | met | load (1 min)", flush=True)
+    for part in args.parts:
+        if part == "methods":
+            part_methods(args.plumes, args.seeds)
+        elif part == "fixed":
+            part_fixed(args.plumes)
+        elif part == "bessel":
+            part_bessel()
+        elif part == "study":
+            part_study(args.plumes, args.reps)
+        else:
+            part_dask(args.plumes)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
