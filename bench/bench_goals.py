@@ -74,13 +74,14 @@ def part_methods(plumes: Path, seeds: int) -> None:
     scen = _scenarios(plumes)
     for method in MAIN + LIBRARY:
         run_trial(scen[0][0], 1, method, 99, scen[0][1])  # warm-up: numba's cache loaded
-        full, sim_s, wall_s = [], 0.0, 0.0
+        full, sim_s, wall_s, cpu_s = [], 0.0, 0.0, 0.0
         for sc, field in scen:
             for start in (1, 2):
                 for seed in range(seeds):
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     r = run_trial(sc, start, method, seed, field)
                     w = time.perf_counter() - t0
+                    cpu_s += time.process_time() - c0
                     sim_s += r.runtime_s
                     wall_s += w
                     if not r.success:
@@ -90,8 +91,9 @@ def part_methods(plumes: Path, seeds: int) -> None:
         say(f"{method}: 600 s trial, real-time factor (median of {len(full)} full trials)",
             f"{med:,.0f}×" if full else "no full-length trial", f"≥ {goal:,}×",
             (med >= goal) if full else None)
-        say(f"{method}: all {seeds * 6} trials, Σ simulated s / Σ wall", f"{sim_s / wall_s:,.0f}×",
-            f"≥ {goal:,}×", sim_s / wall_s >= goal)
+        say(f"{method}: all {seeds * 6} trials, Σ simulated s / Σ wall (/ Σ CPU s)",
+            f"{sim_s / wall_s:,.0f}× ({sim_s / cpu_s:,.0f}× by CPU time)", f"≥ {goal:,}×",
+            sim_s / wall_s >= goal)
 
 
 def part_fixed(plumes: Path) -> None:
