@@ -104,15 +104,17 @@ def part_fixed(plumes: Path) -> None:
     try:
         for method in MAIN:
             for log in (False, True):
-                times = []
+                times, cpu = [], []
                 for i in range(16):
                     path = tmp / f"{i}.h5" if log else None
-                    t0 = time.perf_counter()
+                    t0, c0 = time.perf_counter(), time.process_time()
                     run_trial(sc, 1, method, i, field, log_path=path)
                     times.append(time.perf_counter() - t0)
+                    cpu.append(time.process_time() - c0)
                 ms = 1e3 * statistics.median(times[1:])
+                cpu_ms = 1e3 * statistics.median(cpu[1:])
                 say(f"{method}: fixed cost of a trial (one update){' + its log' if log else ''}",
-                    f"{ms:.2f} ms", "≤ 5 ms", ms <= 5.0)
+                    f"{ms:.2f} ms ({cpu_ms:.2f} ms CPU)", "≤ 5 ms", ms <= 5.0)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
