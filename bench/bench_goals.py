@@ -68,11 +68,11 @@ def _scenarios(plumes: Path, overrides: dict | None = None):
     return out
 
 
-def part_methods(plumes: Path, seeds: int) -> None:
+def part_methods(plumes: Path, seeds: int, methods: list[str]) -> None:
     from sourcetrack.trial import run_trial
 
     scen = _scenarios(plumes)
-    for method in MAIN + LIBRARY:
+    for method in methods:
         run_trial(scen[0][0], 1, method, 99, scen[0][1])  # warm-up: numba's cache loaded
         full, sim_s, wall_s, cpu_s = [], 0.0, 0.0, 0.0
         for sc, field in scen:
@@ -230,11 +230,13 @@ def main() -> int:
     ap.add_argument("--plumes", type=Path, default=ROOT / "results" / "plumes")
     ap.add_argument("--seeds", type=int, default=2, help="seeds per variant (methods)")
     ap.add_argument("--reps", type=int, default=3, help="study runs per --jobs value")
+    ap.add_argument("--methods", default=",".join(MAIN + LIBRARY),
+                    help="comma-separated methods (methods part)")
     args = ap.parse_args()
     print("figure | measured | goal | met | load (1 min)", flush=True)
     for part in args.parts:
         if part == "methods":
-            part_methods(args.plumes, args.seeds)
+            part_methods(args.plumes, args.seeds, args.methods.split(","))
         elif part == "fixed":
             part_fixed(args.plumes)
         elif part == "bessel":
