@@ -8,8 +8,9 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-SCRIPTS = ["bench_goals.py", "bench_plume.py", "bench_plume.py --codecs", "bench_puff.py", "bench_trackers.py",
-           "bench_bessel.py", "bench_trials.py", "bench_scaling.py --seeds 0,1 --reps 2"]
+SCRIPTS = ["bench_goals.py", "bench_plume.py", "bench_plume.py --codecs", "bench_puff.py",
+           "bench_trackers.py", "bench_bessel.py", "bench_trials.py",
+           "bench_scaling.py --seeds 0,1 --reps 2"]
 
 
 def main() -> int:
