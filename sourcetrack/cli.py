@@ -516,21 +516,60 @@ def compare(
     set_: SetOpt = None,
     force: ForceOpt = False,
     dry_run: DryRunOpt = False,
+    alternative: Annotated[list[str] | None, typer.Option(
+        metavar="LABEL:METHODS:FIELD=VALUE",
+        help="After the study, run a named alternative of it into OUT-LABEL, the same as "
+             "'compare ... --out OUT-LABEL [--methods METHODS] --set FIELD=VALUE' (METHODS '-': "
+             "the same methods), in this process: its workers, and the scenarios, plumes and "
+             "compiled kernels they hold, serve every study (repeatable).")] = None,
 ) -> None:
     """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
     args = _study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
                        min_trials, min_successes, max_trials, set_, force, dry_run)
-    try:
-        summary = _run_compare(args.loaded, out, args.run)
-    except InputError as exc:
-        raise renamed(exc, args.names) from None
-    if dry_run:
-        _print_preview(args.loaded, scenarios, summary)
-    else:
-        from sourcetrack.interrupts import ignore_interrupts_from_now
+    alternatives = [_parse_alternative(a, out, scenarios, set_) for a in alternative or []]
+    runs = [(out, args.loaded, args.methods)]
+    runs += [(alt_out, alt_loaded, args.methods if alt_methods is None else alt_methods)
+             for _label, alt_out, alt_loaded, alt_methods in alternatives]
+    status = 0
+    for i, (run_out, run_loaded, run_methods) in enumerate(runs):
+        if i and dry_run:
+            break  # a dry run previews the study itself
+        if i:
+            _say(f"# alternative {alternatives[i - 1][0]}: {run_out}")
+        names = {**args.names, "replace": (str(run_out), "--force")}
+        try:
+            summary = _run_compare(run_loaded, run_out, {**args.run, "methods": run_methods})
+        except InputError as exc:
+            raise renamed(exc, names) from None
+        if dry_run:
+            _print_preview(run_loaded, scenarios, summary)
+            continue
+        if i == len(runs) - 1:
+            from sourcetrack.interrupts import ignore_interrupts_from_now
 
-        ignore_interrupts_from_now()  # saved complete: a Ctrl-C from here has nothing to stop
-        _print_compare(summary)
+            ignore_interrupts_from_now()  # all saved complete: a Ctrl-C has nothing to stop
+        status = max(status, _print_compare(summary))
+    if status:
+        raise typer.Exit(status)
+
+
+def _parse_alternative(text: str, out: Path, paths: list[Path], set_: list[str] | None):
+    """``LABEL:METHODS:FIELD=VALUE`` → (label, OUT-LABEL, its scenarios, methods or None);
+    checked (scenarios and override included) before any study runs."""
+    parts = text.split(":", 2)
+    if len(parts) != 3 or not parts[0] or "=" not in parts[2]:
+        raise InputError(f"expected LABEL:METHODS:FIELD=VALUE, got {text!r}",
+                         field="--alternative")
+    label, methods, field = parts
+    if not all(ch.isalnum() or ch in "-_." for ch in label) or label.startswith("."):
+        raise InputError(f"label {label!r} must be letters, digits, '-', '_' or '.' (it names "
+                         "a directory)", field="--alternative")
+    method_list = None if methods == "-" else [m.strip() for m in methods.split(",") if m.strip()]
+    if method_list is not None and not method_list:
+        raise InputError(f"no methods in {text!r} ('-': the study's)", field="--alternative")
+    alt_out = out.parent / f"{out.name}-{label}"
+    _check_dirs(out=alt_out)
+    return label, alt_out, _load(paths, [*(set_ or []), field]), method_list
 
 
 @app.command()
@@ -645,7 +684,8 @@ def _print_cells(summary) -> None:
         )
 
 
-def _print_compare(summary) -> None:
+def _print_compare(summary) -> int:
+    """Print the summary; return the exit code it calls for."""
     from sourcetrack.campaign.progress import plural
 
     _print_cells(summary)
@@ -657,8 +697,7 @@ def _print_compare(summary) -> None:
     )
     for msg in summary.error_messages[:10]:
         typer.echo(f"error: {msg}", err=True)
-    if summary.exit_code:
-        raise typer.Exit(summary.exit_code)
+    return summary.exit_code
 
 
 @app.command()

@@ -20,6 +20,7 @@ Layout of ``<name>.h5``:
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
@@ -34,7 +35,7 @@ import h5py
 import numpy as np
 
 from sourcetrack import __version__
-from sourcetrack.atomic import atomic_path
+from sourcetrack.atomic import atomic_path, write_text_atomic
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
 from sourcetrack.hashing import content_hash
@@ -233,6 +234,34 @@ def intact_peak(path: Path) -> float | None:
     return float(np.max(data)) if data.size else 0.0
 
 
+def _identity(path: Path) -> str:
+    """What changes whenever the file is rewritten, replaced or touched."""
+    st = path.stat()
+    return f"{st.st_size}:{st.st_mtime_ns}:{st.st_ino}:{st.st_ctime_ns}"
+
+
+def verified_stamp(path: Path) -> Path:
+    """``<name>.h5.verified``: the identity of the plume file when it was last verified."""
+    return path.with_name(path.name + ".verified")
+
+
+def intact_peak_cached(path: Path) -> float | None:
+    """``intact_peak``, remembered across processes: a file whose identity (size, mtime, inode,
+    ctime) is the one recorded with its peak when it last verified is not read and hashed
+    again (about 0.2 s per 48 MB plume, paid by every study before). Any rewrite, copy or touch
+    changes the identity and the file is verified in full again."""
+    stamp = verified_stamp(path)
+    with contextlib.suppress(OSError, ValueError):
+        identity, peak_text = stamp.read_text(encoding="utf-8").split("\n")
+        if identity == _identity(path):
+            return float(peak_text)
+    peak = intact_peak(path)
+    if peak is not None:
+        with contextlib.suppress(OSError):  # only a speed-up: a read-only cache still works
+            write_text_atomic(stamp, f"{_identity(path)}\n{peak!r}")
+    return peak
+
+
 def read_key(path: Path) -> str | None:
     """The content key stored in a plume file, or None when it is missing or unreadable."""
     try:
@@ -286,7 +315,7 @@ def ensure_plume_status(
     key = _key_of(config)
     stored_key = read_key(path) if path.exists() else None
     if not force and stored_key == key:
-        peak = intact_peak(path)
+        peak = intact_peak_cached(path)
         if peak is not None:
             _warn_if_implausible(scenario, peak)  # on every use, not only when made
             return path, True

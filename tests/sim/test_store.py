@@ -341,3 +341,25 @@ def test_plume_file_gzip_reads_in_xarray_too(tmp_path):
     with xr.open_dataset(path, engine="h5netcdf") as ds:
         assert ds["concentration"].dims == ("t", "y", "x")
         np.testing.assert_array_equal(ds["concentration"].to_numpy(), field.concentration)
+
+
+def test_a_verified_plume_is_not_hashed_again_until_the_file_changes(tmp_path, monkeypatch):
+    sc = _sc()
+    path, cached = store.ensure_plume_status(sc, tmp_path)
+    assert not cached
+    assert store.ensure_plume_status(sc, tmp_path)[1]  # verified in full, stamp written
+    assert store.verified_stamp(path).is_file()
+    calls = []
+    real = store.intact_peak
+    monkeypatch.setattr(store, "intact_peak", lambda p: calls.append(p) or real(p))
+    assert store.ensure_plume_status(sc, tmp_path)[1]
+    assert calls == []  # same file: the stamp stands for the verification
+    raw = bytearray(path.read_bytes())  # damaged in place, same size and inode
+    mid = len(raw) // 2
+    raw[mid:mid + 2048] = bytes(2048)
+    path.write_bytes(bytes(raw))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        _, cached = store.ensure_plume_status(sc, tmp_path)
+    assert calls == [path]  # changed: verified again, found damaged, recomputed
+    assert not cached and any("damaged" in str(w.message) for w in caught)
