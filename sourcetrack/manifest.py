@@ -14,10 +14,10 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from sourcetrack.atomic import write_text_atomic
-from sourcetrack.errors import InputError
+from sourcetrack.jsonfile import read_json_model
 
 FILE_NAME = "study.json"
 #: running: a compare is (or was killed while) running; interrupted: Ctrl-C or an error
@@ -85,19 +85,4 @@ def build_manifest(data: dict[str, Any]) -> StudyManifest:
 
 def read_manifest(path: Path) -> StudyManifest:
     """The manifest at ``path``; ``InputError`` naming the file and the field when it is not one."""
-    path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"not readable JSON ({exc})", path=str(path)) from None
-    if not isinstance(data, dict):
-        raise InputError(f"is not a study manifest (top level is {type(data).__name__})",
-                         path=str(path))
-    try:
-        return StudyManifest.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        msg = "is required but missing" if err["type"] == "missing" else err["msg"]
-        raise InputError(f"is not a study manifest of this version: {msg}", path=str(path),
-                         field=loc) from None
+    return read_json_model(path, StudyManifest, "study manifest")

@@ -15,10 +15,11 @@ import json
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field
 
 from sourcetrack.atomic import write_text_atomic
 from sourcetrack.errors import InputError
+from sourcetrack.jsonfile import read_json_model
 
 FILE_NAME = "sweep.json"
 SCHEMA = 1
@@ -74,21 +75,7 @@ def read_sweep_manifest(path: Path) -> SweepManifest:
     """The manifest at ``path``; ``InputError`` naming the file and the field when it is not
     one (or when two points share a directory, or a point misses a swept field)."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"not readable JSON ({exc})", path=str(path)) from None
-    if not isinstance(data, dict):
-        raise InputError(f"is not a sweep manifest (top level is {type(data).__name__})",
-                         path=str(path))
-    try:
-        manifest = SweepManifest.model_validate(data)
-    except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = ".".join(str(p) for p in err["loc"]) or "(top level)"
-        msg = "is required but missing" if err["type"] == "missing" else err["msg"]
-        raise InputError(f"is not a sweep manifest of this version: {msg}", path=str(path),
-                         field=loc) from None
+    manifest = read_json_model(path, SweepManifest, "sweep manifest")
     fields = [a.field for a in manifest.grid]
     seen: set[str] = set()
     for i, p in enumerate(manifest.points):

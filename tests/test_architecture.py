@@ -36,9 +36,11 @@ FORBIDDEN: dict[str, tuple[str, ...]] = {
 #: the ground floor: these import nothing of ours but errors and atomic writes (the
 #: registries: plug-ins)
 GROUND = ("observation.py", "grid.py", "errors.py", "atomic.py", "hashing.py", "plugins.py",
-          "outcome.py", "registry.py", "manifest.py", "sweep_manifest.py", "interrupts.py")
+          "outcome.py", "registry.py", "manifest.py", "sweep_manifest.py", "interrupts.py",
+          "jsonfile.py")
 #: what the ground floor may import of ours
-GROUND_ALLOWED = ("sourcetrack.errors", "sourcetrack.plugins", "sourcetrack.atomic")
+GROUND_ALLOWED = ("sourcetrack.errors", "sourcetrack.plugins", "sourcetrack.atomic",
+                  "sourcetrack.jsonfile")
 
 
 def _imports(path: Path) -> list[str]:
