@@ -255,7 +255,7 @@ def test_the_report_draws_a_strip_per_method_of_a_real_study(tmp_path):
         assert f"]({png.name})" in md
         with Image.open(png) as im:
             assert im.format == "PNG"
-    assert md.count("![") == 4  # the two figures and the two strips
+    assert md.count("](trial_strip_") == 2  # one strip a method, no more
     # the plume gone: the report still builds and says why there is no strip
     (plumes / "a.h5").unlink()
     proc = _cli("report", str(study))
