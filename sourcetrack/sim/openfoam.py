@@ -7,6 +7,11 @@ writes that case from the scenario, runs it and reads the result into the usual 
   cell thick (``depth`` m; front and back ``empty``: a 2-D case);
 - flow: the scenario's uniform current as a fixed ``U`` (the face flux ``phi`` follows from it);
   the four sides are open (``inletOutlet``: nothing comes in, the plume leaves freely);
+- a site (``workspace.land``, a current varying in space): the land cells are cut out of the
+  block (``subsetMesh``), their faces a ``land`` wall (``T`` zero-gradient, ``U`` no-slip), and
+  the face flux ``phi`` is written from the site's face velocities on the mesh (the fv solver's
+  own discrete field: 0 through land), ``U`` at the cell centres from the same faces; a current
+  that varies in time is refused (scalarTransportFoam reads ``U`` and ``phi`` once);
 - source: ``scalarSemiImplicitSource`` (``volumeMode absolute``) injecting ``source.rate`` kg/s
   of tracer into the source's cells, spread over the four nearest cell centres by the same
   cloud-in-cell weights as the fv solver (one cell when the source is a cell centre, as in the
@@ -29,6 +34,7 @@ import ctypes
 import json
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -60,6 +66,9 @@ from sourcetrack.sim.plume import PlumeField
 
 #: Bump when a change of the case this module writes changes the fields it produces.
 OPENFOAM_REVISION = 1
+#: Bump when a change of the site case (land cut out, ``phi`` from the site) changes its fields;
+#: in the key of site cases only (open water in a uniform current: keys unchanged).
+OPENFOAM_SITE_REVISION = 1
 #: Directory holding ``blockMesh`` and ``scalarTransportFoam``; unset: they are found on PATH.
 BIN_ENV = "SOURCETRACK_OPENFOAM_BIN"
 #: OpenFOAM's own installation directory (``etc/controlDict``), if not given as WM_PROJECT_DIR.
@@ -112,6 +121,11 @@ class OpenfoamPlume(PlumeSettings):
                                  "gives fewer than 10 cells")
         if self.resolution > workspace.cell + 1e-9:
             raise FieldError("plume.resolution", "must not be coarser than workspace.cell")
+        _check_steady(scenario, trusted)
+        if scenario.workspace.land is not None and not trusted:
+            from sourcetrack.sim.backends import _check_source_in_water
+
+            _check_source_in_water(scenario, self.resolution / self.refinement)
         plan = plan_of(scenario, self)
         if over_limit(plan.cells, MAX_OPENFOAM_CELLS):
             field = "plume.refinement" if self.refinement > 1 else "plume.resolution"
@@ -161,16 +175,54 @@ class CasePlan:
         return (self.n_frames - 1) * self.steps_per_frame
 
 
-def plan_of(scenario: Scenario, p: OpenfoamPlume) -> CasePlan:
+def _check_steady(scenario: Scenario, trusted: bool) -> None:
+    """scalarTransportFoam reads ``U`` and ``phi`` once, at the start, and never updates them
+    (docs/openfoam.md): a current that varies in time cannot be run, so it is refused."""
+    flow = scenario.flow
+    unsteady = flow.tidal is not None
+    if flow.kind == "file" and not trusted:
+        from sourcetrack.site import load_site
+
+        unsteady = not load_site(scenario).flow.steady
+    if unsteady:
+        what = "a tidal current" if flow.tidal is not None else "a current file with a time axis"
+        raise FieldError("flow", f"varies in time ({what}): the openfoam backend needs a steady "
+                         "current (flow.velocity, with around_land: potential, or a current file "
+                         "without a time axis); use plume.solver: fv")
+
+
+def uses_site(scenario: Scenario) -> bool:
+    """Land or a current that is not one uniform velocity: the site case (land cut out, phi
+    from the site's face velocities)."""
+    return scenario.workspace.land is not None or scenario.flow.kind != "uniform"
+
+
+def mesh_grid(scenario: Scenario, p: OpenfoamPlume) -> Grid:
+    """The mesh's cells as a grid (the block's cells, x fastest)."""
+    return Grid.for_workspace(scenario.workspace.size, p.resolution / p.refinement)
+
+
+def _speed_estimate(scenario: Scenario) -> float:
+    """Bound of |u| + |v| for the cost estimate at validation (the run uses the real faces)."""
+    from sourcetrack.sim.backends import _speed_bound
+
+    flow = scenario.flow
+    if flow.kind == "uniform":
+        ux, uy = flow.velocity
+        return abs(ux) + abs(uy)
+    return math.sqrt(2.0) * _speed_bound(scenario, trusted=True)[0]
+
+
+def plan_of(scenario: Scenario, p: OpenfoamPlume, speed_m_s: float | None = None) -> CasePlan:
     """Mesh and time steps: the fewest equal steps per output interval within ``max_courant``
-    (so every frame is a step's end, written exactly)."""
+    (so every frame is a step's end, written exactly). ``speed_m_s``: the largest |u| + |v| of
+    the run's current (default: the uniform current's, or an estimate for a site's)."""
     size = scenario.workspace.size
     cell = p.resolution / p.refinement
     nx, ny = (round(length / p.resolution) * p.refinement for length in size)
-    ux, uy = scenario.flow.velocity
+    speed = _speed_estimate(scenario) if speed_m_s is None else speed_m_s
     # Courant number (|u| + |v|) Δt / Δx, as OpenFOAM reports it on a uniform square mesh
-    steps = max(1, math.ceil(p.output_interval * (abs(ux) + abs(uy)) / (p.max_courant * cell)
-                             - 1e-9))
+    steps = max(1, math.ceil(p.output_interval * speed / (p.max_courant * cell) - 1e-9))
     n_frames = math.floor(p.duration / p.output_interval + 1e-9) + 1
     return CasePlan(nx, ny, p.refinement, cell, n_frames, steps, p.output_interval / steps)
 
@@ -180,6 +232,7 @@ class Installation:
     block_mesh: str
     solver: str
     project_dir: str
+    subset_mesh: str | None = None  # needed only to cut land out of the mesh
 
     def env(self) -> dict[str, str]:
         """The solver's environment: Debian's executables need only WM_PROJECT_DIR (its
@@ -202,9 +255,10 @@ def find_installation() -> Installation:
     candidates = [os.environ.get("WM_PROJECT_DIR", ""), *DEFAULT_PROJECT_DIRS]
     bin_dir = Path(found[1]).resolve().parent
     candidates += [str(bin_dir.parent / "share" / "openfoam"), str(bin_dir.parent)]
+    subset = shutil.which("subsetMesh", path=str(Path(found[0]).parent))
     for project in candidates:
         if project and (Path(project) / "etc" / "controlDict").is_file():
-            return Installation(found[0], found[1], project)
+            return Installation(found[0], found[1], project, subset)
     raise InputError(f"{INSTALL_HINT} (found {found[1]}, but no etc/controlDict of its "
                      "installation: set WM_PROJECT_DIR)", field="plume.solver")
 
@@ -220,6 +274,8 @@ class OpenFoam:
     def key_config(self, scenario: Scenario) -> dict[str, Any]:
         cfg = _base_config(scenario)
         cfg["openfoam_revision"] = OPENFOAM_REVISION
+        if uses_site(scenario):
+            cfg["openfoam_site_revision"] = OPENFOAM_SITE_REVISION
         return cfg
 
     def build(self, scenario: Scenario, rng: np.random.Generator | None) -> PlumeField:
@@ -258,13 +314,44 @@ def run_openfoam(scenario: Scenario, case: Path, installation: Installation,
     """Write the case into ``case``, mesh and run it, and return the frames read back."""
     p = scenario.plume
     assert isinstance(p, OpenfoamPlume)
-    plan = plan_of(scenario, p)
-    write_case(case, scenario, p, plan)
+    site = None
+    if uses_site(scenario):
+        from sourcetrack.site import load_site
+
+        site = load_site(scenario)
+        grid_m = mesh_grid(scenario, p)
+        faces = site.flow.face_velocities_m_s(grid_m, 0.0)
+        speed = float(np.max(np.abs(faces[0]), initial=0.0) + np.max(np.abs(faces[1]),
+                                                                      initial=0.0))
+        plan = plan_of(scenario, p, speed)
+    else:
+        plan = plan_of(scenario, p)
+    files = case_files(scenario, p, plan)
+    if site is not None:  # the fields are written for the mesh that is left after the cut
+        files = {rel: text for rel, text in files.items() if not rel.startswith("0/")}
+    write_files(case, files)
     if key_config is not None:
         (case / "sourcetrack.json").write_text(json.dumps(key_config, indent=1, sort_keys=True))
     env = installation.env()
     _run_logged([installation.block_mesh, "-case", str(case)], case / "log.blockMesh", env)
-    fine = np.zeros((plan.n_frames, plan.ny, plan.nx), dtype=np.float32)
+    cell_index = np.arange(plan.cells)  # full-grid cell (x fastest) of each mesh cell
+    if site is not None:
+        land = site.land.mask(grid_m)
+        if land.any():
+            if installation.subset_mesh is None:
+                raise InputError(f"{INSTALL_HINT} (subsetMesh, which cuts the land out of the "
+                                 "mesh, is missing)", field="plume.solver")
+            write_cell_set(case / "constant" / "polyMesh" / "sets" / "water",
+                           np.flatnonzero(~land.ravel()))
+            _run_logged([installation.subset_mesh, "water", "-patch", "land", "-overwrite",
+                         "-case", str(case)], case / "log.subsetMesh", env)
+        mesh = read_mesh(case / "constant" / "polyMesh")
+        cell_index = mesh.cell_index(grid_m)
+        if not np.array_equal(np.sort(cell_index), np.flatnonzero(~land.ravel())):
+            raise WorkError(f"{case}: the mesh's cells are not the water cells of the grid")
+        write_files(case, site_fields(mesh, grid_m, faces))
+    n_mesh = cell_index.size
+    fine = np.zeros((plan.n_frames, plan.cells), dtype=np.float32)
     seen = np.zeros(plan.n_frames, dtype=bool)
     seen[0] = True  # t = 0: the initial field, zero
 
@@ -280,7 +367,7 @@ def run_openfoam(scenario: Scenario, case: Path, installation: Installation,
             k = round(t_s / p.output_interval)
             if 0 < k < plan.n_frames and abs(k * p.output_interval - t_s) <= 1e-6 * max(
                     1.0, p.output_interval):
-                fine[k] = read_internal_field(path / "T", plan.cells).reshape(plan.ny, plan.nx)
+                fine[k, cell_index] = read_internal_field(path / "T", n_mesh)  # land stays 0
                 seen[k] = True
             if k != plan.n_frames - 1:
                 shutil.rmtree(path, ignore_errors=True)
@@ -293,6 +380,7 @@ def run_openfoam(scenario: Scenario, case: Path, installation: Installation,
         missing = np.flatnonzero(~seen)
         raise WorkError(f"scalarTransportFoam wrote no frame at t = "
                         f"{missing[0] * p.output_interval:g} s ({missing.size} missing): see {log}")
+    fine = fine.reshape(plan.n_frames, plan.ny, plan.nx)
     grid = Grid.for_workspace(scenario.workspace.size, p.resolution)
     r = plan.refinement
     if r > 1:
@@ -300,7 +388,9 @@ def run_openfoam(scenario: Scenario, case: Path, installation: Installation,
                                                                        dtype=np.float64)
         fine = out.astype(np.float32)
     t = np.arange(plan.n_frames) * float(p.output_interval)
-    attrs = {"openfoam_delta_t_s": plan.delta_t_s, "openfoam_cells": plan.cells}
+    attrs: dict[str, Any] = {"openfoam_delta_t_s": plan.delta_t_s, "openfoam_cells": n_mesh}
+    if site is not None:
+        attrs["openfoam_land_cells"] = plan.cells - n_mesh
     return PlumeField(fine, t, np.array(grid.x), np.array(grid.y), attrs=attrs)
 
 
@@ -428,12 +518,12 @@ def case_files(scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> dict[str
 
     w_m, h_m = scenario.workspace.size
     x0, y0, x1, y1, z1 = -w_m / 2, -h_m / 2, w_m / 2, h_m / 2, p.depth
-    ux, uy = scenario.flow.velocity
+    ux, uy = scenario.flow.velocity if scenario.flow.kind == "uniform" else (0.0, 0.0)
     verts = " ".join(_vec(*v) for v in ((x0, y0, 0.0), (x1, y0, 0.0), (x1, y1, 0.0),
                                         (x0, y1, 0.0), (x0, y0, z1), (x1, y0, z1),
                                         (x1, y1, z1), (x0, y1, z1)))
-    # Land (the site's coast and islands) would be a `wall` patch here, its cells removed
-    # (blockMesh blocks around it, or topoSet + subsetMesh): docs/openfoam.md.
+    # a site's land: a `land` wall, empty here; subsetMesh moves the faces of the cut into it
+    land_patch = "  land { type wall; faces (); }\n" if uses_site(scenario) else ""
     block_mesh = (
         _header("dictionary", "blockMeshDict", "system")
         + "convertToMeters 1;\n"
@@ -442,7 +532,8 @@ def case_files(scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> dict[str
         "edges ();\n"
         "boundary (\n"
         "  sides { type patch; faces ( (0 4 7 3) (1 2 6 5) (0 1 5 4) (3 7 6 2) ); }\n"
-        "  frontAndBack { type empty; faces ( (0 3 2 1) (4 5 6 7) ); }\n"
+        + land_patch
+        + "  frontAndBack { type empty; faces ( (0 3 2 1) (4 5 6 7) ); }\n"
         ");\nmergePatchPairs ();\n")
     end_time = (plan.n_frames - 1) * p.output_interval
     control = (
@@ -470,7 +561,14 @@ def case_files(scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> dict[str
         + "solvers { T { solver PBiCGStab; preconditioner DILU; tolerance 1e-12; relTol 0; } }\n"
         "SIMPLE { nNonOrthogonalCorrectors 0; }\n")
     grid = Grid.for_workspace(scenario.workspace.size, plan.mesh_cell_m)
-    iys, ixs, weights = source_weights(grid, scenario.source.position)
+    if scenario.workspace.land is not None:  # the water cells among the four, as fv
+        from sourcetrack.sim.solver import water_source_weights
+        from sourcetrack.site import load_site
+
+        iys, ixs, weights = water_source_weights(grid, scenario.source.position,
+                                                 load_site(scenario).land.mask(grid))
+    else:
+        iys, ixs, weights = source_weights(grid, scenario.source.position)
     sources = []
     for n, (iy, ix, w) in enumerate(zip(iys, ixs, weights, strict=True)):
         centre = _vec(float(grid.x[ix]), float(grid.y[iy]), z1 / 2)
@@ -500,10 +598,173 @@ def case_files(scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> dict[str
 
 
 def write_case(case: Path, scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> None:
-    for rel, text in case_files(scenario, p, plan).items():
+    write_files(case, case_files(scenario, p, plan))
+
+
+def write_files(case: Path, files: dict[str, str]) -> None:
+    for rel, text in files.items():
         path = case / rel
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(text, encoding="ascii")
+
+
+# ---------------------------------------------------------------------- the site's mesh
+
+def write_cell_set(path: Path, cells: np.ndarray) -> None:
+    """A ``cellSet`` file (the cells subsetMesh keeps)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    body = "\n".join(map(str, cells.tolist()))
+    path.write_text(_header("cellSet", path.name, "constant/polyMesh/sets")
+                    + f"{cells.size}\n(\n{body}\n)\n", encoding="ascii")
+
+
+def _list_body(path: Path) -> tuple[int, str]:
+    """The size and the text between the outer parentheses of an ASCII OpenFOAM list file."""
+    try:
+        text = path.read_text(encoding="ascii", errors="replace")
+    except OSError as exc:
+        raise WorkError(f"{path}: cannot read the mesh ({exc.strerror or exc})") from None
+    head = text.find("FoamFile")
+    pos = text.find("}", head) + 1 if head >= 0 else 0
+    open_at = text.find("(", pos)
+    close_at = text.rfind(")")
+    lines = [ln.split("//")[0].strip() for ln in text[pos:open_at].splitlines()]
+    try:
+        count = int([ln for ln in lines if ln][-1])
+    except (IndexError, ValueError):
+        raise WorkError(f"{path}: not an ASCII list") from None
+    return count, text[open_at + 1:close_at]
+
+
+def _numbers(path: Path, per_item: int, what: type) -> np.ndarray:
+    count, body = _list_body(path)
+    values = np.fromstring(body.replace("(", " ").replace(")", " "), sep=" ")
+    if values.size != count * per_item:
+        raise WorkError(f"{path}: {values.size} numbers for {count} entries")
+    return values.astype(what).reshape(count, per_item) if per_item > 1 else values.astype(what)
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """What the site case needs of an OpenFOAM mesh (read from its ASCII polyMesh)."""
+
+    face_centres: np.ndarray  # [n_faces, 3]
+    face_areas: np.ndarray  # [n_faces, 3], area vectors out of the owner
+    owner: np.ndarray
+    neighbour: np.ndarray
+    n_internal: int
+    n_cells: int
+    patches: dict[str, tuple[int, int]]  # name: (start face, n faces)
+
+    def cell_centres(self) -> np.ndarray:
+        """Centroids of the hexahedra: the mean of their six face centres."""
+        total = np.zeros((self.n_cells, 3))
+        np.add.at(total, self.owner, self.face_centres)
+        np.add.at(total, self.neighbour, self.face_centres[:self.n_internal])
+        count = np.bincount(self.owner, minlength=self.n_cells) + np.bincount(
+            self.neighbour, minlength=self.n_cells)
+        return total / count[:, None]
+
+    def cell_index(self, grid: Grid) -> np.ndarray:
+        """The cell of ``grid`` (flat, x fastest) each mesh cell is, by its centre's position."""
+        c = self.cell_centres()
+        ix = np.floor((c[:, 0] - grid.x0) / grid.cell_m).astype(np.int64)
+        iy = np.floor((c[:, 1] - grid.y0) / grid.cell_m).astype(np.int64)
+        if ix.min() < 0 or iy.min() < 0 or ix.max() >= grid.nx or iy.max() >= grid.ny:
+            raise WorkError("the OpenFOAM mesh has cells outside the workspace")
+        return iy * grid.nx + ix
+
+
+def read_mesh(poly_mesh: Path) -> Mesh:
+    points = _numbers(poly_mesh / "points", 3, float)
+    faces = _numbers(poly_mesh / "faces", 5, np.int64)
+    if not np.all(faces[:, 0] == 4):
+        raise WorkError(f"{poly_mesh / 'faces'}: not a mesh of quadrilaterals")
+    quad = points[faces[:, 1:]]  # [n_faces, 4, 3]
+    centres = quad.mean(axis=1)
+    areas = 0.5 * np.cross(quad[:, 2] - quad[:, 0], quad[:, 3] - quad[:, 1])
+    owner = _numbers(poly_mesh / "owner", 1, np.int64)
+    neighbour = _numbers(poly_mesh / "neighbour", 1, np.int64)
+    text = (poly_mesh / "boundary").read_text(encoding="ascii", errors="replace")
+    patches = {m.group(1): (int(m.group(3)), int(m.group(2))) for m in re.finditer(
+        r"(\w+)\s*\{[^}]*?nFaces\s+(\d+);[^}]*?startFace\s+(\d+);", text)}
+    return Mesh(centres, areas, owner, neighbour, int(neighbour.size), int(owner.max()) + 1,
+                patches)
+
+
+def _face_flux(mesh: Mesh, grid: Grid, faces: tuple[np.ndarray, np.ndarray],
+               first: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The flux (m³/s, out of the owner) and the normal velocity of faces first..first+count:
+    the site's face velocity on the x or y face of ``grid`` each mesh face is."""
+    fx, fy = faces
+    c = mesh.face_centres[first:first + count]
+    a = mesh.face_areas[first:first + count]
+    along_x = np.abs(a[:, 0]) >= np.abs(a[:, 1])
+    u = np.zeros(count)
+    ix = np.rint((c[:, 0] - grid.x0) / grid.cell_m).astype(np.int64)
+    jy = np.floor((c[:, 1] - grid.y0) / grid.cell_m).astype(np.int64)
+    u[along_x] = fx[jy[along_x], ix[along_x]]
+    ix = np.floor((c[:, 0] - grid.x0) / grid.cell_m).astype(np.int64)
+    jy = np.rint((c[:, 1] - grid.y0) / grid.cell_m).astype(np.int64)
+    u[~along_x] = fy[jy[~along_x], ix[~along_x]]
+    return u * np.where(along_x, a[:, 0], a[:, 1]), u
+
+
+def _scalars(values: np.ndarray) -> str:
+    return f"nonuniform List<scalar> {values.size}\n(\n" + "\n".join(
+        map(repr, values.tolist())) + "\n)"
+
+
+def _vectors(u: np.ndarray, v: np.ndarray) -> str:
+    rows = "\n".join(f"({a!r} {b!r} 0)" for a, b in zip(u.tolist(), v.tolist(), strict=True))
+    return f"nonuniform List<vector> {u.size}\n(\n{rows}\n)"
+
+
+def site_fields(mesh: Mesh, grid: Grid, faces: tuple[np.ndarray, np.ndarray]) -> dict[str, str]:
+    """``0/T``, ``0/U`` and ``0/phi`` of the site case. ``phi`` is the site's face velocity
+    times the face area on every face (0 through land: the discrete field the fv solver moves
+    the tracer with, divergence-free for a potential flow); scalarTransportFoam reads it rather
+    than interpolating ``U``. ``U`` (written for ParaView and the ``inletOutlet`` sides, not
+    used for the transport): at a cell centre the mean of its faces' normal velocities, on a
+    side face its normal velocity and the tangential one of its cell."""
+    fx, fy = faces
+    cell_u = 0.5 * (fx[:, :-1] + fx[:, 1:]).ravel()
+    cell_v = 0.5 * (fy[:-1] + fy[1:]).ravel()
+    index = mesh.cell_index(grid)
+    u_c, v_c = cell_u[index], cell_v[index]
+    phi_internal, _ = _face_flux(mesh, grid, faces, 0, mesh.n_internal)
+    boundary_phi, boundary_u = [], []
+    for name in ("sides", "land"):
+        if name not in mesh.patches:
+            continue
+        start, count = mesh.patches[name]
+        flux, normal = _face_flux(mesh, grid, faces, start, count)
+        if name == "land":
+            flux = np.zeros(count)  # closed (the site's land faces are 0 already)
+        boundary_phi.append(f"  {name} {{ type calculated; value {_scalars(flux)}; }}\n")
+        if name == "sides":
+            owner = mesh.owner[start:start + count]
+            along_x = np.abs(mesh.face_areas[start:start + count, 0]) >= np.abs(
+                mesh.face_areas[start:start + count, 1])
+            bu = np.where(along_x, normal, u_c[owner])
+            bv = np.where(along_x, v_c[owner], normal)
+            boundary_u.append(f"  sides {{ type fixedValue; value {_vectors(bu, bv)}; }}\n")
+        else:
+            boundary_u.append("  land { type noSlip; }\n")
+    land_t = "  land { type zeroGradient; }\n" if "land" in mesh.patches else ""
+    tracer = (_header("volScalarField", "T", "0")
+              + "dimensions [1 -3 0 0 0 0 0];\ninternalField uniform 0;\n"
+              "boundaryField {\n"
+              "  sides { type inletOutlet; inletValue uniform 0; value uniform 0; }\n"
+              + land_t + "  frontAndBack { type empty; }\n}\n")
+    velocity = (_header("volVectorField", "U", "0")
+                + f"dimensions [0 1 -1 0 0 0 0];\ninternalField {_vectors(u_c, v_c)};\n"
+                "boundaryField {\n" + "".join(boundary_u) + "  frontAndBack { type empty; }\n}\n")
+    phi = (_header("surfaceScalarField", "phi", "0")
+           + f"dimensions [0 3 -1 0 0 0 0];\ninternalField {_scalars(phi_internal)};\n"
+           "boundaryField {\n" + "".join(boundary_phi)
+           + "  frontAndBack { type empty; value nonuniform List<scalar> 0(); }\n}\n")
+    return {"0/T": tracer, "0/U": velocity, "0/phi": phi}
 
 
 def installed() -> bool:
