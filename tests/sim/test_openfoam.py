@@ -395,3 +395,120 @@ def test_openfoam_at_5m_matches_the_papers_own_frames(paper_a_300, extra, bound)
     ours = compute_plume(sc).frame(300.0)
     assert ours.shape == paper_a_300.shape == (50, 100)
     assert iou(ours, paper_a_300) >= bound
+
+
+# ---------------------------------------------------------------- a site: land and currents
+
+#: A 20 m × 20 m block in the plume's path, 18 m downstream of the source (scenario a's
+#: diagonal current, SOURCE at (-57.5, -27.5)): the plume runs into it and round it.
+LAND_BLOCK = [[[-40.0, -15.0], [-20.0, -15.0], [-20.0, 5.0], [-40.0, 5.0], [-40.0, -15.0]]]
+
+
+def _land_scenario(land: bool = True, **plume) -> object:
+    """The small scenario with the block and the current deflected round it (potential flow),
+    40 s of plume: the plume reaches the block but not the workspace's edges."""
+    data = _scenario(duration=40.0, output_interval=10.0, **plume).resolved()
+    data["flow"] = {"velocity": list(FLOW)}
+    if land:
+        data["workspace"]["land"] = LAND_BLOCK
+        data["flow"]["around_land"] = "potential"
+    return parse_scenario(data)
+
+
+def test_a_site_case_has_a_land_wall_and_its_own_key():
+    open_sc, land_sc = _land_scenario(land=False), _land_scenario()
+    plan = openfoam.plan_of(land_sc, land_sc.plume)
+    files = openfoam.case_files(land_sc, land_sc.plume, plan)
+    assert "land { type wall; faces (); }" in files["system/blockMeshDict"]
+    open_files = openfoam.case_files(open_sc, open_sc.plume, plan)
+    assert "land" not in open_files["system/blockMeshDict"]  # open water: the case as before
+    backend = backends.backend_for(land_sc)
+    assert backend.key_config(land_sc)["openfoam_site_revision"] == 1
+    assert "openfoam_site_revision" not in backend.key_config(open_sc)
+    assert backend.key_config(land_sc)["workspace"]["land"] == LAND_BLOCK
+
+
+def test_a_current_that_varies_in_time_is_refused(tmp_path):
+    """scalarTransportFoam reads U and phi once (docs/openfoam.md): a tide, or a current file
+    with a time axis, is refused when the scenario is read; a steady file is accepted."""
+    from tests.site.files import write_currents
+
+    tidal = {"tidal": {"major_m_s": 0.5, "minor_m_s": 0.05, "orientation_deg": 180.0}}
+    data = _scenario().resolved()
+    data["flow"] = tidal
+    with pytest.raises(InputError, match="varies in time .a tidal current.: the openfoam "
+                                         "backend needs a steady current") as err:
+        parse_scenario(data)
+    assert err.value.field == "flow"
+    x, y = np.arange(-110.0, 111.0, 10.0), np.arange(-60.0, 61.0, 10.0)
+    ones = np.ones((2, y.size, x.size))
+    write_currents(tmp_path / "tide.nc", ones, 0.5 * ones, x=x, y=y, time=[0.0, 3600.0])
+    write_currents(tmp_path / "still.nc", ones[0], 0.5 * ones[0], x=x, y=y)
+    data["flow"] = {"file": str(tmp_path / "tide.nc")}
+    with pytest.raises(InputError, match="a current file with a time axis") as err:
+        parse_scenario(data)
+    assert err.value.field == "flow"
+    data["flow"] = {"file": str(tmp_path / "still.nc")}
+    assert parse_scenario(data).flow.kind == "file"
+
+
+def test_cli_refuses_a_tide_with_exit_2_and_writes_nothing(tmp_path):
+    out = tmp_path / "plumes"
+    proc = subprocess.run(
+        [sys.executable, "-m", "sourcetrack.cli", "simulate", str(SCENARIOS / "site" /
+                                                                   "harbour.yaml"),
+         "--set", "plume.solver=openfoam", "--out", str(out)],
+        capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert proc.returncode == 2, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if "error" in line]
+    assert len(errors) == 1 and "flow: varies in time" in errors[0], proc.stderr
+    assert "harbour.yaml" in errors[0] and "Traceback" not in proc.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+@needs_openfoam
+def test_land_is_a_wall_the_mass_is_kept_and_fv_agrees(tmp_path):
+    """The block cut out of the mesh (a ``land`` wall), phi from the site's potential flow.
+    On OpenFOAM's 1.25 m mesh (refinement 2: fv's own internal cells) at t = 20 and 40 s:
+
+    - no tracer in a land cell, while the water cells next to the block hold > 0.1 kg/m³;
+    - the mass: Σ c·V = rate·t (nothing has reached the open edges, so the outflow is 0, and
+      nothing crosses the wall; measured to 1e-7);
+    - against fv on the same scenario (water cells > 2 cells from the source): relative L2
+      measured 0.073 and 0.076, IoU of the cells ≥ 0.1 0.84 and 0.88. Land ignored in either
+      solver fails these bounds: fv in open water against this OpenFOAM field L2 0.33, 0.69
+      and IoU 0.46, 0.50 (checked below); OpenFOAM in open water against fv with the block
+      L2 0.29, 0.53, IoU 0.53, 0.54 (measured; not rerun here)."""
+    from sourcetrack.grid import Grid
+    from sourcetrack.site import load_site
+
+    sc = _land_scenario(refinement=2)
+    path, cached = ensure_plume_status(sc, tmp_path)
+    assert not cached
+    of = load_plume(path)
+    fv = compute_plume(with_overrides(sc, {"plume.solver": "fv"}, path="test"))
+    fv_open = compute_plume(with_overrides(_land_scenario(land=False), {"plume.solver": "fv"},
+                                           path="test"))
+    grid = Grid.for_workspace(SMALL["size"], 2.5)
+    land = load_site(sc).land.mask(grid)
+    assert land.sum() == 64
+    case = tmp_path / "small.openfoam"
+    mesh = openfoam.read_mesh(case / "constant" / "polyMesh")
+    assert mesh.n_cells == 160 * 80 - 4 * 64  # the block's cells are cut out of the mesh
+    assert mesh.patches["land"][1] == 4 * 16  # its four 20 m sides of 1.25 m faces
+    assert of.concentration[:, land].max() == 0.0
+    next_to_land = ~land & (np.roll(land, 1, 0) | np.roll(land, -1, 0) | np.roll(land, 1, 1)
+                            | np.roll(land, -1, 1))
+    assert of.frame(40.0)[next_to_land].max() > 0.1
+    mass = of.concentration.astype(np.float64).sum(axis=(1, 2)) * 2.5 * 2.5
+    np.testing.assert_allclose(mass, 100.0 * of.t, rtol=1e-5, atol=1e-6)
+    xx, yy = np.meshgrid(grid.x, grid.y)
+    mask = (np.hypot(xx - SOURCE[0], yy - SOURCE[1]) > 2 * 2.5) & ~land
+    for t_s in (20.0, 40.0):
+        a, b = fv.frame(t_s), of.frame(t_s)
+        assert rel_l2(b, a, mask) < 0.12 and iou(a, b) > 0.78, t_s
+        c = fv_open.frame(t_s)
+        assert not (rel_l2(b, c, mask) < 0.12 and iou(c, b) > 0.78), t_s  # the control
+    boundary = (case / "constant" / "polyMesh" / "boundary").read_text()
+    assert "land" in boundary and "wall" in boundary
+    assert (case / "log.subsetMesh").read_text().rstrip().endswith("End")
