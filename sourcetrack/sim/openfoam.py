@@ -676,6 +676,7 @@ class Mesh:
 
 
 def read_mesh(poly_mesh: Path) -> Mesh:
+    """The ASCII polyMesh blockMesh (and subsetMesh) wrote: quadrilateral faces only."""
     points = _numbers(poly_mesh / "points", 3, float)
     faces = _numbers(poly_mesh / "faces", 5, np.int64)
     if not np.all(faces[:, 0] == 4):
@@ -685,7 +686,11 @@ def read_mesh(poly_mesh: Path) -> Mesh:
     areas = 0.5 * np.cross(quad[:, 2] - quad[:, 0], quad[:, 3] - quad[:, 1])
     owner = _numbers(poly_mesh / "owner", 1, np.int64)
     neighbour = _numbers(poly_mesh / "neighbour", 1, np.int64)
-    text = (poly_mesh / "boundary").read_text(encoding="ascii", errors="replace")
+    try:
+        text = (poly_mesh / "boundary").read_text(encoding="ascii", errors="replace")
+    except OSError as exc:
+        raise WorkError(f"{poly_mesh / 'boundary'}: cannot read the mesh "
+                        f"({exc.strerror or exc})") from None
     patches = {m.group(1): (int(m.group(3)), int(m.group(2))) for m in re.finditer(
         r"(\w+)\s*\{[^}]*?nFaces\s+(\d+);[^}]*?startFace\s+(\d+);", text)}
     return Mesh(centres, areas, owner, neighbour, int(neighbour.size), int(owner.max()) + 1,

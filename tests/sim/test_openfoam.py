@@ -511,4 +511,16 @@ def test_land_is_a_wall_the_mass_is_kept_and_fv_agrees(tmp_path):
         assert not (rel_l2(b, c, mask) < 0.12 and iou(c, b) > 0.78), t_s  # the control
     boundary = (case / "constant" / "polyMesh" / "boundary").read_text()
     assert "land" in boundary and "wall" in boundary
+    # the flux written: the potential flow's, mapped onto the cut mesh face by face with the
+    # right signs, so every cell's net outflow is 0 (a face mapped wrong breaks this at O(1))
+    phi_text = (case / "0" / "phi").read_text()
+    phi = openfoam.read_internal_field(case / "0" / "phi", mesh.n_internal)
+    start, count = mesh.patches["sides"]
+    sides_text = phi_text[phi_text.index("sides {"):]
+    sides = np.fromstring(sides_text[sides_text.index("(") + 1:sides_text.index(")")], sep=" ")
+    assert sides.size == count and np.abs(sides).max() > 0
+    net = np.bincount(mesh.owner[:mesh.n_internal], phi, mesh.n_cells) - np.bincount(
+        mesh.neighbour, phi, mesh.n_cells) + np.bincount(mesh.owner[start:start + count], sides,
+                                                         mesh.n_cells)
+    assert np.abs(net).max() < 1e-9 * np.abs(phi).max()
     assert (case / "log.subsetMesh").read_text().rstrip().endswith("End")
