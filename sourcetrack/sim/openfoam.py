@@ -319,6 +319,8 @@ def run_openfoam(scenario: Scenario, case: Path, installation: Installation,
         from sourcetrack.site import load_site
 
         site = load_site(scenario)
+        if not site.flow.steady:  # validation refuses it; a trusted config is checked here
+            _check_steady(scenario, trusted=False)
         grid_m = mesh_grid(scenario, p)
         faces = site.flow.face_velocities_m_s(grid_m, 0.0)
         speed = float(np.max(np.abs(faces[0]), initial=0.0) + np.max(np.abs(faces[1]),
