@@ -30,6 +30,11 @@ from sourcetrack.triallog import first_hit_s, read_trial_log  # noqa: E402
 SETS = {
     "paper": ["scenarios/a.yaml", "scenarios/b.yaml", "scenarios/c.yaml"],
     "hard": ["scenarios/hard/a.yaml", "scenarios/hard/b.yaml", "scenarios/hard/c.yaml"],
+    # the same starts on the puff plume (docs/puff.md): the turbulent-water measurement
+    "turbulent": ["scenarios/turbulent/a.yaml", "scenarios/turbulent/b.yaml",
+                  "scenarios/turbulent/c.yaml"],
+    "hard_turbulent": ["scenarios/hard/turbulent/a.yaml", "scenarios/hard/turbulent/b.yaml",
+                       "scenarios/hard/turbulent/c.yaml"],
 }
 MODES = ["none", "cast", "lawnmower", "spiral"]
 

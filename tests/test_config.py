@@ -327,6 +327,22 @@ def test_hard_starts_are_the_papers_flows_with_the_starts_they_claim():
         assert inside == pytest.approx((50.0, 0.0), abs=0.1)
 
 
+
+def test_turbulent_hard_starts_are_the_hard_starts_on_the_puff_plume():
+    """scenarios/hard/turbulent: everything of scenarios/hard (starts included) but the plume,
+    which is scenarios/turbulent's; so the two measurements differ in the water alone."""
+    for name in "abc":
+        hard = load_scenario(SCENARIOS / "hard" / f"{name}.yaml")
+        turbulent = load_scenario(SCENARIOS / "turbulent" / f"{name}.yaml").resolved()
+        both = load_scenario(SCENARIOS / "hard" / "turbulent" / f"{name}.yaml")
+        data, hard_data = both.resolved(), hard.resolved()
+        for section in ("workspace", "source", "flow", "tracker", "sonde", "search"):
+            assert data[section] == hard_data[section], (name, section)
+        assert data["plume"] == turbulent["plume"], name
+        assert data["plume"]["solver"] == "puff"
+        assert both.starts == hard.starts
+        assert both.name == f"hard_{name}_turbulent"
+
 @pytest.mark.parametrize(("field", "value", "needle"), [
     ("source.rate", 1e308, "not a physical release"),
     ("plume.depth", 1e-300, "not a physical release"),
