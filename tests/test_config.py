@@ -343,6 +343,21 @@ def test_turbulent_hard_starts_are_the_hard_starts_on_the_puff_plume():
         assert both.starts == hard.starts
         assert both.name == f"hard_{name}_turbulent"
 
+
+def test_the_exploration_study_sets_name_shipped_scenarios_on_the_water_they_claim():
+    """bench/exploration_study.py: every set is three shipped files; the turbulent sets are the
+    puff plume and the others the fv plume, so a table's heading names the water it measured."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(
+        "exploration_study", SCENARIOS.parent / "bench" / "exploration_study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    assert {"paper", "hard", "turbulent", "hard_turbulent"} <= set(study.SETS)
+    for name, files in study.SETS.items():
+        solvers = {load_scenario(SCENARIOS.parent / f).plume.solver for f in files}
+        assert len(files) == 3 and solvers == ({"puff"} if "turbulent" in name else {"fv"}), name
+
 @pytest.mark.parametrize(("field", "value", "needle"), [
     ("source.rate", 1e308, "not a physical release"),
     ("plume.depth", 1e-300, "not a physical release"),
