@@ -19,6 +19,7 @@ import math
 import numpy as np
 
 from sourcetrack.grid import Grid
+from sourcetrack.trackers.land import nearest_water_cell
 
 XY = tuple[float, float]
 Cell = tuple[int, int]  # (iy, ix)
@@ -175,7 +176,7 @@ class Navigator:
         if self.clear(from_xy, goal_xy, ends):
             return [goal_xy]
         if self.land[start_cell]:  # the boat is on a land cell's edge: plan from water nearby
-            start_cell = self._nearest_water(start_cell)
+            start_cell = nearest_water_cell(self.land, *start_cell)
         path = astar(self.land, self.margin, start_cell, goal_cell)
         if path is None:
             return None
@@ -192,12 +193,6 @@ class Navigator:
             legs.append(points[j])
             here, k = points[j], j
         return legs or [goal_xy]
-
-    def _nearest_water(self, cell: Cell) -> Cell:
-        water = np.argwhere(~self.land)
-        d2 = (water[:, 0] - cell[0]) ** 2 + (water[:, 1] - cell[1]) ** 2
-        iy, ix = water[int(np.argmin(d2))]
-        return int(iy), int(ix)
 
 
 def path_length_m(start_xy: XY, legs: list[XY]) -> float:

@@ -307,10 +307,7 @@ def bernoulli_second_term(
                 for p in range(nd - 1):
                     tp[p] = t
                     t *= rt
-                for k in range(n):
-                    j = band_slot[k]
-                    if j < 0:
-                        continue
+                for j in range(n_band):  # slots are 0 .. n_band - 1 (KernelTracker)
                     lab = band_labels[j, r, c]
                     for p in range(nd - 1):
                         band_tsum[j, lab, p] += tp[p]

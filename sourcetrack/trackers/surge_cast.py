@@ -74,15 +74,17 @@ class PlumeFollower(KernelTracker):
         p = params if params is not None else self.Params()
         if math.hypot(*context.flow_velocity) == 0.0:
             raise ValueError("a plume follower needs a non-zero flow direction")
-        self._set_upstream(context.flow_velocity)
         g = context.grid
         self._xlim = (g.x0, g.x0 + g.nx * g.cell_m)
         self._ylim = (g.y0, g.y0 + g.ny * g.cell_m)
         self._leg_updates = max(1, math.ceil(p.leg_timeout_s / context.sonde_interval_s))
         super().__init__(context, p)
 
-    def _set_upstream(self, flow_velocity: tuple[float, float]) -> None:
-        """Upstream and crosswind unit vectors of a flow (slack water keeps the last ones)."""
+    def orient(self, flow_velocity: tuple[float, float]) -> None:
+        """The kernel's orientation (``KernelTracker.orient``, called at construction, reset
+        and every measured flow), and the upstream and crosswind unit vectors of that flow
+        (slack water keeps the last ones)."""
+        super().orient(flow_velocity)
         vx, vy = float(flow_velocity[0]), float(flow_velocity[1])
         speed = math.hypot(vx, vy)
         if speed == 0.0:
@@ -91,7 +93,6 @@ class PlumeFollower(KernelTracker):
         self.crosswind = (-self.upstream[1], self.upstream[0])  # upstream turned left
 
     def reset(self, start_xy: tuple[float, float]) -> None:
-        self._set_upstream(self.context.flow_velocity)
         super().reset(start_xy)
         self.start = (float(start_xy[0]), float(start_xy[1]))
         self.best_hit: tuple[float, float] | None = None
@@ -107,8 +108,6 @@ class PlumeFollower(KernelTracker):
                flow_velocity: tuple[float, float] | None = None) -> None:
         """The kernel belief's update; surges and casts then follow the flow measured here."""
         super().update(position_xy, concentration, flow_velocity)
-        if flow_velocity is not None:
-            self._set_upstream(flow_velocity)
         hit = self.is_hit(concentration)
         if hit:
             x, y = self.position_xy
