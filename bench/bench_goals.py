@@ -42,7 +42,6 @@ ROOT = Path(__file__).resolve().parents[1]
 MAIN = ["proposed", "cimb", "bessel"]
 LIBRARY = ["proposed_predictive", "surge_cast", "spiral", "surge_spiral",
            "space_aware_infotaxis", "entrotaxis", "particle_filter"]
-ROWS: list[tuple[str, str, str, str, str]] = []
 
 
 def load() -> str:
@@ -51,7 +50,6 @@ def load() -> str:
 
 def say(figure: str, measured: str, goal: str, met: bool | None) -> None:
     mark = "—" if met is None else ("yes" if met else "NO")
-    ROWS.append((figure, measured, goal, mark, load()))
     print(f"{figure} | {measured} | {goal} | {mark} | load {load()}", flush=True)
 
 
@@ -186,7 +184,6 @@ def part_study(plumes: Path, reps: int) -> None:
         w2 = statistics.median(w for w, _ in two)
         say(f"paper's study, --jobs 2 / --jobs 1 (whole command, median of {reps})",
             f"{w2:.2f} / {w1:.2f} s = {w2 / w1:.2f}×", "≤ 0.6×", w2 / w1 <= 0.6)
-        rows2 = two[-1][1]
         rate2 = statistics.median(_rate(r, w) for w, r in two)
         say("paper's study, --jobs 2: Σ simulated s / wall", f"{rate2:,.0f}×", "≥ 15,000×",
             rate2 >= 15_000)
@@ -203,7 +200,6 @@ def part_study(plumes: Path, reps: int) -> None:
         say(f"paper's study, --jobs 2 rate / slowest method's own rate ({slowest}, "
             f"{per_method[slowest]:,.0f}×)", f"{rate2 / per_method[slowest]:.2f}×", "≥ 1.6×",
             rate2 / per_method[slowest] >= 1.6)
-        del rows2
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

@@ -22,13 +22,16 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from bench.bench_openfoam import rel_l2, timed
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # run as `python bench/...`
+from bench_openfoam import iou, rel_l2, timed  # noqa: E402
+
 from sourcetrack.config import load_scenario, with_overrides
 from sourcetrack.grid import Grid
 from sourcetrack.sim import openfoam
@@ -37,19 +40,12 @@ from sourcetrack.sim.solver import solve_plume_with_budget
 from sourcetrack.site import load_site
 
 REPO = Path(__file__).resolve().parents[1]
-THRESHOLD = 0.1
 TIMES_S = (60.0, 300.0, 600.0)
 
 _OUTFLOW = (
     "outflow { type surfaceFieldValue; libs (\"libfieldFunctionObjects.so\"); "
     "regionType patch; name sides; operation weightedSum; weightField phi; fields (T); "
     "writeFields false; log false; writeControl timeStep; writeInterval 1; } ")
-
-
-def iou(a: np.ndarray, b: np.ndarray) -> float:
-    ma, mb = a >= THRESHOLD, b >= THRESHOLD
-    union = np.count_nonzero(ma | mb)
-    return float(np.count_nonzero(ma & mb) / union) if union else 1.0
 
 
 def steady_harbour(path: Path, solver: str, **extra):

@@ -737,8 +737,12 @@ def report(
         if find_browser() is None:
             raise InputError("no Chromium found (on Debian: apt-get install chromium; or set "
                              "SOURCETRACK_CHROMIUM to the browser)", field="--screenshot")
-    if (results / "sweep.json").is_file():
-        _report_sweep(results, out, reference, alternatives)
+    from sourcetrack.sweep_manifest import FILE_NAME as SWEEP_FILE
+
+    if (results / SWEEP_FILE).is_file():
+        out_dir = _report_sweep(results, out, reference, alternatives)
+        if screenshot:
+            _browser_check(out_dir)
         return
     from sourcetrack.report import build_report
 
@@ -783,7 +787,7 @@ def _browser_check(out_dir: Path) -> None:
         raise typer.Exit(1)
 
 
-def _report_sweep(results: Path, out: Path | None, reference, alternatives) -> None:
+def _report_sweep(results: Path, out: Path | None, reference, alternatives) -> Path:
     """``report`` on a sweep directory: the sweep's own report (docs/sweeps.md)."""
     if alternatives:
         raise InputError("a sweep's report has no alternatives (report a point's directory "
@@ -792,14 +796,15 @@ def _report_sweep(results: Path, out: Path | None, reference, alternatives) -> N
         raise InputError("a sweep's report compares values, not methods (report a point's "
                          "directory for the pairwise method comparisons)", field="--reference")
     from sourcetrack.report.sweep import build_sweep_report
-    from sourcetrack.sweep_manifest import read_sweep_manifest
+    from sourcetrack.sweep_manifest import FILE_NAME, read_sweep_manifest
 
     out_dir = build_sweep_report(results, out)
-    status = read_sweep_manifest(results / "sweep.json").status
+    status = read_sweep_manifest(results / FILE_NAME).status
     if status != "complete":
         typer.echo(f"sourcetrack: warning: the sweep's status is {status!r}, not 'complete': "
                    "rerun the same sweep to finish it", err=True)
     typer.echo(f"report: {out_dir / 'report.html'} (and report.md, tables, figures in {out_dir})")
+    return out_dir
 
 
 @app.command()

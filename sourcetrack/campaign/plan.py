@@ -61,8 +61,6 @@ class StudyPlan:
                             for j, s in enumerate(seeds, start=1)]
                     self.cells.append(Cell(sc, k, m, variant, sc_key, seeds, keys))
         self._resolved: dict[str, dict[str, Any]] = {}  # scenario key -> resolved data
-        self._where = {key: (cell, j) for cell in self.cells
-                       for j, key in enumerate(cell.keys, start=1)}
 
     def attach_stored(self, store: TrialStore, retry_errors: bool) -> None:
         """Take every stored record of these trials (errored ones only if not retried)."""
@@ -76,9 +74,6 @@ class StudyPlan:
     def record(self, cell: Cell, j: int, record: dict[str, Any]) -> None:
         cell.known[j] = outcome_of(record)
         cell.records[j] = record
-
-    def locate(self, key: str) -> tuple[Cell, int]:
-        return self._where[key]
 
     def plans(self) -> list[tuple[Cell, CellPlan]]:
         return [(c, plan_cell(c.known, self.rule)) for c in self.cells]

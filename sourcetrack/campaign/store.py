@@ -171,8 +171,8 @@ def write_trials_csv(path: Path, records: Iterable[dict[str, Any]]) -> None:
     writer.writerow(CSV_COLUMNS)
     for record in rows:
         writer.writerow(csv_row(record))
+    write_text_atomic(path, buf.getvalue())  # the main file first: parquet is optional
     write_trials_parquet(Path(path).with_suffix(".parquet"), rows)
-    write_text_atomic(path, buf.getvalue())
 
 
 #: The type of each ``trials.csv`` column in ``trials.parquet`` (the others are strings).

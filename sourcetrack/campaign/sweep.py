@@ -42,6 +42,7 @@ from sourcetrack.campaign.study import (
 from sourcetrack.config import Scenario, parse_overrides, with_overrides
 from sourcetrack.errors import InputError, cut
 from sourcetrack.hashing import content_hash
+from sourcetrack.interrupts import held_interrupts
 from sourcetrack.sweep_manifest import (
     FILE_NAME,
     SCHEMA,
@@ -386,13 +387,15 @@ def run_sweep(
         summaries = run_studies(dirs, on_start=on_start, **common)
         status = "complete"
     finally:
-        if started:
-            write(status)
-        lock.release()
-        if status == "complete":
-            shutil.rmtree(out_dir / ".staging", ignore_errors=True)
-        if new_dir and not started:
-            with contextlib.suppress(OSError):
-                out_dir.rmdir()
+        # as run_studies: a Ctrl-C during the clean-up must not skip the status or the lock
+        with held_interrupts(drop=status == "complete"):
+            if started:
+                write(status)
+            lock.release()
+            if status == "complete":
+                shutil.rmtree(out_dir / ".staging", ignore_errors=True)
+            if new_dir and not started:
+                with contextlib.suppress(OSError):
+                    out_dir.rmdir()
     return SweepSummary(out_dir, sweep_json, tuple(zip(points, summaries, strict=True)),
                         time.perf_counter() - t_start)

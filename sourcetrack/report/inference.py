@@ -40,10 +40,7 @@ from sourcetrack.report.survival import (
 _MEASURE_WORDS = {"error_m": ("location error", "m"), "runtime_s": ("time to stop", "s")}
 
 
-def _p(p: float) -> str:
-    if p is None or math.isnan(p):
-        return "p undefined"
-    return "p < 0.001" if p < 0.001 else f"p = {p:.3g}"
+_p = tables.p_text
 
 
 def _verdict(p: float) -> str:

@@ -34,6 +34,7 @@ from sourcetrack.report.build import (
     success_rule_text,
     write_atomic,
 )
+from sourcetrack.report.paired import exact_mcnemar_p as mcnemar_exact
 from sourcetrack.report.stats import (
     ALPHA,
     add_method_labels,
@@ -41,9 +42,8 @@ from sourcetrack.report.stats import (
     order_methods,
     wilson_interval,
 )
+from sourcetrack.report.tables import p_text
 from sourcetrack.sweep_manifest import FILE_NAME, SweepManifest, read_sweep_manifest
-
-Z95 = 1.959963984540054
 
 
 def is_sweep(path: Path) -> bool:
@@ -157,15 +157,6 @@ def rates(group: pd.DataFrame) -> Rates:
     mean, lo, hi = mean_interval(group["time_s"].to_numpy(float))
     return Rates(len(group), int(group["success"].sum()), int(np.nansum(loc == 1.0)),
                  mean, lo, hi)
-
-
-def mcnemar_exact(only_first: int, only_second: int) -> float:
-    """Two-sided exact McNemar p-value from the discordant pairs: the binomial test of
-    ``only_first`` of ``only_first + only_second`` at 1/2 (1 with no discordant pair)."""
-    n = only_first + only_second
-    if n == 0:
-        return 1.0
-    return float(min(1.0, 2.0 * sps.binom.cdf(min(only_first, only_second), n, 0.5)))
 
 
 @dataclass(frozen=True)
@@ -370,10 +361,6 @@ def heatmap_figure(data: SweepData, rows_field: str, cols_field: str,
 
 
 # ----------------------------------------------------------------------------- readings
-def _p(p: float) -> str:
-    return "p < 0.001" if p < 0.001 else f"p = {p:.3g}"
-
-
 def field_reading(data: SweepData, field: str, methods: Sequence[str]) -> list[str]:
     """One sentence per method: the rates at the field's first and last value, their
     intervals, and the paired test between the two ends."""
@@ -392,9 +379,10 @@ def field_reading(data: SweepData, field: str, methods: Sequence[str]) -> list[s
         overlap = not (s_a[2] < s_b[1] or s_b[2] < s_a[1])
         if pair.p < ALPHA:
             verdict = (f"success is {'higher' if pair.only_last > pair.only_first else 'lower'} "
-                       f"at {field} = {l_txt} than at {f_txt} ({_p(pair.p)})")
+                       f"at {field} = {l_txt} than at {f_txt} ({p_text(pair.p)})")
         else:
-            verdict = f"no evidence at {ALPHA} that success differs between the two ({_p(pair.p)})"
+            verdict = (f"no evidence at {ALPHA} that success differs between the two "
+                       f"({p_text(pair.p)})")
         trend = " → ".join(f"{r.success[0]:.0f}" for r in per[m])
         out.append(
             f"{method_label(m)}: success {trend} % over {field} = "
@@ -406,7 +394,7 @@ def field_reading(data: SweepData, field: str, methods: Sequence[str]) -> list[s
             f"({pair.pairs} pairs of trial k of a variant, other fields equal): "
             f"{pair.only_first} succeed only at {f_txt}, {pair.only_last} only at {l_txt}; "
             f"{verdict}. Localised, paired: {pair_loc.only_first} only at {f_txt}, "
-            f"{pair_loc.only_last} only at {l_txt} ({_p(pair_loc.p)}).")
+            f"{pair_loc.only_last} only at {l_txt} ({p_text(pair_loc.p)}).")
     return out
 
 

@@ -285,6 +285,13 @@ def fmt_num(x: float, digits: int = 4) -> str:
     return f"{x:.1f}" if ax >= 1000 else f"{x:.{digits}g}"
 
 
+def p_text(p: float | None) -> str:
+    """A p-value in a sentence: "p < 0.001", "p = 0.0123" (3 significant digits)."""
+    if p is None or math.isnan(p):
+        return "p undefined"
+    return "p < 0.001" if p < 0.001 else f"p = {p:.3g}"
+
+
 def fmt_p(p: float) -> str:
     if p is None or math.isnan(p):
         return ""

@@ -126,7 +126,7 @@ class OpenfoamPlume(PlumeSettings):
             from sourcetrack.sim.backends import _check_source_in_water
 
             _check_source_in_water(scenario, self.resolution / self.refinement)
-        plan = plan_of(scenario, self)
+        plan = plan_of(scenario, self, trusted=trusted)
         if over_limit(plan.cells, MAX_OPENFOAM_CELLS):
             field = "plume.refinement" if self.refinement > 1 else "plume.resolution"
             raise FieldError(field, f"gives {plan.cells:,} OpenFOAM cells "
@@ -202,25 +202,27 @@ def mesh_grid(scenario: Scenario, p: OpenfoamPlume) -> Grid:
     return Grid.for_workspace(scenario.workspace.size, p.resolution / p.refinement)
 
 
-def _speed_estimate(scenario: Scenario) -> float:
-    """Bound of |u| + |v| for the cost estimate at validation (the run uses the real faces)."""
+def _speed_estimate(scenario: Scenario, trusted: bool = True) -> float:
+    """Bound of |u| + |v| for the cost estimate at validation (the run uses the real faces);
+    ``trusted`` as in ``check``: a current file is read for its speed only when not trusted."""
     from sourcetrack.sim.backends import _speed_bound
 
     flow = scenario.flow
     if flow.kind == "uniform":
         ux, uy = flow.velocity
         return abs(ux) + abs(uy)
-    return math.sqrt(2.0) * _speed_bound(scenario, trusted=True)[0]
+    return math.sqrt(2.0) * _speed_bound(scenario, trusted=trusted)[0]
 
 
-def plan_of(scenario: Scenario, p: OpenfoamPlume, speed_m_s: float | None = None) -> CasePlan:
+def plan_of(scenario: Scenario, p: OpenfoamPlume, speed_m_s: float | None = None,
+            trusted: bool = True) -> CasePlan:
     """Mesh and time steps: the fewest equal steps per output interval within ``max_courant``
     (so every frame is a step's end, written exactly). ``speed_m_s``: the largest |u| + |v| of
     the run's current (default: the uniform current's, or an estimate for a site's)."""
     size = scenario.workspace.size
     cell = p.resolution / p.refinement
     nx, ny = (round(length / p.resolution) * p.refinement for length in size)
-    speed = _speed_estimate(scenario) if speed_m_s is None else speed_m_s
+    speed = _speed_estimate(scenario, trusted) if speed_m_s is None else speed_m_s
     # Courant number (|u| + |v|) Δt / Δx, as OpenFOAM reports it on a uniform square mesh
     steps = max(1, math.ceil(p.output_interval * speed / (p.max_courant * cell) - 1e-9))
     n_frames = math.floor(p.duration / p.output_interval + 1e-9) + 1
@@ -320,7 +322,10 @@ def run_openfoam(scenario: Scenario, case: Path, installation: Installation,
 
         site = load_site(scenario)
         if not site.flow.steady:  # validation refuses it; a trusted config is checked here
-            _check_steady(scenario, trusted=False)
+            try:
+                _check_steady(scenario, trusted=False)
+            except FieldError as exc:
+                raise InputError(str(exc), field=exc.field) from None
         grid_m = mesh_grid(scenario, p)
         faces = site.flow.face_velocities_m_s(grid_m, 0.0)
         speed = float(np.max(np.abs(faces[0]), initial=0.0) + np.max(np.abs(faces[1]),
@@ -597,10 +602,6 @@ def case_files(scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> dict[str
             "system/fvSchemes": schemes, "system/fvSolution": solution,
             "system/fvOptions": options, "constant/transportProperties": transport,
             "0/T": tracer, "0/U": velocity}
-
-
-def write_case(case: Path, scenario: Scenario, p: OpenfoamPlume, plan: CasePlan) -> None:
-    write_files(case, case_files(scenario, p, plan))
 
 
 def write_files(case: Path, files: dict[str, str]) -> None:

@@ -461,8 +461,8 @@ def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
         steady_n = max(1, math.ceil(_max_speed(faces) * interval_s / cell_m / _CMAX))
         h = interval_s / steady_n
         steady_c = (faces[0][None] * (h / cell_m), faces[1][None] * (h / cell_m))
-    step, outflow, tiny_min = 0, 0.0, math.inf
-    max_n, max_nd, min_h, max_h = 0, 0, math.inf, 0.0
+    step, outflow = 0, 0.0
+    max_n, max_nd, max_h = 0, 0, 0.0
     progress = _PROGRESS.get()
     with held_interrupts() as interrupts:
         for m in range(n_out):
@@ -483,7 +483,6 @@ def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
             nd = max(nd, 1 if diffusivity_m2_s > 0 else 0)
             dnum = diffusivity_m2_s * h / (cell_m * cell_m) / nd if nd > 0 else 0.0
             tiny = _FLUSH * src_conc_rate * h if rate_kg_s > 0 else 0.0
-            tiny_min = min(tiny_min, tiny)
             step, out_m, total = k.march_interval(
                 c, frame, n, h, nd, cxs, cys, which, ox, oy, dnum, lim, corr, iys + NG,
                 ixs + NG, w, src_conc_rate, tiny, fac, gx, gy, rowbuf, step)
@@ -492,7 +491,7 @@ def _solve_in_field(flow: FlowField, grid: Grid, fine: Grid, fac: int,
             out_conc[m + 1] = outflow
             mass_conc[m + 1] = total
             max_n, max_nd = max(max_n, n), max(max_nd, nd)
-            min_h, max_h = min(min_h, h), max(max_h, h)
+            max_h = max(max_h, h)
             interrupts.check()
             if progress is not None:
                 progress((m + 1) / n_out)

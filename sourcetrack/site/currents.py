@@ -93,14 +93,19 @@ class GriddedCurrents:
 
     def _records(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Node velocities at plume time ``t_s`` (linear in time, held outside), NaN = 0."""
-        key = ("t", float(t_s))
+        # A steady field, or a time outside the records, is one record: keyed by its index,
+        # so the boat's sub-steps (a new t each) reuse it instead of redoing the whole field.
+        if self.steady or t_s <= self.t_s[0]:
+            key: tuple = ("r", 0)
+        elif t_s >= self.t_s[-1]:
+            key = ("r", len(self.t_s) - 1)
+        else:
+            key = ("t", float(t_s))
         hit = self._weights.get(key)
         if hit is not None:
             return hit
-        if self.steady or t_s <= self.t_s[0]:
-            u, v = self.u[0], self.v[0]
-        elif t_s >= self.t_s[-1]:
-            u, v = self.u[-1], self.v[-1]
+        if key[0] == "r":
+            u, v = self.u[key[1]], self.v[key[1]]
         else:
             k = int(np.searchsorted(self.t_s, t_s, side="right") - 1)
             a = (t_s - self.t_s[k]) / (self.t_s[k + 1] - self.t_s[k])

@@ -79,13 +79,6 @@ class FlowField(ABC):
         """The one velocity of a uniform field at ``t_s`` (a non-uniform field: TypeError)."""
         raise TypeError(f"{type(self).__name__} is not uniform in space")
 
-    @property
-    def uniform_in_time_function(self) -> tuple[float, float] | Callable[[float], tuple]:
-        """For the solver's uniform path: the constant (u, v), or a function of t."""
-        if self.steady:
-            return self.uniform_velocity_m_s(0.0)
-        return self.uniform_velocity_m_s
-
 
 def _face_points(grid: Grid) -> tuple[tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """Centres of the x faces and of the y faces of ``grid``: ((x, x'), (y, y'))."""

@@ -26,10 +26,6 @@ class LocalFrame:
     to_native: Transform
 
 
-def _identity(a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-
-
 def local_frame(crs: str | None, origin: tuple[float, float] | None, field: str) -> LocalFrame:
     """The transforms for ``crs``/``origin``; ``field`` names the setting in errors.
 
