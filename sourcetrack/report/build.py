@@ -23,7 +23,7 @@ from sourcetrack.errors import InputError
 from sourcetrack.manifest import FILE_NAME as MANIFEST_FILE
 from sourcetrack.manifest import read_manifest
 from sourcetrack.report import document as d
-from sourcetrack.report import figures, inference, tables
+from sourcetrack.report import exploration, figures, inference, tables
 from sourcetrack.report.options import MAIN_LABEL, check_labels
 from sourcetrack.report.sensitivity.comparison import AlternativeResult, compare
 from sourcetrack.report.sensitivity.export import Sensitivity
@@ -619,6 +619,22 @@ SENSITIVITY_FILES: tuple[str, ...] = (
 )
 
 
+def exploration_blocks(cells: Sequence[exploration.ExploreCell]) -> list[d.Block]:
+    """The "Exploration" section (docs/exploration.md): the compact and the long table."""
+    blocks: list[d.Block] = [d.Heading(2, "Exploration: finding the plume"), d.Para(
+        "Each study's search as its study.json resolves it (search.explore: none is the "
+        "paper's search, the tracker steering from the start; cast, lawnmower or spiral steer "
+        "the boat until the first above-threshold probe, the tracker updating its belief from "
+        "every probe; docs/exploration.md). Cells of the main study and of every alternative "
+        "are shown side by side, grouped by the mode that ran, not by the study's label. "
+        "Machine-readable: exploration.csv.")]
+    h, r = exploration.matrix_rows(cells)
+    blocks.append(d.Table(tuple(h), tuple(tuple(x) for x in r), exploration.MATRIX_CAPTION))
+    h, r = exploration.explore_rows(cells)
+    blocks.append(d.Table(tuple(h), tuple(tuple(x) for x in r), exploration.CAPTION))
+    return blocks
+
+
 def load_alternatives(
     alternatives: Sequence[tuple[str, Path]], main: Study
 ) -> list[AlternativeResult]:
@@ -648,7 +664,9 @@ def build_report(
 ) -> Path:
     """Analyse RESULTS (a study directory or a trials.csv) and write the report; return its
     directory (default ``<study dir>/report``). ``alternatives``: (label, study dir or
-    trials.csv) pairs compared with RESULTS in a "Sensitivity" section and sensitivity.csv.
+    trials.csv) pairs compared with RESULTS in a "Sensitivity" section and sensitivity.csv;
+    when any of the studies explores (``search.explore``), an "Exploration" section and
+    exploration.csv tabulate every study's cells by the explore mode that ran.
     ``trial_strip`` draws the example trials' strips (the report itself never reads a plume:
     the CLI passes ``sourcetrack.animation.StudyStrips``); without it there are none.
     Raises InputError on bad input (before anything is written)."""
@@ -663,10 +681,12 @@ def build_report(
     ref = resolve_reference(reference, methods, csv)
     max_time_s, max_time_note = max_time_from_config(config)
     sens: Sensitivity | None = None
+    main = make_study(MAIN_LABEL, csv, study_dir, trials, len(errored), config, max_time_s)
     if alternatives:
-        main = make_study(MAIN_LABEL, csv, study_dir, trials, len(errored), config,
-                          max_time_s)
         sens = Sensitivity(main, load_alternatives(alternatives, main))
+    studies = [main, *(r.study for r in (sens.results if sens is not None else []))]
+    explore_cells = (exploration.explore_cells(studies) if exploration.explores(studies)
+                     else None)
 
     table = tables.success_table(trials, methods, variants, scen)
     errors = trials.loc[trials["success"], ["method", "variant", "error_m"]]
@@ -689,6 +709,8 @@ def build_report(
         sens_fig = success_figure(sens.main, sens.results)
         figs.append(sens_fig)
         extra = section_blocks(sens.main, sens.results, sens_fig)
+    if explore_cells is not None:
+        extra = [*exploration_blocks(explore_cells), *extra]
     strips, strip_images = (strip_blocks(data, methods, variants, trial_strip)
                             if trial_strip is not None else ([], []))
     doc = build_document(data, table, comps, figs[:2], ref, max_time_note, extra,
@@ -731,6 +753,8 @@ def build_report(
     text_outputs.update(beyond.outputs())
     if sens is not None:
         text_outputs["sensitivity.csv"] = sens.csv()
+    if explore_cells is not None:
+        text_outputs[exploration.FILE_NAME] = _csv(exploration.explore_frame(explore_cells))
     text_outputs.update({
         "analysis.json": json.dumps(analysis, indent=2) + "\n",
         "report.md": d.to_markdown(doc),
@@ -752,4 +776,6 @@ def build_report(
     if sens is None:  # a sensitivity section from an earlier run would no longer be described
         for name in SENSITIVITY_FILES:
             (out / name).unlink(missing_ok=True)
+    if explore_cells is None:  # likewise an earlier run's exploration table
+        (out / exploration.FILE_NAME).unlink(missing_ok=True)
     return out
