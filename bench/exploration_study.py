@@ -32,6 +32,7 @@ from sourcetrack.report.exploration import (  # noqa: E402
     explore_cells,
     explore_rows,
     matrix_rows,
+    pooled_rows,
 )
 from sourcetrack.report.sensitivity.study import Study, make_study  # noqa: E402
 from sourcetrack.report.tables import markdown_table  # noqa: E402
@@ -71,12 +72,13 @@ def read_study(path: Path) -> Study:
 
 
 def tables(paths: list[Path]) -> str:
-    """The compact and the long table of the studies (those that exist) in markdown."""
+    """The summed, compact and long tables of the studies (those that exist) in markdown."""
     studies = [read_study(p) for p in paths if (p / "trials.csv").exists()]
     if not studies:
         return "(no study yet)\n"
     cells = explore_cells(studies)
-    return (markdown_table(*matrix_rows(cells)) + "\n" + markdown_table(*explore_rows(cells)))
+    return "\n".join(markdown_table(*rows(cells))
+                     for rows in (pooled_rows, matrix_rows, explore_rows))
 
 
 def main() -> None:
@@ -103,8 +105,7 @@ def main() -> None:
     text = ""
     for name in sets:
         studies = [args.out / f"{name}-{mode}" for mode in modes]
-        text += (f"\n## {name} starts\n\nLocalised trials (trials with a first hit):"
-                 f"\n\n{tables(studies)}")
+        text += f"\n## {name} starts\n\n{tables(studies)}"
     (args.out / "exploration.md").write_text(text.lstrip())
     print(text)
 

@@ -620,7 +620,7 @@ SENSITIVITY_FILES: tuple[str, ...] = (
 
 
 def exploration_blocks(cells: Sequence[exploration.ExploreCell]) -> list[d.Block]:
-    """The "Exploration" section (docs/exploration.md): the compact and the long table."""
+    """The "Exploration" section (docs/exploration.md): summed, compact and long tables."""
     blocks: list[d.Block] = [d.Heading(2, "Exploration: finding the plume"), d.Para(
         "Each study's search as its study.json resolves it (search.explore: none is the "
         "paper's search, the tracker steering from the start; cast, lawnmower or spiral steer "
@@ -628,6 +628,8 @@ def exploration_blocks(cells: Sequence[exploration.ExploreCell]) -> list[d.Block
         "every probe; docs/exploration.md). Cells of the main study and of every alternative "
         "are shown side by side, grouped by the mode that ran, not by the study's label. "
         "Machine-readable: exploration.csv.")]
+    h, r = exploration.pooled_rows(cells)
+    blocks.append(d.Table(tuple(h), tuple(tuple(x) for x in r), exploration.POOLED_CAPTION))
     h, r = exploration.matrix_rows(cells)
     blocks.append(d.Table(tuple(h), tuple(tuple(x) for x in r), exploration.MATRIX_CAPTION))
     h, r = exploration.explore_rows(cells)

@@ -196,6 +196,30 @@ def matrix_rows(cells: Sequence[ExploreCell]) -> tuple[list[str], list[list[str]
     return header, rows
 
 
+def pooled_rows(cells: Sequence[ExploreCell]) -> tuple[list[str], list[list[str]]]:
+    """Per method and explore mode (x study, when a mode repeats), summed over the variants:
+    localised / trials with its Wilson interval, first hits, false convergences."""
+    several = _repeated(cells)
+    methods = {m: k for k, m in enumerate(order_methods(c.method for c in cells))}
+    groups: dict[tuple[str, str, str], list[ExploreCell]] = {}
+    for c in sorted(cells, key=lambda c: (methods[c.method], _explore_key(c.explore))):
+        groups.setdefault((c.method, c.explore, c.study if several else ""), []).append(c)
+    header = ["method", "explore", *(["study"] if several else []), "variants", "localised [95 %]",
+              "first hit", "false conv."]
+    rows = []
+    for (method, explore, label), group in groups.items():
+        n = sum(c.trials for c in group)
+        loc = None if any(c.localised is None for c in group) else sum(
+            c.localised or 0 for c in group)
+        hits = None if any(c.first_hits is None for c in group) else sum(
+            c.first_hits or 0 for c in group)
+        false = None if loc is None else sum(c.successes for c in group) - loc
+        rows.append([method_label(method), explore, *([label] if several else []),
+                     str(len(group)), localised_text(loc, n), _of(hits, n),
+                     "n/a" if false is None else str(false)])
+    return header, rows
+
+
 def explore_frame(cells: Sequence[ExploreCell]) -> pd.DataFrame:
     """``exploration.csv``: the cells at full precision (empty: not recorded)."""
     return pd.DataFrame([asdict(c) | {"false_convergences": c.false_convergences}
@@ -208,5 +232,7 @@ CAPTION = ("Finding the plume, per variant, method and explore mode (the study's
            "paper's rule; localised (a success within scoring.localised_radius) with its Wilson "
            "95 % interval; false conv. = successes not localised; median time to localise over "
            "the localised trials (their runtime); median path length over all trials")
+POOLED_CAPTION = ("Summed over the variants, per method and explore mode: localised / trials "
+                  "[Wilson 95 % interval], trials with a first hit, false convergences")
 MATRIX_CAPTION = ("Localised trials (trials with a first hit) per variant, method and explore "
                   "mode; n per cell in the table below")

@@ -20,6 +20,7 @@ from sourcetrack.report.exploration import (
     explore_rows,
     explores,
     matrix_rows,
+    pooled_rows,
 )
 from sourcetrack.report.sensitivity.study import Study, make_study
 
@@ -176,3 +177,22 @@ def test_older_studies(tmp_path: Path) -> None:
     _, rows = explore_rows(explore_cells([study(old, "old"), study(new, "new")]))
     assert rows[0][:7] == ["b-2", "Proposed", "none", "4", "n/a", "–", "3/4"]
     assert rows[0][-1] == "–"
+
+
+def test_pooled_over_variants(main_dir: Path, alt_dir: Path) -> None:
+    cells = explore_cells([study(main_dir, "main"), study(alt_dir, "zigzag")])
+    header, rows = pooled_rows(cells)
+    assert header == ["method", "explore", "variants", "localised [95 %]", "first hit",
+                      "false conv."]
+    assert rows == [
+        ["Proposed", "none", "1", f"2/4 (50 %) {wilson(2, 4)}", "3/4", "1"],
+        ["Proposed", "cast", "1", f"3/4 (75 %) {wilson(3, 4)}", "4/4", "1"],
+        ["Bessel", "none", "1", f"0/2 (0 %) {wilson(0, 2)}", "0/2", "0"],
+        ["Bessel", "spiral + reacquire after 60 s", "1", f"0/2 (0 %) {wilson(0, 2)}", "0/2",
+         "0"]]
+    # two variants of one mode summed: 2 + 3 localised of 8, 3 + 4 first hits
+    both = write_study(main_dir.parent / "both", {("b-2", "proposed"): MAIN_B2,
+                                                  ("c-2", "proposed"): CAST_B2},
+                       {"b": {"explore": "cast"}, "c": {"explore": "cast"}})
+    _, rows = pooled_rows(explore_cells([study(both, "both")]))
+    assert rows == [["Proposed", "cast", "2", f"5/8 (62 %) {wilson(5, 8)}", "7/8", "2"]]
