@@ -35,6 +35,7 @@ from sourcetrack.report.exploration import (  # noqa: E402
     pooled_rows,
 )
 from sourcetrack.report.sensitivity.study import Study, make_study  # noqa: E402
+from sourcetrack.report.stats import add_method_labels  # noqa: E402
 from sourcetrack.report.tables import markdown_table  # noqa: E402
 
 SETS = {
@@ -67,6 +68,7 @@ def read_study(path: Path) -> Study:
     csv, study_dir = resolve_input(path)
     trials, errored, _ = load_trials(csv)
     config = load_config(study_dir)
+    add_method_labels((config or {}).get("method_labels") or {})  # as the report does
     return make_study(study_dir.name, csv, study_dir, trials, len(errored), config,
                       max_time_from_config(config)[0])
 
@@ -77,8 +79,11 @@ def tables(paths: list[Path]) -> str:
     if not studies:
         return "(no study yet)\n"
     cells = explore_cells(studies)
-    return "\n".join(markdown_table(*rows(cells))
-                     for rows in (pooled_rows, matrix_rows, explore_rows))
+    methods = list(dict.fromkeys(c.method for c in cells))
+    per_method = [markdown_table(*matrix_rows([c for c in cells if c.method == m]))
+                  for m in methods]  # one narrow table a method: localised (first hits)
+    return "\n".join([markdown_table(*pooled_rows(cells)), *per_method,
+                      markdown_table(*explore_rows(cells))])
 
 
 def main() -> None:

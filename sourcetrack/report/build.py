@@ -630,8 +630,10 @@ def exploration_blocks(cells: Sequence[exploration.ExploreCell]) -> list[d.Block
         "Machine-readable: exploration.csv.")]
     h, r = exploration.pooled_rows(cells)
     blocks.append(d.Table(tuple(h), tuple(tuple(x) for x in r), exploration.POOLED_CAPTION))
-    h, r = exploration.matrix_rows(cells)
-    blocks.append(d.Table(tuple(h), tuple(tuple(x) for x in r), exploration.MATRIX_CAPTION))
+    for method in dict.fromkeys(c.method for c in cells):  # one narrow table a method
+        h, r = exploration.matrix_rows([c for c in cells if c.method == method])
+        blocks.append(d.Table(tuple(h), tuple(tuple(x) for x in r),
+                              f"{method_label(method)}: {exploration.MATRIX_CAPTION}"))
     h, r = exploration.explore_rows(cells)
     blocks.append(d.Table(tuple(h), tuple(tuple(x) for x in r), exploration.CAPTION))
     return blocks

@@ -234,5 +234,5 @@ CAPTION = ("Finding the plume, per variant, method and explore mode (the study's
            "the localised trials (their runtime); median path length over all trials")
 POOLED_CAPTION = ("Summed over the variants, per method and explore mode: localised / trials "
                   "[Wilson 95 % interval], trials with a first hit, false convergences")
-MATRIX_CAPTION = ("Localised trials (trials with a first hit) per variant, method and explore "
+MATRIX_CAPTION = ("localised trials (trials with a first hit) per variant and explore "
                   "mode; n per cell in the table below")

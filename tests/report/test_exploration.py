@@ -130,10 +130,11 @@ def test_report_shows_the_table(main_dir: Path, alt_dir: Path, tmp_path: Path) -
             "| 320 | 25 |") in md
     assert (f"| c-2 | Bessel | spiral + reacquire after 60 s | 2 | 0/2 | – | 0/2 | "
             f"0/2 (0 %) {wilson(0, 2)} | 0 | – | 1100 |") in md
-    # the compact table: localised (first hits)
-    assert "| variant | Proposed none | Proposed cast | Bessel none | " \
-        "Bessel spiral + reacquire after 60 s |" in md
-    assert "| b-2 | 2 (3) | 3 (4) | – | – |" in md
+    # the compact tables, one a method: localised (first hits)
+    assert "| variant | Proposed none | Proposed cast |\n|---|---|---|\n" \
+        "| b-2 | 2 (3) | 3 (4) |\n" in md
+    assert "| variant | Bessel none | Bessel spiral + reacquire after 60 s |\n|---|---|---|\n" \
+        "| c-2 | 0 (0) | 0 (0) |\n" in md
     assert "Exploration: finding the plume" in (out / "report.html").read_text()
     csv = pd.read_csv(out / "exploration.csv")
     row = csv[(csv["variant"] == "b-2") & (csv["explore"] == "cast")].iloc[0]
