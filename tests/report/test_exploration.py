@@ -197,3 +197,18 @@ def test_pooled_over_variants(main_dir: Path, alt_dir: Path) -> None:
                        {"b": {"explore": "cast"}, "c": {"explore": "cast"}})
     _, rows = pooled_rows(explore_cells([study(both, "both")]))
     assert rows == [["Proposed", "cast", "2", f"5/8 (62 %) {wilson(5, 8)}", "7/8", "2"]]
+
+
+def test_cli_report_with_alternatives(main_dir: Path, alt_dir: Path, tmp_path: Path) -> None:
+    """What a user types: the section comes with ``report STUDY --alternative LABEL=DIR``."""
+    from typer.testing import CliRunner
+
+    from sourcetrack.cli import app
+
+    out = tmp_path / "cli"
+    res = CliRunner().invoke(app, ["report", str(main_dir), "--out", str(out),
+                                   "--alternative", f"zigzag={alt_dir}"])
+    assert res.exit_code == 0, res.output
+    md = (out / "report.md").read_text()
+    assert "| b-2 | Proposed | cast | 4 | 4/4 | 40 |" in md
+    assert (out / "exploration.csv").is_file()
