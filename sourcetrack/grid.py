@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -46,9 +47,12 @@ class Grid:
 
     def cell_of(self, x_m: float, y_m: float) -> tuple[int, int]:
         """(iy, ix) of the cell containing a point; points outside are clamped to the edge."""
-        ix = int(np.floor((x_m - self.x0) / self.cell_m))
-        iy = int(np.floor((y_m - self.y0) / self.cell_m))
-        return min(max(iy, 0), self.ny - 1), min(max(ix, 0), self.nx - 1)
+        # math.floor == int(np.floor(.)) for every float (and raises alike on inf/NaN)
+        ix = math.floor((x_m - self.x0) / self.cell_m)
+        iy = math.floor((y_m - self.y0) / self.cell_m)
+        ny, nx = self.ny, self.nx
+        return (0 if iy < 0 else (ny - 1 if iy >= ny else iy),
+                0 if ix < 0 else (nx - 1 if ix >= nx else ix))
 
     def centre(self, iy: int, ix: int) -> tuple[float, float]:
         return (self.x0 + (ix + 0.5) * self.cell_m, self.y0 + (iy + 0.5) * self.cell_m)

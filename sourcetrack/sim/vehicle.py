@@ -26,6 +26,9 @@ import numpy as np
 from sourcetrack.config import VehicleSettings as VehicleConfig
 from sourcetrack.errors import InputError
 from sourcetrack.registry import Registry
+from sourcetrack.sim.vehicle_kernels import advance_open_water
+
+_NO_NORMALS = np.empty(0)
 
 
 @dataclass
@@ -127,6 +130,7 @@ class BlueBoat:
         self._noise = [0.0, 0.0]
         self.arrived = False
         self.groundings = 0  # sub-steps stopped or deflected by land
+        self._settings: dict[float, np.ndarray] = {}  # compiled path's constants, by sub-step
 
     def place(self, x_m: float, y_m: float) -> None:
         fx, fy = self.flow
@@ -176,6 +180,12 @@ class BlueBoat:
         if self.cfg.drift_noise == 0.0:
             return None
         return self.rng.standard_normal(2 * n_steps).tolist()
+
+    def _normals_array(self, n_steps: int) -> np.ndarray | None:
+        """``_normals`` as an array (the same draws)."""
+        if self.cfg.drift_noise == 0.0:
+            return None
+        return self.rng.standard_normal(2 * n_steps)
 
     def _clamp(self) -> None:
         hx, hy = self.half
@@ -227,6 +237,9 @@ class BlueBoat:
         cfg = self.cfg
         n = max(1, int(round(duration_s / cfg.time_step)))
         dt = duration_s / n
+        if self.flow_at is None and self.is_land is None:
+            self._advance_compiled(waypoint, n, dt, duration_s, acceptance_radius_m, trace)
+            return
         s = self.state
         x, y, heading, speed = s.x_m, s.y_m, s.heading_rad, s.speed_m_s
         hx, hy = self.half
@@ -314,3 +327,36 @@ class BlueBoat:
         if z is not None:
             self._noise = [noise_x, noise_y]
         self.arrived = arrived
+
+    def _advance_compiled(self, waypoint: tuple[float, float] | None, n: int, dt: float,
+                          duration_s: float, acceptance_radius_m: float,
+                          trace: list[tuple[float, float]] | None) -> None:
+        """``advance`` in open water with the uniform flow: the same sub-steps, compiled
+        (``vehicle_kernels.advance_open_water``, bit for bit the loop above)."""
+        s = self.state
+        z = self._normals_array(n)
+        settings = self._settings.get(dt)
+        if settings is None:
+            cfg = self.cfg
+            a, b = self._ou_coefficients(dt)
+            settings = self._settings[dt] = np.array((
+                cfg.cruise_speed, cfg.max_acceleration, cfg.max_turn_rate,
+                cfg.drift_fraction * self.flow[0], cfg.drift_fraction * self.flow[1],
+                self.half[0], self.half[1], a, b), dtype=np.float64)
+        noise = self._noise
+        state = np.array((s.x_m, s.y_m, s.heading_rad, s.speed_m_s, noise[0], noise[1]),
+                         dtype=np.float64)
+        if waypoint is None:
+            wx = wy = 0.0
+        else:
+            wx, wy = float(waypoint[0]), float(waypoint[1])
+        path = np.empty((n, 2))
+        self.arrived = advance_open_water(
+            state, settings, wx, wy, waypoint is not None, n, dt, float(acceptance_radius_m),
+            bool(self.arrived), _NO_NORMALS if z is None else z, z is not None, path)
+        s.x_m, s.y_m, s.heading_rad, s.speed_m_s, noise_x, noise_y = state.tolist()
+        self.t_s += duration_s
+        if z is not None:
+            self._noise = [noise_x, noise_y]
+        if trace is not None:
+            trace.extend(map(tuple, path.tolist()))

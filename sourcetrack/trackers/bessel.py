@@ -176,6 +176,12 @@ class OffsetTables:
     hit_log_hit: np.ndarray  # (1 − e^−μ) log(1 − e^−μ), 0 where p_hit underflows
     support_lo: np.ndarray  # per table row: first column with μ ≥ SUPPORT_MU (int64)
     support_hi: np.ndarray  # per table row: one past the last such column (lo = hi: none)
+    #: e^log_p_miss and e^log_p_hit by the compiled update's own exp: the likelihood factors of
+    #: the Bayes update whenever its max shift is 0 (almost always), so it needs no exp per cell
+    lik_miss: np.ndarray
+    lik_hit: np.ndarray
+    #: first table row with any support and one past the last (the rows the entropy sums read)
+    support_rows: tuple[int, int]
 
     def origin(self, iy: int, ix: int) -> tuple[int, int]:
         return self.ny - 1 - iy, self.nx - 1 - ix
@@ -210,18 +216,23 @@ def offset_tables(grid: Grid, model: BesselModel, interval_s: float) -> OffsetTa
     any_row = inside.any(axis=1)
     lo = np.where(any_row, np.argmax(inside, axis=1), 0).astype(np.int64)
     hi = np.where(any_row, inside.shape[1] - np.argmax(inside[:, ::-1], axis=1), 0).astype(np.int64)
+    log_p_miss = -mu
+    rows = np.flatnonzero(any_row)
     tables = OffsetTables(
         ny=ny,
         nx=nx,
         mu=mu,
         p_miss=p_miss,
         p_hit=p_hit,
-        log_p_miss=-mu,
+        log_p_miss=log_p_miss,
         log_p_hit=log_p_hit,
         miss_log_miss=p_miss * -mu,
         hit_log_hit=hit_log_hit,
         support_lo=lo,
         support_hi=hi,
+        lik_miss=_exp_table(log_p_miss),
+        lik_hit=_exp_table(log_p_hit),
+        support_rows=(int(rows[0]), int(rows[-1]) + 1) if len(rows) else (0, 0),
     )
     for arr in (
         tables.mu,
@@ -233,6 +244,8 @@ def offset_tables(grid: Grid, model: BesselModel, interval_s: float) -> OffsetTa
         tables.hit_log_hit,
         tables.support_lo,
         tables.support_hi,
+        tables.lik_miss,
+        tables.lik_hit,
     ):
         arr.flags.writeable = False
     return tables
@@ -289,8 +302,8 @@ def _dot(a, b, n):
 
 
 @njit(cache=True, fastmath=_FAST)
-def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, plogp, pf,
-                     plogpf, row_lo, row_hi, out):
+def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, sup_rows_lo, sup_rows_hi, cand_y, cand_x,
+                     poisson_mean, plogp, pf, plogpf, row_lo, row_hi, out):
     """Expected entropy change ΔS(c) for every candidate cell c (Vergassola's eq., binary z).
 
     q = p with the candidate's own cell removed (the source is not there, else it is "found").
@@ -306,17 +319,28 @@ def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, 
     and last non-zero column (``row_lo``/``row_hi``): a segment outside that range is all
     zeros and adds exactly 0. After hits the belief is concentrated, so a decision costs
     less than on the uniform prior. S, Σ p and p_c come from ``p`` itself.
+    Rows outside the table's support rows (``sup_rows_lo``/``sup_rows_hi``, shifted by the
+    candidate's offset) or outside the belief's non-zero rows are not visited: each of them
+    would be skipped by the tests above. A value equal to the one before it in row-major order
+    (common: equal beliefs stay equal under equal likelihoods) reuses its p log p.
     Returns the current entropy S.
     """
     ny, nx = p.shape
     s_now = 0.0
     tot_p = 0.0
+    rows_first = ny
+    rows_last = -1
+    v_prev = -1.0
+    pl_prev = 0.0
     for iy in range(ny):
         first = nx
         last = -1
         for ix in range(nx):
             v = p[iy, ix]
-            pl = v * math.log(v) if v > 0.0 else 0.0
+            if v != v_prev:
+                v_prev = v
+                pl_prev = v * math.log(v) if v > 0.0 else 0.0
+            pl = pl_prev
             plogp[iy, ix] = pl
             s_now -= pl
             tot_p += v
@@ -331,6 +355,10 @@ def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, 
                 plogpf[iy, ix] = 0.0
         row_lo[iy] = first
         row_hi[iy] = last + 1
+        if last >= 0:
+            if rows_first == ny:
+                rows_first = iy
+            rows_last = iy
     for k in range(cand_y.shape[0]):
         cy = cand_y[k]
         cx = cand_x[k]
@@ -341,7 +369,9 @@ def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, 
         ch = 0.0
         cm = 0.0
         hm = 0.0
-        for iy in range(ny):
+        iy_lo = max(sup_rows_lo - oy, rows_first)
+        iy_hi = min(sup_rows_hi - oy, rows_last + 1)
+        for iy in range(iy_lo, iy_hi):
             ky = oy + iy
             a = max(lo[ky] - ox, 0)
             b = min(hi[ky] - ox, nx)
@@ -391,9 +421,25 @@ def _entropy_changes(p, ph, hlh, mlm, mu, lo, hi, cand_y, cand_x, poisson_mean, 
 
 
 @njit(cache=True)
-def _bayes_update(p, log_lik, cy, cx, zero_cell):
-    """p ← p·L / Σ p·L using a max shift of log L over the support (no underflow to all-zero).
+def _exp_table(log_table):
+    """e^x of every entry, by the same compiled ``math.exp`` as ``_bayes_update``."""
+    out = np.empty_like(log_table)
+    ny, nx = log_table.shape
+    for iy in range(ny):
+        for ix in range(nx):
+            out[iy, ix] = math.exp(log_table[iy, ix])
+    return out
 
+
+@njit(cache=True)
+def _bayes_update(p, log_lik, lik, cy, cx, zero_cell):
+    """p ← p·L / Σ p·L using a max shift m of log L over the support (no underflow to all-zero).
+
+    ``lik`` is e^log_lik (``OffsetTables.lik_miss``/``lik_hit``, by the same ``math.exp``).
+    Where log L − m == log L (everywhere but the few cells whose log L is as small as m itself:
+    m is 0 or a tiny negative number), e^(log L − m) is that table entry to the bit, so no exp
+    is taken there. A log likelihood is never above 0, so the scan for m stops at the first 0
+    in the support (no later value can exceed it, and a tie does not replace it).
     With ``zero_cell`` the cell (cy, cx) is then set to 0 unless it held all the mass.
     Returns the normaliser (> 0).
     """
@@ -403,12 +449,20 @@ def _bayes_update(p, log_lik, cy, cx, zero_cell):
         for ix in range(nx):
             if p[iy, ix] > 0.0 and log_lik[iy, ix] > m:
                 m = log_lik[iy, ix]
+                if m == 0.0:
+                    break
+        if m == 0.0:
+            break
     total = 0.0
     for iy in range(ny):
         for ix in range(nx):
             v = p[iy, ix]
             if v > 0.0:
-                v *= math.exp(log_lik[iy, ix] - m)
+                shifted = log_lik[iy, ix] - m
+                if shifted == log_lik[iy, ix]:
+                    v *= lik[iy, ix]
+                else:
+                    v *= math.exp(shifted)
                 p[iy, ix] = v
                 total += v
     if zero_cell:
@@ -434,11 +488,25 @@ def _bayes_update(p, log_lik, cy, cx, zero_cell):
 # --- public helpers (used by the tracker, the tests and the bench) ---------------------------
 def candidate_cells(grid: Grid, iy: int, ix: int, window: int) -> tuple[np.ndarray, np.ndarray]:
     """Row-major (south→north, west→east) cells of the window × window block around (iy, ix)."""
-    h = window // 2
-    ys = np.arange(max(iy - h, 0), min(iy + h, grid.ny - 1) + 1)
-    xs = np.arange(max(ix - h, 0), min(ix + h, grid.nx - 1) + 1)
-    cy, cx = np.meshgrid(ys, xs, indexing="ij")
-    return cy.ravel().astype(np.int64), cx.ravel().astype(np.int64)
+    return _window_cells(int(iy), int(ix), int(window) // 2, grid.ny, grid.nx)
+
+
+@njit(cache=True)
+def _window_cells(iy, ix, h, ny, nx):
+    """``candidate_cells`` (compiled: it runs at every decision of several methods)."""
+    y0 = max(iy - h, 0)
+    x0 = max(ix - h, 0)
+    n_y = max(min(iy + h, ny - 1) + 1 - y0, 0)
+    n_x = max(min(ix + h, nx - 1) + 1 - x0, 0)
+    cy = np.empty(n_y * n_x, dtype=np.int64)
+    cx = np.empty(n_y * n_x, dtype=np.int64)
+    k = 0
+    for j in range(n_y):
+        for i in range(n_x):
+            cy[k] = y0 + j
+            cx[k] = x0 + i
+            k += 1
+    return cy, cx
 
 
 #: Vergassola's moves (row, column offsets): the 4 axis neighbours, then the 4 diagonals.
@@ -500,6 +568,8 @@ def expected_entropy_change(
         tables.mu,
         tables.support_lo,
         tables.support_hi,
+        tables.support_rows[0],
+        tables.support_rows[1],
         np.asarray(cand_y, dtype=np.int64),
         np.asarray(cand_x, dtype=np.int64),
         outcome_model == "poisson_mean",
@@ -560,6 +630,13 @@ def choose_candidate(
     ΔS ≈ 0, e.g. a corner whose upstream wedge is empty): "nearest" then keeps the boat on its
     cell, "random" lets it wander; on the paper's plumes both gave the same outcomes.
     """
+    if (isinstance(delta_s, np.ndarray) and delta_s.dtype == np.float64 and delta_s.ndim == 1
+            and isinstance(cand_xy_m, np.ndarray) and cand_xy_m.dtype == np.float64
+            and cand_xy_m.ndim == 2 and len(delta_s) > 0):
+        k, n_tied = _lowest_nearest(delta_s, cand_xy_m[:, 0], cand_xy_m[:, 1],
+                                    float(position_xy[0]), float(position_xy[1]), _TIE_TOL_NATS)
+        if n_tied == 1 or (n_tied > 1 and tie_break == "nearest"):
+            return int(k)
     best = float(np.min(delta_s))
     tied = np.flatnonzero(delta_s <= best + _TIE_TOL_NATS)
     if len(tied) == 1:
@@ -572,6 +649,48 @@ def choose_candidate(
         raise ValueError(f"unknown tie_break {tie_break!r}")
     d2 = (cand_xy_m[tied, 0] - position_xy[0]) ** 2 + (cand_xy_m[tied, 1] - position_xy[1]) ** 2
     return int(tied[int(np.argmin(d2))])  # argmin returns the first of equal distances
+
+
+@njit(cache=True)
+def _lowest_nearest(delta_s, x_m, y_m, px, py, tol):
+    """``choose_candidate``'s "nearest" rule, compiled: (index, number of ties).
+
+    The same comparisons as its numpy form: ties are ΔS ≤ min + tol, the nearest by the
+    squared distance (x − px)² + (y − py)², the first of equal distances. A NaN anywhere
+    returns (−1, 0) (the numpy form then decides, as before)."""
+    best = delta_s[0]
+    for i in range(delta_s.shape[0]):
+        v = delta_s[i]
+        if v != v:
+            return -1, 0
+        if v < best:
+            best = v
+    limit = best + tol
+    n_tied = 0
+    k = -1
+    k_d2 = 0.0
+    for i in range(delta_s.shape[0]):
+        if delta_s[i] <= limit:
+            n_tied += 1
+            dx = x_m[i] - px
+            dy = y_m[i] - py
+            d2 = dx * dx + dy * dy
+            if k < 0 or d2 < k_d2:
+                k = i
+                k_d2 = d2
+    return k, n_tied
+
+
+@njit(cache=True)
+def _lowest_nearest_cell(delta_s, cand_y, cand_x, xs, ys, px, py, tol):
+    """``_lowest_nearest`` for candidates given as cells (centres ``xs[cx]``, ``ys[cy]``)."""
+    n = delta_s.shape[0]
+    x_m = np.empty(n)
+    y_m = np.empty(n)
+    for i in range(n):
+        x_m[i] = xs[cand_x[i]]
+        y_m[i] = ys[cand_y[i]]
+    return _lowest_nearest(delta_s, x_m, y_m, px, py, tol)
 
 
 def expected_hit_cells(
@@ -767,9 +886,11 @@ class BesselTracker(GridBelief):
         iy, ix = self.grid.cell_of(x, y)
         hit = self.is_hit(concentration)
         t = self.tables
-        log_lik = t.window(t.log_p_hit if hit else t.log_p_miss, iy, ix)
+        oy, ox = t.ny - 1 - iy, t.nx - 1 - ix  # t.window's origin
+        rows, cols = slice(oy, oy + t.ny), slice(ox, ox + t.nx)
+        log_lik, lik = (t.log_p_hit, t.lik_hit) if hit else (t.log_p_miss, t.lik_miss)
         zero = (self.zero_visited and not hit) or self.move_set != "window"
-        _bayes_update(self._belief, log_lik, iy, ix, zero)
+        _bayes_update(self._belief, log_lik[rows, cols], lik[rows, cols], iy, ix, zero)
         self._position = (x, y)
         self.n_updates += 1
         if hit:
@@ -805,10 +926,13 @@ class BesselTracker(GridBelief):
             out=self._dS,
             scratch=self._scratch,
         )
-        xy = np.column_stack((self._centres_x[cx], self._centres_y[cy]))
-        k = choose_candidate(ds, xy, self._position, tie_break=self.tie_break, rng=self._rng)
-        self.last_delta_s = ds[: len(cy)].copy()
-        return float(xy[k, 0]), float(xy[k, 1])
+        k, n_tied = _lowest_nearest_cell(ds, cy, cx, self._centres_x, self._centres_y,
+                                         self._position[0], self._position[1], _TIE_TOL_NATS)
+        if not (n_tied == 1 or (n_tied > 1 and self.tie_break == "nearest")):
+            xy = np.column_stack((self._centres_x[cx], self._centres_y[cy]))
+            k = choose_candidate(ds, xy, self._position, tie_break=self.tie_break, rng=self._rng)
+        self.last_delta_s = ds.copy()
+        return float(self._centres_x[cx[k]]), float(self._centres_y[cy[k]])
 
     def entropy(self) -> float:
         """Shannon entropy of the belief (nats)."""
