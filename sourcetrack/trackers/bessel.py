@@ -916,16 +916,13 @@ class BesselTracker(GridBelief):
     def next_waypoint(self) -> tuple[float, float]:
         """Centre of the candidate cell with the lowest expected entropy change."""
         cy, cx = self._candidates()
-        ds = expected_entropy_change(
-            self._belief,
-            self.tables,
-            cy,
-            cx,
-            outcome_model=self.outcome_model,
-            work=self._work,
-            out=self._dS,
-            scratch=self._scratch,
-        )
+        t, scratch = self.tables, self._scratch
+        ds = self._dS[: len(cy)]
+        _entropy_changes(  # expected_entropy_change, its arguments already checked
+            self._belief, t.p_hit, t.hit_log_hit, t.miss_log_miss, t.mu, t.support_lo,
+            t.support_hi, t.support_rows[0], t.support_rows[1], cy, cx,
+            self.outcome_model == "poisson_mean", self._work, scratch.belief, scratch.plogp,
+            scratch.row_lo, scratch.row_hi, ds)
         k, n_tied = _lowest_nearest_cell(ds, cy, cx, self._centres_x, self._centres_y,
                                          self._position[0], self._position[1], _TIE_TOL_NATS)
         if not (n_tied == 1 or (n_tied > 1 and self.tie_break == "nearest")):
