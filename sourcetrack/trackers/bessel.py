@@ -182,6 +182,10 @@ class OffsetTables:
     lik_hit: np.ndarray
     #: first table row with any support and one past the last (the rows the entropy sums read)
     support_rows: tuple[int, int]
+    #: per searcher cell (iy, ix): the largest log_p_miss / log_p_hit over its window, and the
+    #: (row, column) in the window of one cell that holds it (``window_maxima``)
+    miss_window_max: np.ndarray
+    hit_window_max: np.ndarray
 
     def origin(self, iy: int, ix: int) -> tuple[int, int]:
         return self.ny - 1 - iy, self.nx - 1 - ix
@@ -233,6 +237,8 @@ def offset_tables(grid: Grid, model: BesselModel, interval_s: float) -> OffsetTa
         lik_miss=_exp_table(log_p_miss),
         lik_hit=_exp_table(log_p_hit),
         support_rows=(int(rows[0]), int(rows[-1]) + 1) if len(rows) else (0, 0),
+        miss_window_max=window_maxima(log_p_miss, ny, nx),
+        hit_window_max=window_maxima(log_p_hit, ny, nx),
     )
     for arr in (
         tables.mu,
@@ -246,6 +252,8 @@ def offset_tables(grid: Grid, model: BesselModel, interval_s: float) -> OffsetTa
         tables.support_hi,
         tables.lik_miss,
         tables.lik_hit,
+        tables.miss_window_max,
+        tables.hit_window_max,
     ):
         arr.flags.writeable = False
     return tables
@@ -432,27 +440,100 @@ def _exp_table(log_table):
 
 
 @njit(cache=True)
-def _bayes_update(p, log_lik, lik, cy, cx, zero_cell):
+def window_maxima(table, ny, nx):
+    """For every searcher cell (iy, ix): the maximum of ``table`` over its ``(ny, nx)`` window
+    (``OffsetTables.window``) and the window (row, column) of one entry that holds it, as
+    ``out[iy, ix] = (max, row, column)``.
+
+    Every window of a table row contains its middle column nx − 1, and every window of rows
+    its middle row ny − 1, so each window's maximum is the larger of a scan outwards to the
+    left and one to the right of the middle (then the same for rows): O(table size)."""
+    n_rows = table.shape[0]
+    row_max = np.empty((n_rows, nx))  # row r, window starting at column s
+    row_arg = np.empty((n_rows, nx), dtype=np.int64)
+    left = np.empty(nx)
+    left_arg = np.empty(nx, dtype=np.int64)
+    for r in range(n_rows):
+        best = table[r, nx - 1]
+        arg = nx - 1
+        for c in range(nx - 1, -1, -1):  # max of table[r, c : nx]
+            if table[r, c] > best:
+                best = table[r, c]
+                arg = c
+            left[c] = best
+            left_arg[c] = arg
+        best = table[r, nx - 1]
+        arg = nx - 1
+        for s in range(nx):  # window [s, s + nx − 1]: left[s] and max of table[r, nx−1 : s+nx]
+            c = s + nx - 1
+            if table[r, c] > best:
+                best = table[r, c]
+                arg = c
+            if left[s] >= best:
+                row_max[r, s] = left[s]
+                row_arg[r, s] = left_arg[s]
+            else:
+                row_max[r, s] = best
+                row_arg[r, s] = arg
+    out = np.empty((ny, nx, 3))
+    up = np.empty(ny)
+    up_arg = np.empty(ny, dtype=np.int64)
+    for s in range(nx):
+        best = row_max[ny - 1, s]
+        arg = ny - 1
+        for r in range(ny - 1, -1, -1):
+            if row_max[r, s] > best:
+                best = row_max[r, s]
+                arg = r
+            up[r] = best
+            up_arg[r] = arg
+        best = row_max[ny - 1, s]
+        arg = ny - 1
+        for o in range(ny):  # window rows [o, o + ny − 1]
+            r = o + ny - 1
+            if row_max[r, s] > best:
+                best = row_max[r, s]
+                arg = r
+            if up[o] >= best:
+                m, ar = up[o], up_arg[o]
+            else:
+                m, ar = best, arg
+            # window origin (o, s) belongs to the searcher cell (ny − 1 − o, nx − 1 − s)
+            cell = out[ny - 1 - o, nx - 1 - s]
+            cell[0] = m
+            cell[1] = ar - o
+            cell[2] = row_arg[ar, s] - s
+    return out
+
+
+@njit(cache=True)
+def _bayes_update(p, log_lik, lik, cy, cx, zero_cell, window_max):
     """p ← p·L / Σ p·L using a max shift m of log L over the support (no underflow to all-zero).
 
     ``lik`` is e^log_lik (``OffsetTables.lik_miss``/``lik_hit``, by the same ``math.exp``).
     Where log L − m == log L (everywhere but the few cells whose log L is as small as m itself:
     m is 0 or a tiny negative number), e^(log L − m) is that table entry to the bit, so no exp
-    is taken there. A log likelihood is never above 0, so the scan for m stops at the first 0
-    in the support (no later value can exceed it, and a tie does not replace it).
+    is taken there. ``window_max`` is (max of log L over the window, row, column of one cell
+    holding it): when that cell is in the support, m is that max and needs no scan. Else the
+    scan for m stops at the first 0 in the support (a log likelihood is never above 0, so no
+    later value can exceed it, and a tie does not replace it); m's sign of zero is immaterial
+    (x − (±0) == x and e^±0 = 1).
     With ``zero_cell`` the cell (cy, cx) is then set to 0 unless it held all the mass.
     Returns the normaliser (> 0).
     """
     ny, nx = p.shape
     m = -np.inf
-    for iy in range(ny):
-        for ix in range(nx):
-            if p[iy, ix] > 0.0 and log_lik[iy, ix] > m:
-                m = log_lik[iy, ix]
-                if m == 0.0:
-                    break
-        if m == 0.0:
-            break
+    if p[int(window_max[1]), int(window_max[2])] > 0.0:
+        m = window_max[0]
+    else:
+        for iy in range(ny):
+            for ix in range(nx):
+                if p[iy, ix] > 0.0 and log_lik[iy, ix] > m:
+                    m = log_lik[iy, ix]
+                    if m == 0.0:
+                        break
+            if m == 0.0:
+                break
     total = 0.0
     for iy in range(ny):
         for ix in range(nx):
@@ -888,9 +969,13 @@ class BesselTracker(GridBelief):
         t = self.tables
         oy, ox = t.ny - 1 - iy, t.nx - 1 - ix  # t.window's origin
         rows, cols = slice(oy, oy + t.ny), slice(ox, ox + t.nx)
-        log_lik, lik = (t.log_p_hit, t.lik_hit) if hit else (t.log_p_miss, t.lik_miss)
+        if hit:
+            log_lik, lik, window_max = t.log_p_hit, t.lik_hit, t.hit_window_max
+        else:
+            log_lik, lik, window_max = t.log_p_miss, t.lik_miss, t.miss_window_max
         zero = (self.zero_visited and not hit) or self.move_set != "window"
-        _bayes_update(self._belief, log_lik[rows, cols], lik[rows, cols], iy, ix, zero)
+        _bayes_update(self._belief, log_lik[rows, cols], lik[rows, cols], iy, ix, zero,
+                      window_max[iy, ix])
         self._position = (x, y)
         self.n_updates += 1
         if hit:

@@ -54,9 +54,10 @@ def test_bayes_update_with_table_factors_is_the_exp_formula_bit_for_bit(hit):
     p = rng.random(g.shape) ** 4
     p[rng.random(g.shape) < 0.1] = 0.0
     p /= p.sum()
-    log_t, lik_t = (t.log_p_hit, t.lik_hit) if hit else (t.log_p_miss, t.lik_miss)
+    log_t, lik_t, win_t = ((t.log_p_hit, t.lik_hit, t.hit_window_max) if hit else
+                           (t.log_p_miss, t.lik_miss, t.miss_window_max))
     shifted_cells = 0
-    for iy, ix in ((0, 0), (15, 29), (7, 3), (3, 20), (8, 14)):
+    for iy, ix in ((0, 0), (15, 29), (7, 3), (3, 20), (8, 14), (8, 14)):
         log_lik = t.window(log_t, iy, ix)
         lik = t.window(lik_t, iy, ix)
         support = log_lik[p > 0]
@@ -65,11 +66,27 @@ def test_bayes_update_with_table_factors_is_the_exp_formula_bit_for_bit(hit):
         for zero in (False, True):
             want = reference_bayes(p, log_lik, iy, ix, zero)
             got = p.copy()
-            B._bayes_update(got, log_lik, lik, iy, ix, zero)
+            B._bayes_update(got, log_lik, lik, iy, ix, zero, win_t[iy, ix])
             assert got.tobytes() == want.tobytes()
         p = want
+        p[int(win_t[iy, ix, 1]), int(win_t[iy, ix, 2])] = 0.0  # next time: the hint's cell out
+        p /= p.sum()
     if not hit:
         assert shifted_cells > 0  # both branches (table entry, exp) were exercised
+
+
+def test_window_maxima_are_the_windows_maxima():
+    g = Grid(13, 7, 5.0)
+    t = B.offset_tables(g, SHIPPED, 1.0)
+    rng = np.random.default_rng(2)
+    tables = [t.log_p_miss, t.log_p_hit, rng.integers(0, 3, t.mu.shape).astype(float)]
+    for table in tables:
+        got = B.window_maxima(table, g.ny, g.nx)
+        for iy in range(g.ny):
+            for ix in range(g.nx):
+                w = t.window(table, iy, ix)
+                m, r, c = got[iy, ix]
+                assert m == w.max() and w[int(r), int(c)] == m
 
 
 def test_exp_tables_are_the_compiled_exp_of_the_log_tables():
