@@ -111,7 +111,7 @@ class SearchSession:
         else:  # a method written before the argument: it keeps its context's flow
             self.tracker.update(obs.position_xy, obs.concentration)
         self.updates += 1
-        hit = obs.new_probe and self.is_hit(obs.concentration)
+        hit = obs.new_probe and is_hit(obs.concentration, self.threshold)
         if hit:
             self.hits += 1
             if self.first_hit_s is None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 from sourcetrack.trackers.base import SCI
@@ -58,7 +59,7 @@ class MaxTime:
     max_time_s: float
     update_interval_s: float
 
-    @property
+    @cached_property
     def max_updates(self) -> int:
         return int(math.floor(self.max_time_s / self.update_interval_s + 1e-9)) + 1
 

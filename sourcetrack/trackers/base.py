@@ -64,8 +64,9 @@ class SCI:
 
     @property
     def width_m(self) -> float:
-        """The stopping statistic: the wider of the two intervals."""
-        return max(self.width_x_m, self.width_y_m)
+        """The stopping statistic: the wider of the two intervals (``width_x_m``,
+        ``width_y_m``; spelled out, it is read after every update)."""
+        return max(self.x_hi - self.x_lo, self.y_hi - self.y_lo)
 
 
 @runtime_checkable

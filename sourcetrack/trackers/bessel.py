@@ -41,7 +41,7 @@ from scipy.special import k0e
 from sourcetrack.config import PositiveFloat, Section
 from sourcetrack.errors import InputError
 from sourcetrack.grid import Grid
-from sourcetrack.trackers.base import TrackerContext, register
+from sourcetrack.trackers.base import TrackerContext, is_hit, register
 from sourcetrack.trackers.belief import GridBelief
 from sourcetrack.trackers.land import (
     land_mask,
@@ -961,11 +961,12 @@ class BesselTracker(GridBelief):
         ``neighbours`` move set the visited cell is zeroed after every probe, hit or not, as in
         Vergassola's grid search (OTTO's ``_move``), where reaching the source ends the search.
         """
-        if flow_velocity is not None:
+        if flow_velocity is not None and (type(flow_velocity) is not tuple
+                                          or flow_velocity != self.flow_velocity):
             self.orient(flow_velocity)
         x, y = float(position_xy[0]), float(position_xy[1])
         iy, ix = self.grid.cell_of(x, y)
-        hit = self.is_hit(concentration)
+        hit = is_hit(concentration, self.context.threshold)
         t = self.tables
         oy, ox = t.ny - 1 - iy, t.nx - 1 - ix  # t.window's origin
         rows, cols = slice(oy, oy + t.ny), slice(ox, ox + t.nx)
@@ -986,8 +987,9 @@ class BesselTracker(GridBelief):
         """The move set's cells around the boat, water only (if none is water: the water cell
         nearest the boat's)."""
         iy, ix = self.grid.cell_of(*self._position)
-        if self.move_set == "window":
-            cy, cx = candidate_cells(self.grid, iy, ix, self.context.candidate_window)
+        if self.move_set == "window":  # candidate_cells
+            g = self.grid
+            cy, cx = _window_cells(iy, ix, self.context.candidate_window // 2, g.ny, g.nx)
         else:
             cy, cx = neighbour_cells(self.grid, iy, ix, 4 if self.move_set == "neighbours4" else 8)
         if self.land is None:

@@ -189,10 +189,11 @@ def shortest_run(mass: np.ndarray, gamma: float) -> tuple[int, int]:
 def credible_intervals(belief: np.ndarray, grid: Grid, gamma: float) -> SCI:
     """γ-SCI of the x and y marginals; widths are distances between the end bin centres."""
     xs, ys = grid.x, grid.y
-    if isinstance(belief, np.ndarray) and _fast_ok(belief, 2):
+    if (isinstance(belief, np.ndarray) and belief.ndim == 2 and belief.dtype == np.float64
+            and belief.flags.c_contiguous and belief.size > 0):  # _fast_ok(belief, 2)
         xl, xh, yl, yh = _sci_bins(belief, float(gamma))
         if xl >= 0 and yl >= 0:
-            return SCI(float(xs[xl]), float(xs[xh]), float(ys[yl]), float(ys[yh]))
+            return SCI(xs.item(xl), xs.item(xh), ys.item(yl), ys.item(yh))
     mx = belief.sum(axis=0)
     my = belief.sum(axis=1)
     xl, xh = shortest_run_numpy(mx, gamma)
