@@ -26,7 +26,7 @@ import numpy as np
 from sourcetrack.config import VehicleSettings as VehicleConfig
 from sourcetrack.errors import InputError
 from sourcetrack.registry import Registry
-from sourcetrack.sim.vehicle_kernels import advance_open_water
+from sourcetrack.sim.vehicle_kernels import advance_open_water, drift_open_water
 
 _NO_NORMALS = np.empty(0)
 
@@ -199,6 +199,19 @@ class BlueBoat:
         n = max(1, int(round(duration_s / dt)))
         dt = duration_s / n
         s = self.state
+        if self.flow_at is None and self.is_land is None:  # the loop below, compiled
+            z = self._normals_array(n)
+            a, b = self._ou_coefficients(dt)
+            noise = self._noise
+            state = np.array((s.x_m, s.y_m, 0.0, 0.0, noise[0], noise[1]), dtype=np.float64)
+            self.t_s = drift_open_water(
+                state, fraction * self.flow[0], fraction * self.flow[1], self.half[0],
+                self.half[1], n, dt, a, b, _NO_NORMALS if z is None else z, z is not None,
+                self.t_s)
+            s.x_m, s.y_m, _, _, noise_x, noise_y = state.tolist()
+            if z is not None:
+                self._noise = [noise_x, noise_y]
+            return
         z = self._normals(n)
         a, b = self._ou_coefficients(dt)
         for k in range(n):

@@ -177,3 +177,40 @@ def advance_open_water(state: np.ndarray, settings: np.ndarray, waypoint_x: floa
     state[4] = noise_x
     state[5] = noise_y
     return arrived
+
+
+@njit(cache=True)
+def drift_open_water(state: np.ndarray, drift_x: float, drift_y: float, hx: float, hy: float,
+                     n: int, dt: float, a: float, b: float, z: np.ndarray, has_noise: bool,
+                     t_s: float) -> float:
+    """``BlueBoat.drift`` in open water with a uniform flow, in place; returns the boat clock.
+
+    ``state`` as in ``advance_open_water``; ``drift_x``/``drift_y``: the flow's share
+    (fraction × flow). The position is clamped to the workspace after each sub-step as
+    Python's ``min(max(x, −h), h)`` does, and the clock adds ``dt`` once per sub-step."""
+    x = state[0]
+    y = state[1]
+    noise_x = state[4]
+    noise_y = state[5]
+    neg_hx = -hx
+    neg_hy = -hy
+    for k in range(n):
+        nx = 0.0
+        ny = 0.0
+        if has_noise:
+            noise_x = a * noise_x + b * z[2 * k]
+            noise_y = a * noise_y + b * z[2 * k + 1]
+            nx = noise_x
+            ny = noise_y
+        x += (drift_x + nx) * dt
+        y += (drift_y + ny) * dt
+        x = neg_hx if neg_hx > x else x
+        x = hx if hx < x else x
+        y = neg_hy if neg_hy > y else y
+        y = hy if hy < y else y
+        t_s += dt
+    state[0] = x
+    state[1] = y
+    state[4] = noise_x
+    state[5] = noise_y
+    return t_s

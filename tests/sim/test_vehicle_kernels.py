@@ -77,3 +77,18 @@ def test_compiled_advance_without_trace_moves_the_same():
         a.advance((40.0, -20.0), 1.0, 2.5)
         b.advance((40.0, -20.0), 1.0, 2.5, [])
     assert _state(a) == _state(b)
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.3])
+def test_compiled_drift_equals_the_python_loop(noise):
+    rng = np.random.default_rng(11)
+    for trial in range(10):
+        flow = tuple(float(v) for v in rng.normal(0.0, 2.0, 2))
+        compiled, python = _pair(trial, flow, drift_noise=noise)
+        start = tuple(float(v) for v in rng.uniform(-260.0, 260.0, 2))  # some off the edge
+        for boat in (compiled, python):
+            boat.place(*start)
+        for duration in (float(rng.uniform(0.0, 12.0)), 0.04, 7.0):
+            compiled.drift(duration, 0.5)
+            python.drift(duration, 0.5)
+            assert _state(compiled) == _state(python)
