@@ -10,6 +10,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 SCRIPTS = ["bench_goals.py", "bench_plume.py", "bench_plume.py --codecs", "bench_puff.py",
            "bench_trackers.py", "bench_bessel.py", "bench_trials.py",
+           "bench_update_cost.py --rounds 3 --methods bessel,proposed,cimb --parts",
            "bench_scaling.py --seeds 0,1 --reps 2"]
 
 
