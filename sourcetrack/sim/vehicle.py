@@ -171,7 +171,7 @@ class BlueBoat:
         a = math.exp(-dt / self.cfg.drift_correlation_time)
         return a, self.cfg.drift_noise * math.sqrt(1.0 - a * a)
 
-    def _normals(self, n_steps: int) -> list[float] | None:
+    def _normals_array(self, n_steps: int) -> np.ndarray | None:
         """All wave-motion draws of ``n_steps`` substeps at once (None without noise).
 
         One ``standard_normal(2n)`` call yields the same stream as n calls of
@@ -179,13 +179,12 @@ class BlueBoat:
         """
         if self.cfg.drift_noise == 0.0:
             return None
-        return self.rng.standard_normal(2 * n_steps).tolist()
-
-    def _normals_array(self, n_steps: int) -> np.ndarray | None:
-        """``_normals`` as an array (the same draws)."""
-        if self.cfg.drift_noise == 0.0:
-            return None
         return self.rng.standard_normal(2 * n_steps)
+
+    def _normals(self, n_steps: int) -> list[float] | None:
+        """``_normals_array`` as a list (the Python loops read it item by item)."""
+        z = self._normals_array(n_steps)
+        return None if z is None else z.tolist()
 
     def _clamp(self) -> None:
         hx, hy = self.half
