@@ -18,6 +18,7 @@ divergence, and the winner (``candidate_selection``).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import ClassVar, Literal
 
@@ -121,12 +122,13 @@ class KernelTracker(GridBelief):
         self.flow_velocity: tuple[float, float] = (math.nan, math.nan)
         self.orient(context.flow_velocity)
         self._band_slot = np.full(nc, -1, dtype=np.int64)
-        self._band_labels = np.zeros((nc, g.ny, g.nx), dtype=np.int8)
-        self._band_masks = np.zeros((nc, N_REGIONS), dtype=np.int32)
-        self._band_nreg = np.zeros(nc, dtype=np.int64)
+        self._slots = np.arange(nc, dtype=np.int64)
+        # What determines the candidates of a boat cell besides the cell (see _evaluate).
+        land_token = None if self.land is None else hashlib.sha1(self.land.tobytes()).digest()
+        self._band_key = (g.ny, g.nx, self._authors, self.half, land_token)
         self._job = RegionJob(
             self._belief, self._cand_iy, self._cand_ix, 0, self._regular, self._M, self._S,
-            self._LS, self._band_slot, self._band_labels,
+            self._LS, self._band_slot, np.zeros((0, g.ny, g.nx), dtype=np.int8),
         )  # fmt: skip
         self.divergence = self.divergence_cls()
         self.divergence.setup(g.shape, nc, self.half)
@@ -274,21 +276,19 @@ class KernelTracker(GridBelief):
         )  # fmt: skip
         self._band_slot[:n] = -1
         if not self._regular[:n].all():
-            # Authors' edge band: cached exact flood fills as region labels.
-            band_k = np.flatnonzero(~self._regular[:n])
-            for j, k in enumerate(band_k):
-                labels, masks, n_reg = self._work.band_map(
-                    int(self._cand_iy[k]), int(self._cand_ix[k])
-                )
-                self._band_labels[j] = labels
-                self._band_masks[j] = masks
-                self._band_nreg[j] = n_reg
-                self._band_slot[k] = j
+            # Authors' edge band: the cached exact flood fills of this boat cell's band
+            # candidates (the candidates depend only on the cell, given _band_key).
+            band_k, labels, masks, n_reg = self._work.band_set(
+                (*self._band_key, iy0, ix0), self._cand_iy, self._cand_ix,
+                np.flatnonzero(~self._regular[:n]),
+            )  # fmt: skip
+            nb = len(band_k)
+            self._band_slot[band_k] = self._slots[:nb]
+            job.band_labels = labels
             prepare_band(
-                q, band_k, len(band_k), self._cand_iy, self._cand_ix, self._band_labels,
-                self._band_masks, self._band_nreg, g.cell_m, g.x0, g.y0, lx, ly,
-                self.ideal_hit_rad, self.sigma_hit, self.sigma_miss, self._authors, self._M,
-                self._S, self._LS, self._w, self._lw,
+                q, band_k, nb, self._cand_iy, self._cand_ix, labels, masks, n_reg, g.cell_m,
+                g.x0, g.y0, lx, ly, self.ideal_hit_rad, self.sigma_hit, self.sigma_miss,
+                self._authors, self._M, self._S, self._LS, self._w, self._lw,
             )  # fmt: skip
         kl = self._kl
         self.divergence.regions(job, kl)

@@ -8,6 +8,8 @@ paths allocate nothing.
 
 from __future__ import annotations
 
+from collections import OrderedDict
+
 import numpy as np
 
 from sourcetrack.grid import Grid
@@ -28,6 +30,16 @@ from sourcetrack.trackers.kernel_regions import (
 # Flood fills of edge-band probes depend only on the grid shape, the rule and the cell: computed
 # once per process and shared by every tracker (≤ 2·(nx + ny) cells × ny·nx bytes).
 _BAND_CACHE: dict[tuple[int, int, bool, int, int], tuple[np.ndarray, np.ndarray, int]] = {}
+
+# The edge-band candidates of one boat cell, their flood fills stacked (see ``band_set``): a
+# pure function of the grid, the rule, the candidate window, the land and the boat's cell,
+# kept per process up to a byte budget (oldest first out) so that a decision in the band only
+# looks them up.
+BAND_SET_BUDGET_BYTES = 64 * 2**20
+_BAND_SETS: OrderedDict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = (
+    OrderedDict()
+)
+_band_set_bytes = 0
 
 
 class KernelWork:
@@ -60,6 +72,42 @@ class KernelWork:
             labels.flags.writeable = False
             hit = _BAND_CACHE[key] = (labels, region_mask, n_reg)
         return hit
+
+    def band_set(
+        self, key: tuple, cand_iy: np.ndarray, cand_ix: np.ndarray, band_k: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(band_k, labels (n_band, ny, nx), masks (n_band, 25), region counts) of the
+        edge-band candidates ``band_k`` (indices into ``cand_iy``/``cand_ix``).
+
+        ``key`` must determine the candidates (the caller's grid, rule, window, land and boat
+        cell); a later call with the same key returns the cached arrays (read-only) and
+        ignores the other arguments.
+        """
+        global _band_set_bytes
+        hit = _BAND_SETS.get(key)
+        if hit is not None:
+            _BAND_SETS.move_to_end(key)
+            return hit
+        g = self.grid
+        nb = len(band_k)
+        labels = np.empty((nb, g.ny, g.nx), dtype=np.int8)
+        masks = np.zeros((nb, N_REGIONS), dtype=np.int32)
+        n_reg = np.zeros(nb, dtype=np.int64)
+        for j, k in enumerate(band_k):
+            lab, mask, nr = self.band_map(int(cand_iy[k]), int(cand_ix[k]))
+            labels[j] = lab
+            masks[j] = mask
+            n_reg[j] = nr
+        entry = (np.array(band_k, dtype=np.int64), labels, masks, n_reg)
+        for a in entry:
+            a.flags.writeable = False
+        size = sum(a.nbytes for a in entry)
+        while _BAND_SETS and _band_set_bytes + size > BAND_SET_BUDGET_BYTES:
+            _, old = _BAND_SETS.popitem(last=False)
+            _band_set_bytes -= sum(a.nbytes for a in old)
+        _BAND_SETS[key] = entry
+        _band_set_bytes += size
+        return entry
 
     def window(
         self, x: float, y: float, iy: int, ix: int, hit: bool, ideal: float, sigma: float
