@@ -71,6 +71,59 @@ def rotated_bin(v: int, lo: int, nbins: int) -> int:
 
 
 @njit(cache=True)
+def row_bin_runs(r: int, nx: int, a_lo: int, b_lo: int, nb: int, out: np.ndarray) -> int:
+    """Split row ``r`` of the grid into runs of cells whose binned-table slot moves by a fixed
+    step: out[s] = (first column, flat index into the (nb + 1)² table, step per column).
+
+    Along a row a falls and b rises by one per cell; each is either clamped to an open bin
+    (step 0) or exact (step −(nb + 1) for a, +1 for b), changing state at most twice, so a row
+    has at most 5 runs (``out`` holds 6 rows; out[n, 0] = nx closes the last). Same slots as
+    ``rotated_bin`` cell by cell, without its per-cell arithmetic.
+    """
+    top = nb - 1
+    a_top = r + nx - a_lo  # rotated_bin's i for a at column c is a_top − c
+    b_top = r - b_lo + 1  # ... and for b it is b_top + c
+    cut1 = a_top - top + 1  # a leaves the upper open bin
+    cut2 = a_top  # a enters the lower open bin
+    cut3 = 1 - b_top  # b leaves the lower open bin
+    cut4 = top - b_top  # b enters the upper open bin
+    n = 0
+    c0 = 0
+    while c0 < nx:
+        nxt = nx
+        if c0 < cut1 < nxt:
+            nxt = cut1
+        if c0 < cut2 < nxt:
+            nxt = cut2
+        if c0 < cut3 < nxt:
+            nxt = cut3
+        if c0 < cut4 < nxt:
+            nxt = cut4
+        ia = a_top - c0
+        ib = b_top + c0
+        step = 0
+        if ia <= 0:
+            ia = 0
+        elif ia >= top:
+            ia = top
+        else:
+            step -= nb + 1
+        if ib <= 0:
+            ib = 0
+        elif ib >= top:
+            ib = top
+        else:
+            step += 1
+        out[n, 0] = c0
+        out[n, 1] = (ia + 1) * (nb + 1) + ib + 1
+        out[n, 2] = step
+        n += 1
+        c0 = nxt
+    out[n, 0] = nx
+    return n
+
+
+@njit(cache=True)
 def binned_prefix_dd(
     values: np.ndarray, a_lo: int, b_lo: int, hi: np.ndarray, lo: np.ndarray
 ) -> None:
@@ -85,16 +138,34 @@ def binned_prefix_dd(
     nb = hi.shape[0] - 1  # bins per axis; row/col 0 of the table is the leading zero
     hi[:, :] = 0.0
     lo[:, :] = 0.0
+    hf = hi.reshape(-1)
+    lf = lo.reshape(-1)
+    runs = np.empty((6, 3), dtype=np.int64)
     for r in range(ny):
-        for c in range(nx):
-            v = values[r, c]
-            if v == 0.0:
+        # Per bin, the cells' TwoSums in row-major order, as cell by cell with rotated_bin; a
+        # run in one open bin (most cells) keeps its sum in registers.
+        n_runs = row_bin_runs(r, nx, a_lo, b_lo, nb, runs)
+        for s in range(n_runs):
+            flat = runs[s, 1]
+            step = runs[s, 2]
+            if step == 0:
+                s_hi = hf[flat]
+                s_lo = lf[flat]
+                for c in range(runs[s, 0], runs[s + 1, 0]):
+                    v = values[r, c]
+                    if v != 0.0:
+                        s_hi, e = two_sum(s_hi, v)
+                        s_lo += e
+                hf[flat] = s_hi
+                lf[flat] = s_lo
                 continue
-            ia = rotated_bin(r - c + nx - 1, a_lo, nb) + 1
-            ib = rotated_bin(r + c, b_lo, nb) + 1
-            t, e = two_sum(hi[ia, ib], v)
-            hi[ia, ib] = t
-            lo[ia, ib] += e
+            for c in range(runs[s, 0], runs[s + 1, 0]):
+                v = values[r, c]
+                if v != 0.0:
+                    t, e = two_sum(hf[flat], v)
+                    hf[flat] = t
+                    lf[flat] += e
+                flat += step
     for a in range(1, nb + 1):
         s = 0.0
         comp = 0.0

@@ -9,8 +9,11 @@ from sourcetrack.trackers.kernel_regions import N_REGIONS, region_label
 from sourcetrack.trackers.region_sums import (
     binned_prefix_dd,
     outer_region_sums,
+    rotated_bin,
     rotated_span,
+    row_bin_runs,
     table_shape,
+    two_sum,
     window_sums,
 )
 from tests.trackers.test_kernel import positions
@@ -41,3 +44,68 @@ def test_region_sums_equal_direct_sums(ny: int, nx: int) -> None:
             outer_region_sums(hi, lo, a_lo, b_lo, int(iy), int(ix), nx, out)
             window_sums(q, int(iy), int(ix), out)
             np.testing.assert_allclose(out, direct, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("ny,nx", [(50, 100), (7, 9), (3, 4), (40, 1)])
+def test_row_runs_give_each_cell_its_rotated_bin(ny: int, nx: int) -> None:
+    """The runs of a row visit the table slot ``rotated_bin`` gives each cell, for spans that
+    put the exact bins inside, across and beyond the grid."""
+    nb = table_shape(5)[0] - 1
+    runs = np.empty((6, 3), dtype=np.int64)
+    for a_lo in range(-nb - 2, nx + ny + 2, 3):
+        for b_lo in range(-nb - 2, nx + ny + 2, 5):
+            for r in range(ny):
+                n = row_bin_runs(r, nx, a_lo, b_lo, nb, runs)
+                assert runs[0, 0] == 0 and runs[n, 0] == nx and n <= 5
+                for s in range(n):
+                    for c in range(runs[s, 0], runs[s + 1, 0]):
+                        ia = rotated_bin(r - c + nx - 1, a_lo, nb) + 1
+                        ib = rotated_bin(r + c, b_lo, nb) + 1
+                        flat = runs[s, 1] + (c - runs[s, 0]) * runs[s, 2]
+                        assert flat == ia * (nb + 1) + ib
+
+
+def test_prefix_table_is_the_cell_by_cell_double_double() -> None:
+    """binned_prefix_dd's bins hold, bit for bit, the TwoSums of their cells in row-major
+    order (the reference adds them cell by cell), zeros and open bins included."""
+    rng = np.random.default_rng(3)
+    ny, nx = 30, 60
+    q = rng.random((ny, nx)) ** 8
+    q[rng.random(q.shape) < 0.2] = 0.0
+    shape = table_shape(5)
+    nb = shape[0] - 1
+    hi, lo = np.empty(shape), np.empty(shape)
+    for a_lo, b_lo in ((20, 30), (-40, 80), (90, -5), (0, 0)):
+        ref_hi, ref_lo = np.zeros(shape), np.zeros(shape)
+        for r in range(ny):
+            for c in range(nx):
+                if q[r, c] != 0.0:
+                    ia = rotated_bin(r - c + nx - 1, a_lo, nb) + 1
+                    ib = rotated_bin(r + c, b_lo, nb) + 1
+                    t, e = two_sum(ref_hi[ia, ib], q[r, c])
+                    ref_hi[ia, ib] = t
+                    ref_lo[ia, ib] += e
+        binned_prefix_dd(q, a_lo, b_lo, hi, lo)
+        # The prefix passes are not invertible exactly: run them on the reference bins too.
+        again_hi, again_lo = np.empty(shape), np.empty(shape)
+        _prefix_only(ref_hi, ref_lo, again_hi, again_lo)
+        assert hi.tobytes() == again_hi.tobytes() and lo.tobytes() == again_lo.tobytes()
+
+
+def _prefix_only(bins_hi, bins_lo, hi, lo) -> None:
+    """binned_prefix_dd's prefix passes over given bins (a copy of its second half)."""
+    nb = hi.shape[0] - 1
+    hi[:] = bins_hi
+    lo[:] = bins_lo
+    for a in range(1, nb + 1):
+        s = comp = 0.0
+        for b in range(1, nb + 1):
+            s, e = two_sum(s, hi[a, b])
+            comp += e + lo[a, b]
+            hi[a, b] = s
+            lo[a, b] = comp
+    for a in range(1, nb + 1):
+        for b in range(1, nb + 1):
+            t, e = two_sum(hi[a, b], hi[a - 1, b])
+            hi[a, b] = t
+            lo[a, b] += lo[a - 1, b] + e
