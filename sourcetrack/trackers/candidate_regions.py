@@ -24,6 +24,7 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
+from sourcetrack.trackers.flood_fill import band_region_sums
 from sourcetrack.trackers.kernel_regions import (
     N_REGIONS,
     axis_range,
@@ -31,6 +32,7 @@ from sourcetrack.trackers.kernel_regions import (
     region_values,
     wrap_angle,
 )
+from sourcetrack.trackers.kernel_work import BandSet
 from sourcetrack.trackers.region_sums import outer_region_sums, window_sums
 
 HIT, MISS = 0, 1  # the outcome axis o of RegionJob.S and of the divergences
@@ -43,7 +45,8 @@ class RegionJob:
     ``M[k, R]``: prior mass of region R for candidate k; ``S[k, o, R]`` = v_R/Z: posterior/prior
     ratio on region R after outcome o (0 hit, 1 miss); ``LS`` = log S. For ``regular[k]`` the
     regions are the closed form's 25 (``kernel_regions.region_label``); otherwise (edge band)
-    they are the labels ``band_labels[band_slot[k]]`` of the cached flood fill.
+    they are the labels ``band_labels[band_slot[k]]`` of the cached flood fill (``band``:
+    the whole cached set).
     """
 
     q: np.ndarray
@@ -59,6 +62,7 @@ class RegionJob:
     defect: float = 0.0  # 1 − Σq, from the compensated mass table
     a_lo: int = 0  # binned-table origin in rotated coordinates (region_sums.rotated_span)
     b_lo: int = 0
+    band: BandSet | None = None  # the edge-band candidates' label runs (when there are any)
 
 
 class Divergence:
@@ -117,13 +121,22 @@ def prepare_regions(
     """Region masses and posterior ratios of every candidate (vehicle at the cell centre).
 
     At a cell centre the neighbour bearings are the fixed ``bearing[a, b]``, so the hit
-    window is the same for every candidate (``lw_hit``, log-densities) up to off-grid cells;
-    the miss window needs one bearing to the last hit. Logs of the kernel values come from
-    the Gaussian's exponent (log is monotone, so the region maxima carry over).
+    window is the same for every candidate (``lw_hit``, log-densities) up to off-grid cells:
+    its region values are computed once (``vals[0]``, ``lvals[0]``) and serve every
+    candidate whose window lies inside the grid; ``vals[1]``, ``lvals[1]`` are scratch. The
+    miss window needs one bearing to the last hit. Logs of the kernel values come from the
+    Gaussian's exponent (log is monotone, so the region maxima carry over).
     """
     ny, nx = q.shape
     log_norm_miss = math.log(sigma_miss * math.sqrt(2.0 * math.pi))
     lw_own_miss = -0.5 * (math.pi / sigma_miss) ** 2 - log_norm_miss
+    w_own_miss = math.exp(lw_own_miss)
+    hit_vals = vals[0]
+    hit_lvals = lvals[0]
+    region_values(w_hit, hit_vals)
+    region_values(lw_hit, hit_lvals)
+    cur_vals = vals[1]
+    cur_lvals = lvals[1]
     for k in range(n):
         iy = cand_iy[k]
         ix = cand_ix[k]
@@ -132,6 +145,7 @@ def prepare_regions(
         regular[k] = reg
         if not reg:
             continue
+        inside = 1 <= iy <= ny - 2 and 1 <= ix <= nx - 2
         m = M[k]
         outer_region_sums(p_hi, p_lo, a_lo, b_lo, iy, ix, nx, m)
         window_sums(q, iy, ix, m)
@@ -139,39 +153,44 @@ def prepare_regions(
         cy = y0 + (iy + 0.5) * cell
         ideal_miss = math.atan2(last_hit_y - cy, last_hit_x - cx)
         for o in range(2):
-            for a in range(3):
-                r = iy + a - 1
-                for b in range(3):
-                    c = ix + b - 1
-                    if r < 0 or r >= ny or c < 0 or c >= nx:
-                        lw[a, b] = -np.inf
-                        w[a, b] = 0.0
-                        continue
-                    if o == HIT:
-                        lw[a, b] = lw_hit[a, b]
-                        w[a, b] = w_hit[a, b]
-                        continue
-                    if a == 1 and b == 1:
-                        x = lw_own_miss
-                    else:
-                        d = _wrap_half_turn(ideal_miss - bearing[a, b]) / sigma_miss
-                        x = -0.5 * d * d - log_norm_miss
-                    lw[a, b] = x
-                    w[a, b] = math.exp(x)
-            region_values(w, vals)
-            region_values(lw, lvals)
+            if o == HIT and inside:
+                v_o = hit_vals
+                lv_o = hit_lvals
+            else:
+                for a in range(3):
+                    r = iy + a - 1
+                    for b in range(3):
+                        c = ix + b - 1
+                        if r < 0 or r >= ny or c < 0 or c >= nx:
+                            lw[a, b] = -np.inf
+                            w[a, b] = 0.0
+                        elif o == HIT:
+                            lw[a, b] = lw_hit[a, b]
+                            w[a, b] = w_hit[a, b]
+                        elif a == 1 and b == 1:
+                            lw[a, b] = lw_own_miss
+                            w[a, b] = w_own_miss
+                        else:
+                            d = _wrap_half_turn(ideal_miss - bearing[a, b]) / sigma_miss
+                            x = -0.5 * d * d - log_norm_miss
+                            lw[a, b] = x
+                            w[a, b] = math.exp(x)
+                region_values(w, cur_vals)
+                region_values(lw, cur_lvals)
+                v_o = cur_vals
+                lv_o = cur_lvals
             z = 0.0
             for r in range(N_REGIONS):
-                if vals[r] == 0.0 or m[r] < 0.0:
+                if v_o[r] == 0.0 or m[r] < 0.0:
                     # Value 0: the region lies off the grid (its mass is double-double noise);
                     # negative: round-off on an empty region.
                     m[r] = 0.0
-                z += vals[r] * m[r]
+                z += v_o[r] * m[r]
             lz = math.log(z)
             inv = 1.0 / z
             for r in range(N_REGIONS):
-                S[k, o, r] = vals[r] * inv
-                LS[k, o, r] = lvals[r] - lz
+                S[k, o, r] = v_o[r] * inv
+                LS[k, o, r] = lv_o[r] - lz
 
 
 @njit(cache=True)
@@ -181,7 +200,14 @@ def prepare_band(
     n_band: int,
     cand_iy: np.ndarray,
     cand_ix: np.ndarray,
-    band_labels: np.ndarray,
+    first: np.ndarray,
+    row_start: np.ndarray,
+    event_col: np.ndarray,
+    event_slot: np.ndarray,
+    event_label: np.ndarray,
+    band_acc: np.ndarray,
+    band_cur: np.ndarray,
+    band_M: np.ndarray,
     band_masks: np.ndarray,
     band_nreg: np.ndarray,
     cell: float,
@@ -201,21 +227,17 @@ def prepare_band(
 ) -> None:
     """Region masses and posterior ratios of the edge-band candidates (cached flood fills).
 
-    The masses of all band candidates are summed in one pass over the cells: each region's
-    sum still adds its cells in row-major order (the same result to the bit as one pass per
-    candidate), but the candidates' independent sums overlap instead of each waiting on the
-    previous addition to the same region.
+    The masses of all band candidates are summed in one pass over the cells
+    (``flood_fill.band_region_sums`` over the label runs ``first`` … ``event_label``, into
+    the work arrays ``band_acc``, ``band_cur``, ``band_M``): each region's sum adds its cells
+    in row-major order, the same result to the bit as one pass per candidate.
     """
     ny, nx = q.shape
-    for j in range(n_band):
-        M[band_k[j]][:] = 0.0
-    for r in range(ny):
-        for c in range(nx):
-            v = q[r, c]
-            for j in range(n_band):
-                M[band_k[j], band_labels[j, r, c]] += v
+    band_region_sums(q, n_band, first, row_start, event_col, event_slot, event_label,
+                     band_acc, band_cur, band_M)  # fmt: skip
     for j in range(n_band):
         k = band_k[j]
+        M[k, :] = band_M[j, :]
         iy = cand_iy[k]
         ix = cand_ix[k]
         n_reg = band_nreg[j]

@@ -157,3 +157,89 @@ def multiply_normalise_labels(belief: np.ndarray, labels: np.ndarray, vals: np.n
     for r in range(ny):
         for c in range(nx):
             belief[r, c] *= inv
+
+
+@njit(cache=True)
+def label_events(
+    labels: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Where the region labels of a stack of label maps (n, ny, nx) change along the rows.
+
+    Returns (first label of each row and map (ny, n), start of each row's events (ny + 1),
+    and per event its column, map and new label), the events of a row sorted by column: the
+    runs of ``band_region_sums``.
+    """
+    nb, ny, nx = labels.shape
+    first = np.empty((ny, nb), dtype=np.int64)
+    row_start = np.zeros(ny + 1, dtype=np.int64)
+    count = 0
+    for r in range(ny):
+        for c in range(1, nx):
+            for j in range(nb):
+                if labels[j, r, c] != labels[j, r, c - 1]:
+                    count += 1
+        row_start[r + 1] = count
+    col = np.empty(count, dtype=np.int64)
+    slot = np.empty(count, dtype=np.int64)
+    new = np.empty(count, dtype=np.int64)
+    e = 0
+    for r in range(ny):
+        for j in range(nb):
+            first[r, j] = labels[j, r, 0]
+        for c in range(1, nx):
+            for j in range(nb):
+                if labels[j, r, c] != labels[j, r, c - 1]:
+                    col[e] = c
+                    slot[e] = j
+                    new[e] = labels[j, r, c]
+                    e += 1
+    return first, row_start, col, slot, new
+
+
+@njit(cache=True)
+def band_region_sums(
+    q: np.ndarray,
+    nb: int,
+    first: np.ndarray,
+    row_start: np.ndarray,
+    col: np.ndarray,
+    slot: np.ndarray,
+    new: np.ndarray,
+    acc: np.ndarray,
+    cur: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """out[j, R] = Σ q over the cells of label R in map j (``label_events``' runs), for all
+    ``nb`` maps at once.
+
+    Each region's sum adds its cells in row-major order, as a cell-by-cell pass that adds
+    q[r, c] to out[j, labels[j, r, c]] does (the same result to the bit), but each map's
+    running sum stays in ``acc[j]`` while its label does not change, so a cell costs one
+    vectorised add over the maps instead of one scattered update per map.
+    """
+    ny, nx = q.shape
+    out[:nb, :] = 0.0
+    for r in range(ny):
+        for j in range(nb):
+            cur[j] = first[r, j]
+            acc[j] = out[j, cur[j]]
+        e = row_start[r]
+        e_end = row_start[r + 1]
+        c = 0
+        while True:
+            c_next = col[e] if e < e_end else nx
+            for cc in range(c, c_next):
+                v = q[r, cc]
+                for j in range(nb):
+                    acc[j] += v
+            if c_next == nx:
+                break
+            while e < e_end and col[e] == c_next:
+                j = slot[e]
+                out[j, cur[j]] = acc[j]
+                cur[j] = new[e]
+                acc[j] = out[j, cur[j]]
+                e += 1
+            c = c_next
+        for j in range(nb):
+            out[j, cur[j]] = acc[j]

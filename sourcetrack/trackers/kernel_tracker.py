@@ -108,8 +108,8 @@ class KernelTracker(GridBelief):
         self._ig = np.zeros(nc)
         self._w = np.empty((3, 3))
         self._lw = np.empty((3, 3))
-        self._vals = np.empty(N_REGIONS)
-        self._lvals = np.empty(N_REGIONS)
+        self._vals = np.empty((2, N_REGIONS))  # the inner hit window's, and scratch
+        self._lvals = np.empty((2, N_REGIONS))
         # At a cell centre the bearings to the 8 neighbours are fixed, so the hit window of
         # every candidate is the same (as log-densities; off-grid cells are masked per call).
         self._bearing = np.zeros((3, 3))
@@ -123,6 +123,9 @@ class KernelTracker(GridBelief):
         self.orient(context.flow_velocity)
         self._band_slot = np.full(nc, -1, dtype=np.int64)
         self._slots = np.arange(nc, dtype=np.int64)
+        self._band_acc = np.zeros(nc)
+        self._band_cur = np.zeros(nc, dtype=np.int64)
+        self._band_M = np.zeros((nc, N_REGIONS))
         # What determines the candidates of a boat cell besides the cell (see _evaluate).
         land_token = None if self.land is None else hashlib.sha1(self.land.tobytes()).digest()
         self._band_key = (g.ny, g.nx, self._authors, self.half, land_token)
@@ -278,17 +281,20 @@ class KernelTracker(GridBelief):
         if not self._regular[:n].all():
             # Authors' edge band: the cached exact flood fills of this boat cell's band
             # candidates (the candidates depend only on the cell, given _band_key).
-            band_k, labels, masks, n_reg = self._work.band_set(
+            band = self._work.band_set(
                 (*self._band_key, iy0, ix0), self._cand_iy, self._cand_ix,
                 np.flatnonzero(~self._regular[:n]),
             )  # fmt: skip
-            nb = len(band_k)
-            self._band_slot[band_k] = self._slots[:nb]
-            job.band_labels = labels
+            nb = len(band.cand)
+            self._band_slot[band.cand] = self._slots[:nb]
+            job.band_labels = band.labels
+            job.band = band
             prepare_band(
-                q, band_k, nb, self._cand_iy, self._cand_ix, labels, masks, n_reg, g.cell_m,
-                g.x0, g.y0, lx, ly, self.ideal_hit_rad, self.sigma_hit, self.sigma_miss,
-                self._authors, self._M, self._S, self._LS, self._w, self._lw,
+                q, band.cand, nb, self._cand_iy, self._cand_ix, band.first, band.row_start,
+                band.col, band.slot, band.new, self._band_acc, self._band_cur, self._band_M,
+                band.masks, band.n_reg, g.cell_m, g.x0, g.y0, lx, ly, self.ideal_hit_rad,
+                self.sigma_hit, self.sigma_miss, self._authors, self._M, self._S, self._LS,
+                self._w, self._lw,
             )  # fmt: skip
         kl = self._kl
         self.divergence.regions(job, kl)

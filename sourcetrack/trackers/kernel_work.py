@@ -9,12 +9,14 @@ paths allocate nothing.
 from __future__ import annotations
 
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import numpy as np
 
 from sourcetrack.grid import Grid
 from sourcetrack.trackers.flood_fill import (
     band_label_map,
+    label_events,
     mask_region_values,
     multiply_normalise_labels,
 )
@@ -31,14 +33,37 @@ from sourcetrack.trackers.kernel_regions import (
 # once per process and shared by every tracker (≤ 2·(nx + ny) cells × ny·nx bytes).
 _BAND_CACHE: dict[tuple[int, int, bool, int, int], tuple[np.ndarray, np.ndarray, int]] = {}
 
-# The edge-band candidates of one boat cell, their flood fills stacked (see ``band_set``): a
-# pure function of the grid, the rule, the candidate window, the land and the boat's cell,
-# kept per process up to a byte budget (oldest first out) so that a decision in the band only
-# looks them up.
+
+
+@dataclass(frozen=True)
+class BandSet:
+    """The edge-band candidates of one boat cell and their exact flood fills (read-only).
+
+    ``cand``: their indices in the candidate list; ``labels[j]``, ``masks[j]``, ``n_reg[j]``:
+    the region map of cand[j] (``band_label_map``); the rest: where the labels change along
+    the rows (``flood_fill.label_events``), for ``band_region_sums``.
+    """
+
+    cand: np.ndarray
+    labels: np.ndarray
+    masks: np.ndarray
+    n_reg: np.ndarray
+    first: np.ndarray
+    row_start: np.ndarray
+    col: np.ndarray
+    slot: np.ndarray
+    new: np.ndarray
+
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in self.__dict__.values())
+
+
+# The band sets of the boat cells (see ``KernelWork.band_set``): a pure function of the grid,
+# the rule, the candidate window, the land and the boat's cell, kept per process up to a byte
+# budget (oldest first out) so that a decision in the band only looks them up.
 BAND_SET_BUDGET_BYTES = 64 * 2**20
-_BAND_SETS: OrderedDict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = (
-    OrderedDict()
-)
+_BAND_SETS: OrderedDict[tuple, BandSet] = OrderedDict()
 _band_set_bytes = 0
 
 
@@ -75,13 +100,13 @@ class KernelWork:
 
     def band_set(
         self, key: tuple, cand_iy: np.ndarray, cand_ix: np.ndarray, band_k: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(band_k, labels (n_band, ny, nx), masks (n_band, 25), region counts) of the
-        edge-band candidates ``band_k`` (indices into ``cand_iy``/``cand_ix``).
+    ) -> BandSet:
+        """The ``BandSet`` of the edge-band candidates ``band_k`` (indices into
+        ``cand_iy``/``cand_ix``).
 
         ``key`` must determine the candidates (the caller's grid, rule, window, land and boat
-        cell); a later call with the same key returns the cached arrays (read-only) and
-        ignores the other arguments.
+        cell); a later call with the same key returns the cached set and ignores the other
+        arguments.
         """
         global _band_set_bytes
         hit = _BAND_SETS.get(key)
@@ -98,15 +123,15 @@ class KernelWork:
             labels[j] = lab
             masks[j] = mask
             n_reg[j] = nr
-        entry = (np.array(band_k, dtype=np.int64), labels, masks, n_reg)
-        for a in entry:
+        entry = BandSet(np.array(band_k, dtype=np.int64), labels, masks, n_reg,
+                        *label_events(labels))  # fmt: skip
+        for a in entry.__dict__.values():
             a.flags.writeable = False
-        size = sum(a.nbytes for a in entry)
-        while _BAND_SETS and _band_set_bytes + size > BAND_SET_BUDGET_BYTES:
+        while _BAND_SETS and _band_set_bytes + entry.nbytes > BAND_SET_BUDGET_BYTES:
             _, old = _BAND_SETS.popitem(last=False)
-            _band_set_bytes -= sum(a.nbytes for a in old)
+            _band_set_bytes -= old.nbytes
         _BAND_SETS[key] = entry
-        _band_set_bytes += size
+        _band_set_bytes += entry.nbytes
         return entry
 
     def window(
