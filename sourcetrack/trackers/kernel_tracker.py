@@ -129,9 +129,13 @@ class KernelTracker(GridBelief):
         # What determines the candidates of a boat cell besides the cell (see _evaluate).
         land_token = None if self.land is None else hashlib.sha1(self.land.tobytes()).digest()
         self._band_key = (g.ny, g.nx, self._authors, self.half, land_token)
+        # No band candidates: no labels (read-only like the cached ones, so that the compiled
+        # divergences see one array type).
+        self._no_band_labels = np.zeros((0, g.ny, g.nx), dtype=np.int8)
+        self._no_band_labels.flags.writeable = False
         self._job = RegionJob(
             self._belief, self._cand_iy, self._cand_ix, 0, self._regular, self._M, self._S,
-            self._LS, self._band_slot, np.zeros((0, g.ny, g.nx), dtype=np.int8),
+            self._LS, self._band_slot, self._no_band_labels,
         )  # fmt: skip
         self.divergence = self.divergence_cls()
         self.divergence.setup(g.shape, nc, self.half)
@@ -278,6 +282,8 @@ class KernelTracker(GridBelief):
             self._lw, self._vals, self._lvals,
         )  # fmt: skip
         self._band_slot[:n] = -1
+        job.band_labels = self._no_band_labels
+        job.band = None
         if not self._regular[:n].all():
             # Authors' edge band: the cached exact flood fills of this boat cell's band
             # candidates (the candidates depend only on the cell, given _band_key).
