@@ -37,20 +37,12 @@ from sourcetrack.trackers.categorical_kl import (
     phi,
 )
 from sourcetrack.trackers.kernel_regions import (
-    CONE_E,
-    CONE_N,
-    CONE_S,
-    CONE_W,
     N_REGIONS,
     N_WINDOW,
-    RAYS_NE,
-    RAYS_NW,
-    RAYS_SE,
-    RAYS_SW,
     region_label,
 )
 from sourcetrack.trackers.kernel_tracker import KernelTracker
-from sourcetrack.trackers.region_sums import rotated_bin, table_shape
+from sourcetrack.trackers.region_sums import outer_bounds, row_bin_runs, table_shape
 
 N_MAX = 12  # highest power of the series
 TOL = 1e-15  # relative truncation bound of the series
@@ -120,19 +112,31 @@ def binned_powers(
     nb = T.shape[0] - 1
     m = order - 1
     T[:, :, :m] = 0.0
+    tf = T.reshape(((nb + 1) * (nb + 1), T.shape[2]))
+    runs = np.empty((6, 3), dtype=np.int64)
     for r in range(ny):
-        for c in range(nx):
-            nd = need[r, c]
-            if nd == 0 or nd > order:
-                continue
-            ia = rotated_bin(r - c + nx - 1, a_lo, nb) + 1
-            ib = rotated_bin(r + c, b_lo, nb) + 1
-            rt = ratio[r, c]
-            t = q[r, c] * rt
-            row = T[ia, ib]
-            for p in range(nd - 1):
-                row[p] += t
-                t *= rt
+        # Each (bin, power) sum adds its cells in row-major order, as with rotated_bin cell by
+        # cell; along a run of one open bin the first power's sum stays in a register.
+        n_runs = row_bin_runs(r, nx, a_lo, b_lo, nb, runs)
+        for s in range(n_runs):
+            flat = runs[s, 1]
+            step = runs[s, 2]
+            s0 = tf[flat, 0]
+            for c in range(runs[s, 0], runs[s + 1, 0]):
+                nd = need[r, c]
+                if nd != 0 and nd <= order:
+                    rt = ratio[r, c]
+                    t = q[r, c] * rt
+                    if step == 0:
+                        s0 += t
+                    else:
+                        tf[flat, 0] += t
+                    for p in range(1, nd - 1):
+                        t *= rt
+                        tf[flat, p] += t
+                flat += step
+            if step == 0:
+                tf[flat, 0] = s0
     for a in range(1, nb + 1):
         for b in range(2, nb + 1):
             for p in range(m):
@@ -143,37 +147,25 @@ def binned_powers(
                 T[a, b, p] += T[a - 1, b, p]
 
 
-@njit(cache=True, inline="always")
-def _query_powers(
-    T: np.ndarray, m: int, ia0: int, ia1: int, ib0: int, ib1: int, tsum: np.ndarray, r: int
-) -> None:
-    if ia0 > ia1 or ib0 > ib1:
-        for p in range(m):
-            tsum[r, p] = 0.0
-        return
-    for p in range(m):
-        tsum[r, p] = (T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p]) - (
-            T[ia1 + 1, ib0, p] - T[ia0, ib0, p]
-        )
-
-
 @njit(cache=True)
 def outer_power_sums(
-    T: np.ndarray, m: int, a_lo: int, b_lo: int, iy: int, ix: int, nx: int, tsum: np.ndarray
+    T: np.ndarray, m: int, a_lo: int, b_lo: int, iy: int, ix: int, nx: int, tq: np.ndarray
 ) -> None:
-    """tsum[R, :m] = the light cells' power sums over the 16 outer regions (cf. region_sums)."""
+    """tq[:m, R] = the light cells' power sums over the 16 outer regions (cf. region_sums),
+    the queries written out in one loop (a compiled call per region costs more than it)."""
     last = T.shape[0] - 2
     ia = iy - ix + nx - 1 - a_lo + 1
     ib = iy + ix - b_lo + 1
-    _query_powers(T, m, ia + 2, last, ib + 2, last, tsum, CONE_N)
-    _query_powers(T, m, 0, ia - 2, 0, ib - 2, tsum, CONE_S)
-    _query_powers(T, m, 0, ia - 2, ib + 2, last, tsum, CONE_E)
-    _query_powers(T, m, ia + 2, last, 0, ib - 2, tsum, CONE_W)
-    for k in range(-1, 2):
-        _query_powers(T, m, ia + k, ia + k, ib + 3, last, tsum, RAYS_NE + k)
-        _query_powers(T, m, ia + k, ia + k, 0, ib - 3, tsum, RAYS_SW + k)
-        _query_powers(T, m, ia + 3, last, ib + k, ib + k, tsum, RAYS_NW + k)
-        _query_powers(T, m, 0, ia - 3, ib + k, ib + k, tsum, RAYS_SE + k)
+    for r in range(N_WINDOW, N_REGIONS):
+        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+        if ia0 > ia1 or ib0 > ib1:
+            for p in range(m):
+                tq[p, r] = 0.0
+            continue
+        for p in range(m):
+            tq[p, r] = (T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p]) - (
+                T[ia1 + 1, ib0, p] - T[ia0, ib0, p]
+            )
 
 
 @njit(cache=True)
@@ -227,20 +219,31 @@ def bernoulli_second_term(
     if n_reg == 0:
         return 0, 0
     # Series order each cell needs: the smallest N with |u| ≤ q·σ/(1 − q) ≤ u_max(N).
+    # Cells needing more than 2 (the heavy candidates, few) are listed in row-major order.
     hist = np.zeros(N_MAX + 2, dtype=np.int64)
+    n_two = 0
+    n_more = 0
     for r in range(ny):
         for c in range(nx):
             v = q[r, c]
             if v <= 0.0 or v >= 1.0:  # empty, or all the mass (term 0)
                 need[r, c] = 0
                 continue
-            ratio[r, c] = v / (1.0 - v)
-            u = ratio[r, c] * sigma
-            nd = 2
+            rt = v / (1.0 - v)
+            ratio[r, c] = rt
+            u = rt * sigma
+            if not u > U_MAX[2]:  # (as the loop below: NaN stays at 2)
+                need[r, c] = 2
+                n_two += 1
+                continue
+            nd = 3
             while nd <= N_MAX and u > U_MAX[nd]:
                 nd += 1
             need[r, c] = nd
             hist[nd] += 1
+            heavy[n_more] = r * nx + c
+            n_more += 1
+    hist[2] = n_two
     # Order N minimising (N − 1) power tables + heavy cells (need > N) × candidates × 2.
     nb = T.shape[0] - 1
     table_cost = ny * nx + nb * nb + n_reg * 16.0 * 6.0
@@ -256,28 +259,41 @@ def bernoulli_second_term(
             best = cost
             order = m
     nh = 0
-    for r in range(ny):
-        for c in range(nx):
-            if need[r, c] > order:
-                heavy[nh] = r * nx + c
-                nh += 1
+    for i in range(n_more):
+        cell = heavy[i]
+        if need[cell // nx, cell % nx] > order:
+            heavy[nh] = cell
+            nh += 1
     binned_powers(q, need, ratio, order, a_lo, b_lo, T)
+    m = order - 1
+    # Series of the outer regions, powers outermost so that the 2 × 16 independent sums of a
+    # power are one vectorised step (each sum still adds its terms in power order).
+    tq = tsum  # work array (N_MAX − 1, N_REGIONS): powers × regions
+    d_or = np.empty((2, N_REGIONS))
+    dn_or = np.empty((2, N_REGIONS))
+    part_or = np.empty((2, N_REGIONS))
     for k in range(n):
         if not regular[k]:
             continue
         iy = cand_iy[k]
         ix = cand_ix[k]
-        outer_power_sums(T, order - 1, a_lo, b_lo, iy, ix, nx, tsum)
+        outer_power_sums(T, m, a_lo, b_lo, iy, ix, nx, tq)
+        for o in range(2):
+            for r in range(N_WINDOW, N_REGIONS):
+                d = S[k, o, r] - 1.0
+                d_or[o, r] = d
+                dn_or[o, r] = d * d
+                part_or[o, r] = 0.0
+        for p in range(m):
+            cf = COEF[p + 2]
+            for o in range(2):
+                for r in range(N_WINDOW, N_REGIONS):
+                    part_or[o, r] += cf * dn_or[o, r] * tq[p, r]
+                    dn_or[o, r] *= d_or[o, r]
         for o in range(2):
             acc = 0.0
             for r in range(N_WINDOW, N_REGIONS):
-                d = S[k, o, r] - 1.0
-                dn = d * d
-                part = 0.0
-                for p in range(order - 1):
-                    part += COEF[p + 2] * dn * tsum[r, p]
-                    dn *= d
-                acc += part
+                acc += part_or[o, r]
             for dr in range(-1, 2):
                 rr = iy + dr
                 if rr < 0 or rr >= ny:
@@ -296,7 +312,6 @@ def bernoulli_second_term(
                     continue  # window cells are done above
                 acc += cell_term(q[hr, hc], S[k, o, region_label(dr, dc)])
             out[k, o] += acc
-    m = order - 1
     # Edge-band candidates: cached flood-fill labels instead of tables. One pass over the
     # cells serves all of them (each sum still adds its cells in row-major order).
     n_band = 0
@@ -360,7 +375,7 @@ def bernoulli_second_term(
         if j < 0:
             continue
         labels = band_labels[j]
-        tsum = band_tsum[j]
+        bts = band_tsum[j]
         for o in range(2):
             acc = 0.0
             for r in range(N_REGIONS):
@@ -368,7 +383,7 @@ def bernoulli_second_term(
                 dn = d * d
                 part = 0.0
                 for p in range(m):
-                    part += COEF[p + 2] * dn * tsum[r, p]
+                    part += COEF[p + 2] * dn * bts[r, p]
                     dn *= d
                 acc += part
             for h in range(nh):
@@ -391,7 +406,7 @@ class BernoulliKL(CategoricalKL):
         self._heavy = np.zeros(ny * nx, dtype=np.int64)
         self._need = np.zeros(grid_shape, dtype=np.int8)
         self._ratio = np.zeros(grid_shape)
-        self._tsum = np.zeros((N_REGIONS, N_MAX - 1))
+        self._tsum = np.zeros((N_MAX - 1, N_REGIONS))
         self._band_tsum = np.zeros((n_candidates, N_REGIONS, N_MAX - 1))
         self._band_acc = np.zeros((N_MAX - 1, n_candidates))
         self._band_cur = np.zeros(n_candidates, dtype=np.int64)

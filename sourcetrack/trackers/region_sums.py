@@ -21,6 +21,8 @@ from sourcetrack.trackers.kernel_regions import (
     CONE_N,
     CONE_S,
     CONE_W,
+    N_REGIONS,
+    N_WINDOW,
     RAYS_NE,
     RAYS_NW,
     RAYS_SE,
@@ -193,6 +195,31 @@ def _query(hi: np.ndarray, lo: np.ndarray, ia0: int, ia1: int, ib0: int, ib1: in
     return s + (e1 + e2 + e3 + tail)
 
 
+@njit(cache=True, inline="always")
+def outer_bounds(r: int, ia: int, ib: int, last: int) -> tuple[int, int, int, int]:
+    """Bin rectangle [ia0, ia1] × [ib0, ib1] of outer region ``r`` (9..24) for a candidate
+    in bins (ia, ib); ``last``: the upper open bin (empty if reversed)."""
+    if r == CONE_N:
+        return ia + 2, last, ib + 2, last
+    if r == CONE_S:
+        return 0, ia - 2, 0, ib - 2
+    if r == CONE_E:
+        return 0, ia - 2, ib + 2, last
+    if r == CONE_W:
+        return ia + 2, last, 0, ib - 2
+    if r <= RAYS_NE + 1:
+        k = r - RAYS_NE
+        return ia + k, ia + k, ib + 3, last
+    if r <= RAYS_SW + 1:
+        k = r - RAYS_SW
+        return ia + k, ia + k, 0, ib - 3
+    if r <= RAYS_NW + 1:
+        k = r - RAYS_NW
+        return ia + 3, last, ib + k, ib + k
+    k = r - RAYS_SE
+    return 0, ia - 3, ib + k, ib + k
+
+
 @njit(cache=True)
 def outer_region_sums(
     hi: np.ndarray,
@@ -207,20 +234,23 @@ def outer_region_sums(
     """Sums over the 16 regions outside the window (labels 9..24) for a vehicle at (iy, ix).
 
     ``hi``/``lo`` from ``binned_prefix_dd`` (or a plain table with ``lo`` = 0) built for a
-    span that includes this candidate; out[9..24] is written.
+    span that includes this candidate; out[9..24] is written. The regions' queries are
+    written out in one loop (no call per region: a compiled call with array arguments costs
+    more than the query).
     """
     last = hi.shape[0] - 2  # the upper open bin
     ia = iy - ix + nx - 1 - a_lo + 1  # bin of the candidate's own a (exact bins near it)
     ib = iy + ix - b_lo + 1
-    out[CONE_N] = _query(hi, lo, ia + 2, last, ib + 2, last)
-    out[CONE_S] = _query(hi, lo, 0, ia - 2, 0, ib - 2)
-    out[CONE_E] = _query(hi, lo, 0, ia - 2, ib + 2, last)
-    out[CONE_W] = _query(hi, lo, ia + 2, last, 0, ib - 2)
-    for k in range(-1, 2):
-        out[RAYS_NE + k] = _query(hi, lo, ia + k, ia + k, ib + 3, last)
-        out[RAYS_SW + k] = _query(hi, lo, ia + k, ia + k, 0, ib - 3)
-        out[RAYS_NW + k] = _query(hi, lo, ia + 3, last, ib + k, ib + k)
-        out[RAYS_SE + k] = _query(hi, lo, 0, ia - 3, ib + k, ib + k)
+    for r in range(N_WINDOW, N_REGIONS):
+        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+        if ia0 > ia1 or ib0 > ib1:
+            out[r] = 0.0
+            continue
+        s, e1 = two_sum(hi[ia1 + 1, ib1 + 1], -hi[ia0, ib1 + 1])
+        s, e2 = two_sum(s, -hi[ia1 + 1, ib0])
+        s, e3 = two_sum(s, hi[ia0, ib0])
+        tail = lo[ia1 + 1, ib1 + 1] - lo[ia0, ib1 + 1] - lo[ia1 + 1, ib0] + lo[ia0, ib0]
+        out[r] = s + (e1 + e2 + e3 + tail)
 
 
 @njit(cache=True)
