@@ -235,6 +235,25 @@ def prepare_band(
     ny, nx = q.shape
     band_region_sums(q, n_band, first, row_start, event_col, event_slot, event_label,
                      band_acc, band_cur, band_M)  # fmt: skip
+    # A shifted window reaches 2 cells from the candidate: the bearings of those offsets,
+    # and the hit kernel's (log-)values there, are the same for every band candidate.
+    log_norm_hit = math.log(sigma_hit * math.sqrt(2.0 * math.pi))
+    log_norm_miss = math.log(sigma_miss * math.sqrt(2.0 * math.pi))
+    bearing = np.empty((5, 5))
+    lw_hit = np.empty((5, 5))
+    w_hit = np.empty((5, 5))
+    for dr in range(-2, 3):
+        for dc in range(-2, 3):
+            if dr == 0 and dc == 0:
+                d = 0.0 / sigma_hit
+            else:
+                bearing[dr + 2, dc + 2] = math.atan2(dr * cell, dc * cell)
+                d = wrap_angle(ideal_hit - bearing[dr + 2, dc + 2]) / sigma_hit
+            lw_hit[dr + 2, dc + 2] = -0.5 * d * d - log_norm_hit
+            w_hit[dr + 2, dc + 2] = math.exp(lw_hit[dr + 2, dc + 2])
+    d = math.pi / sigma_miss
+    lw_own_miss = -0.5 * d * d - log_norm_miss
+    w_own_miss = math.exp(lw_own_miss)
     for j in range(n_band):
         k = band_k[j]
         M[k, :] = band_M[j, :]
@@ -246,11 +265,9 @@ def prepare_band(
         c_lo, c_hi = axis_range(ix, nx, 1, authors)
         cx = x0 + (ix + 0.5) * cell
         cy = y0 + (iy + 0.5) * cell
+        ideal_miss = math.atan2(last_hit_y - cy, last_hit_x - cx)
         for o in range(2):
             hit = o == HIT
-            sigma = sigma_hit if hit else sigma_miss
-            ideal = ideal_hit if hit else math.atan2(last_hit_y - cy, last_hit_x - cx)
-            log_norm = math.log(sigma * math.sqrt(2.0 * math.pi))
             for a in range(3):
                 for b in range(3):
                     r = r_lo + a
@@ -259,13 +276,18 @@ def prepare_band(
                         lw[a, b] = -np.inf
                         w[a, b] = 0.0
                         continue
-                    if r == iy and c == ix:
-                        d = (0.0 if hit else math.pi) / sigma
+                    dr = r - iy + 2
+                    dc = c - ix + 2
+                    if hit:
+                        lw[a, b] = lw_hit[dr, dc]
+                        w[a, b] = w_hit[dr, dc]
+                    elif r == iy and c == ix:
+                        lw[a, b] = lw_own_miss
+                        w[a, b] = w_own_miss
                     else:
-                        bearing = math.atan2((r - iy) * cell, (c - ix) * cell)
-                        d = wrap_angle(ideal - bearing) / sigma
-                    lw[a, b] = -0.5 * d * d - log_norm
-                    w[a, b] = math.exp(lw[a, b])
+                        d = wrap_angle(ideal_miss - bearing[dr, dc]) / sigma_miss
+                        lw[a, b] = -0.5 * d * d - log_norm_miss
+                        w[a, b] = math.exp(lw[a, b])
             z = 0.0
             for rg in range(N_REGIONS):
                 if rg >= n_reg:
