@@ -23,6 +23,7 @@ import math
 from typing import ClassVar, Literal
 
 import numpy as np
+from numba import njit
 from pydantic import Field
 
 from sourcetrack.config import PositiveFloat, Section
@@ -49,6 +50,61 @@ from sourcetrack.trackers.region_sums import binned_prefix_dd, rotated_span, tab
 
 EDGE_RULES = ("authors", "symmetric")
 DEFAULT_EDGE_RULE = "authors"
+
+
+@njit(cache=True)
+def prepare_decision(
+    q: np.ndarray,
+    iy0: int,
+    ix0: int,
+    n: int,
+    half: int,
+    authors: bool,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+    p_hi: np.ndarray,
+    p_lo: np.ndarray,
+    x0: float,
+    y0: float,
+    cell: float,
+    last_hit_x: float,
+    last_hit_y: float,
+    bearing: np.ndarray,
+    w_hit: np.ndarray,
+    lw_hit: np.ndarray,
+    sigma_miss: float,
+    regular: np.ndarray,
+    M: np.ndarray,
+    S: np.ndarray,
+    LS: np.ndarray,
+    pc: np.ndarray,
+    w: np.ndarray,
+    lw: np.ndarray,
+    vals: np.ndarray,
+    lvals: np.ndarray,
+    band_slot: np.ndarray,
+) -> tuple[int, int, int, float, int]:
+    """One compiled call for a decision's shared steps: the candidates around (iy0, ix0)
+    (unless given: ``n`` ≥ 0), the mass table, the closed-form candidates' region data
+    (``prepare_regions``) and the band slots cleared. Returns (n, a_lo, b_lo, 1 − Σq, number
+    of edge-band candidates)."""
+    ny, nx = q.shape
+    if n < 0:
+        n = fill_candidates(iy0, ix0, ny, nx, half, authors, cand_iy, cand_ix)
+    a_lo, b_lo = rotated_span(cand_iy, cand_ix, n, nx)
+    binned_prefix_dd(q, a_lo, b_lo, p_hi, p_lo)
+    last = p_hi.shape[0] - 1
+    defect = (1.0 - p_hi[last, last]) - p_lo[last, last]
+    prepare_regions(
+        q, p_hi, p_lo, a_lo, b_lo, cand_iy, cand_ix, n, x0, y0, cell, last_hit_x, last_hit_y,
+        bearing, w_hit, lw_hit, sigma_miss, authors, regular, M, S, LS, pc, w, lw, vals, lvals,
+    )  # fmt: skip
+    n_band = 0
+    for k in range(n):
+        band_slot[k] = -1
+        if not regular[k]:
+            n_band += 1
+    return n, a_lo, b_lo, defect, n_band
 
 
 class KernelParams(Section):
@@ -267,24 +323,21 @@ class KernelTracker(GridBelief):
         """Score every candidate into the work arrays; return the winner's index."""
         g = self.grid
         iy0, ix0 = g.cell_of(*self.position_xy)
-        n = self._fill_candidates()
+        # Without land the candidates are filled in the compiled call (-1); with land here.
+        n = -1 if self.land is None else self._fill_candidates()
         q = self._belief
-        a_lo, b_lo = rotated_span(self._cand_iy, self._cand_ix, n, g.nx)
-        binned_prefix_dd(q, a_lo, b_lo, self._p_hi, self._p_lo)
-        job = self._job
-        job.n, job.a_lo, job.b_lo = n, a_lo, b_lo
-        job.defect = (1.0 - self._p_hi[-1, -1]) - self._p_lo[-1, -1]
         lx, ly = self.last_hit_xy
-        prepare_regions(
-            q, self._p_hi, self._p_lo, a_lo, b_lo, self._cand_iy, self._cand_ix, n, g.x0,
-            g.y0, g.cell_m, lx, ly, self._bearing, self._w_hit, self._lw_hit, self.sigma_miss,
-            self._authors, self._regular, self._M, self._S, self._LS, self._pc, self._w,
-            self._lw, self._vals, self._lvals,
+        n, a_lo, b_lo, defect, n_band = prepare_decision(
+            q, iy0, ix0, n, self.half, self._authors, self._cand_iy, self._cand_ix, self._p_hi,
+            self._p_lo, g.x0, g.y0, g.cell_m, lx, ly, self._bearing, self._w_hit,
+            self._lw_hit, self.sigma_miss, self._regular, self._M, self._S, self._LS, self._pc,
+            self._w, self._lw, self._vals, self._lvals, self._band_slot,
         )  # fmt: skip
-        self._band_slot[:n] = -1
+        job = self._job
+        job.n, job.a_lo, job.b_lo, job.defect = n, a_lo, b_lo, defect
         job.band_labels = self._no_band_labels
         job.band = None
-        if not self._regular[:n].all():
+        if n_band:
             # Authors' edge band: the cached exact flood fills of this boat cell's band
             # candidates (the candidates depend only on the cell, given _band_key).
             band = self._work.band_set(
