@@ -246,3 +246,37 @@ def multiply_normalise(
         for c in range(nx):
             belief[r, c] *= inv
     return total
+
+
+@njit(cache=True)
+def offset_labels(ny: int, nx: int) -> np.ndarray:
+    """region_label of every offset a grid allows: out[Δr + ny − 1, Δc + nx − 1] (int8), so
+    that a row's labels are one contiguous slice for any vehicle cell."""
+    out = np.empty((2 * ny - 1, 2 * nx - 1), dtype=np.int8)
+    for i in range(2 * ny - 1):
+        for j in range(2 * nx - 1):
+            out[i, j] = region_label(i - (ny - 1), j - (nx - 1))
+    return out
+
+
+@njit(cache=True)
+def multiply_normalise_offsets(
+    belief: np.ndarray, w: np.ndarray, iy: int, ix: int, vals: np.ndarray, labels: np.ndarray
+) -> float:
+    """``multiply_normalise`` with the region labels read from ``offset_labels`` (the same
+    products, sum and scaling in the same order, without the per-cell label arithmetic)."""
+    region_values(w, vals)
+    ny, nx = belief.shape
+    total = 0.0
+    for r in range(ny):
+        row = r - iy + ny - 1
+        off = nx - 1 - ix
+        for c in range(nx):
+            v = belief[r, c] * vals[labels[row, c + off]]
+            belief[r, c] = v
+            total += v
+    inv = 1.0 / total
+    for r in range(ny):
+        for c in range(nx):
+            belief[r, c] *= inv
+    return total

@@ -24,7 +24,8 @@ from sourcetrack.trackers.kernel_regions import (
     N_REGIONS,
     axis_range,
     is_regular,
-    multiply_normalise,
+    multiply_normalise_offsets,
+    offset_labels,
     propagate,
     window_values,
 )
@@ -81,6 +82,7 @@ class KernelWork:
         self.state = np.zeros((ny, nx), dtype=np.int8)
         self.cur = np.zeros(ny * nx, dtype=np.int64)
         self.nxt = np.zeros(ny * nx, dtype=np.int64)
+        self.offset_labels = offset_labels(ny, nx)  # closed-form region of every offset
 
     def band_map(self, iy: int, ix: int) -> tuple[np.ndarray, np.ndarray, int]:
         """(labels, region masks, region count) of the exact flood fill of cell (iy, ix)."""
@@ -180,7 +182,7 @@ class KernelWork:
     ) -> None:
         """belief ← belief · K / Σ belief · K in place for the probe's kernel K."""
         if self.window(x, y, iy, ix, hit, ideal, sigma):
-            multiply_normalise(belief, self.w, iy, ix, self.vals)
+            multiply_normalise_offsets(belief, self.w, iy, ix, self.vals, self.offset_labels)
         else:
             labels, region_mask, n_reg = self.band_map(iy, ix)
             mask_region_values(self.w, region_mask, n_reg, self.vals)

@@ -13,6 +13,8 @@ from sourcetrack.trackers.kernel_regions import (
     gaussian_density,
     is_regular,
     multiply_normalise,
+    multiply_normalise_offsets,
+    offset_labels,
     wrap_angle,
 )
 from sourcetrack.trackers.kernel_work import KernelWork
@@ -256,3 +258,20 @@ def test_multiply_normalise_matches_direct_formula() -> None:
     multiply_normalise(b, w, 0, 4, np.empty(25))
     np.testing.assert_allclose(b, expected, rtol=1e-13)
     assert b.sum() == pytest.approx(1.0, abs=1e-14)
+
+
+@pytest.mark.parametrize("ny,nx", [(9, 13), (50, 100), (1, 5)])
+def test_update_from_offset_labels_is_the_closed_form_update(ny: int, nx: int) -> None:
+    """The update reading labels from the offset table gives the closed form's belief to the
+    bit, for vehicle cells everywhere (corners and edges included)."""
+    rng = np.random.default_rng(nx)
+    table = offset_labels(ny, nx)
+    belief = rng.random((ny, nx)) ** 4
+    belief /= belief.sum()
+    for iy in sorted({0, ny // 2, ny - 1}):
+        for ix in sorted({0, 1, nx // 3, nx - 2, nx - 1}):
+            w = rng.random((3, 3)) + 0.01
+            a, b = belief.copy(), belief.copy()
+            za = multiply_normalise(a, w, iy, ix, np.empty(25))
+            zb = multiply_normalise_offsets(b, w, iy, ix, np.empty(25), table)
+            assert za == zb and a.tobytes() == b.tobytes()
