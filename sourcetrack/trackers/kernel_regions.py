@@ -280,3 +280,33 @@ def multiply_normalise_offsets(
         for c in range(nx):
             belief[r, c] *= inv
     return total
+
+
+@njit(cache=True)
+def update_closed_form(
+    belief: np.ndarray,
+    x: float,
+    y: float,
+    iy: int,
+    ix: int,
+    hit: bool,
+    ideal: float,
+    sigma: float,
+    authors: bool,
+    x0: float,
+    y0: float,
+    cell: float,
+    w: np.ndarray,
+    vals: np.ndarray,
+    labels: np.ndarray,
+) -> bool:
+    """One probe's update in one compiled call where the closed form holds (``is_regular``):
+    the window (``window_values``) and ``multiply_normalise_offsets``. Returns False, and
+    changes nothing, in the authors' edge band."""
+    ny, nx = belief.shape
+    if not is_regular(iy, ix, ny, nx, authors):
+        return False
+    window_values(x, y, iy, ix, iy - 1, iy + 1, ix - 1, ix + 1, ny, nx, x0, y0, cell, hit,
+                  ideal, sigma, w)  # fmt: skip
+    multiply_normalise_offsets(belief, w, iy, ix, vals, labels)
+    return True

@@ -24,9 +24,9 @@ from sourcetrack.trackers.kernel_regions import (
     N_REGIONS,
     axis_range,
     is_regular,
-    multiply_normalise_offsets,
     offset_labels,
     propagate,
+    update_closed_form,
     window_values,
 )
 
@@ -83,6 +83,7 @@ class KernelWork:
         self.cur = np.zeros(ny * nx, dtype=np.int64)
         self.nxt = np.zeros(ny * nx, dtype=np.int64)
         self.offset_labels = offset_labels(ny, nx)  # closed-form region of every offset
+        self.x0, self.y0, self.cell_m = grid.x0, grid.y0, grid.cell_m
 
     def band_map(self, iy: int, ix: int) -> tuple[np.ndarray, np.ndarray, int]:
         """(labels, region masks, region count) of the exact flood fill of cell (iy, ix)."""
@@ -181,9 +182,11 @@ class KernelWork:
         sigma: float,
     ) -> None:
         """belief ← belief · K / Σ belief · K in place for the probe's kernel K."""
-        if self.window(x, y, iy, ix, hit, ideal, sigma):
-            multiply_normalise_offsets(belief, self.w, iy, ix, self.vals, self.offset_labels)
-        else:
+        if not update_closed_form(
+            belief, x, y, iy, ix, hit, ideal, sigma, self.authors, self.x0, self.y0,
+            self.cell_m, self.w, self.vals, self.offset_labels,
+        ):  # fmt: skip
+            self.window(x, y, iy, ix, hit, ideal, sigma)
             labels, region_mask, n_reg = self.band_map(iy, ix)
             mask_region_values(self.w, region_mask, n_reg, self.vals)
             multiply_normalise_labels(belief, labels, self.vals)
