@@ -35,6 +35,19 @@ from sourcetrack.trackers.kernel_regions import (
 _BAND_CACHE: dict[tuple[int, int, bool, int, int], tuple[np.ndarray, np.ndarray, int]] = {}
 
 
+_OFFSET_LABELS: dict[tuple[int, int], np.ndarray] = {}
+
+
+def _offset_labels(ny: int, nx: int) -> np.ndarray:
+    """``kernel_regions.offset_labels`` of a grid shape, computed once per process (read-only:
+    (2·ny − 1)·(2·nx − 1) bytes)."""
+    table = _OFFSET_LABELS.get((ny, nx))
+    if table is None:
+        table = offset_labels(ny, nx)
+        table.flags.writeable = False
+        _OFFSET_LABELS[(ny, nx)] = table
+    return table
+
 
 @dataclass(frozen=True)
 class BandSet:
@@ -82,7 +95,7 @@ class KernelWork:
         self.state = np.zeros((ny, nx), dtype=np.int8)
         self.cur = np.zeros(ny * nx, dtype=np.int64)
         self.nxt = np.zeros(ny * nx, dtype=np.int64)
-        self.offset_labels = offset_labels(ny, nx)  # closed-form region of every offset
+        self.offset_labels = _offset_labels(ny, nx)  # closed-form region of every offset
         self.x0, self.y0, self.cell_m = grid.x0, grid.y0, grid.cell_m
 
     def band_map(self, iy: int, ix: int) -> tuple[np.ndarray, np.ndarray, int]:
