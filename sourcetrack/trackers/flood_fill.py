@@ -160,40 +160,95 @@ def multiply_normalise_labels(belief: np.ndarray, labels: np.ndarray, vals: np.n
 
 
 @njit(cache=True)
+def row_changes(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where one label map (ny, nx) changes along its rows: (start of each row's changes
+    (ny + 1), their columns and new labels), row by row, columns ascending."""
+    ny, nx = labels.shape
+    row_start = np.zeros(ny + 1, dtype=np.int64)
+    for r in range(ny):
+        count = 0
+        for c in range(1, nx):
+            count += labels[r, c] != labels[r, c - 1]
+        row_start[r + 1] = row_start[r] + count
+    col = np.empty(row_start[ny], dtype=np.int64)
+    new = np.empty(row_start[ny], dtype=np.int64)
+    e = 0
+    for r in range(ny):
+        for c in range(1, nx):
+            if labels[r, c] != labels[r, c - 1]:
+                col[e] = c
+                new[e] = labels[r, c]
+                e += 1
+    return row_start, col, new
+
+
+@njit(cache=True)
+def merge_row_changes(
+    nx: int, row_starts: np.ndarray, offsets: np.ndarray, cols: np.ndarray, news: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The events of a stack of maps from each map's ``row_changes`` (map j's at
+    ``offsets[j]`` in ``cols``/``news``, its row starts ``row_starts[j]``): (start of each
+    row's events (ny + 1), and per event its column, map and new label), a row's events by
+    column and, within a column, by map (a counting sort per row)."""
+    nb = row_starts.shape[0]
+    ny = row_starts.shape[1] - 1
+    row_start = np.zeros(ny + 1, dtype=np.int64)
+    for r in range(ny):
+        count = 0
+        for j in range(nb):
+            count += row_starts[j, r + 1] - row_starts[j, r]
+        row_start[r + 1] = row_start[r] + count
+    total = row_start[ny]
+    col = np.empty(total, dtype=np.int64)
+    slot = np.empty(total, dtype=np.int64)
+    new = np.empty(total, dtype=np.int64)
+    per_col = np.empty(nx, dtype=np.int64)
+    for r in range(ny):
+        per_col[:] = 0
+        for j in range(nb):
+            for e in range(offsets[j] + row_starts[j, r], offsets[j] + row_starts[j, r + 1]):
+                per_col[cols[e]] += 1
+        pos = row_start[r]
+        for c in range(nx):  # per_col[c] becomes the first position of column c
+            n_c = per_col[c]
+            per_col[c] = pos
+            pos += n_c
+        for j in range(nb):
+            for e in range(offsets[j] + row_starts[j, r], offsets[j] + row_starts[j, r + 1]):
+                p = per_col[cols[e]]
+                col[p] = cols[e]
+                slot[p] = j
+                new[p] = news[e]
+                per_col[cols[e]] = p + 1
+    return row_start, col, slot, new
+
+
 def label_events(
     labels: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Where the region labels of a stack of label maps (n, ny, nx) change along the rows.
 
     Returns (first label of each row and map (ny, n), start of each row's events (ny + 1),
-    and per event its column, map and new label), the events of a row sorted by column: the
-    runs of ``band_region_sums``.
+    and per event its column, map and new label), the events of a row sorted by column (maps
+    in order within a column): the runs of ``band_region_sums``. (``KernelWork.band_set``
+    merges cached ``row_changes`` instead.)
     """
-    nb, ny, nx = labels.shape
-    first = np.empty((ny, nb), dtype=np.int64)
-    row_start = np.zeros(ny + 1, dtype=np.int64)
-    count = 0
-    for r in range(ny):
-        for c in range(1, nx):
-            for j in range(nb):
-                if labels[j, r, c] != labels[j, r, c - 1]:
-                    count += 1
-        row_start[r + 1] = count
-    col = np.empty(count, dtype=np.int64)
-    slot = np.empty(count, dtype=np.int64)
-    new = np.empty(count, dtype=np.int64)
-    e = 0
-    for r in range(ny):
-        for j in range(nb):
-            first[r, j] = labels[j, r, 0]
-        for c in range(1, nx):
-            for j in range(nb):
-                if labels[j, r, c] != labels[j, r, c - 1]:
-                    col[e] = c
-                    slot[e] = j
-                    new[e] = labels[j, r, c]
-                    e += 1
-    return first, row_start, col, slot, new
+    parts = [row_changes(m) for m in labels]
+    return (np.ascontiguousarray(labels[:, :, 0].T, dtype=np.int64),
+            *merge_changes(labels.shape[2], parts))  # fmt: skip
+
+
+def merge_changes(
+    nx: int, parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``merge_row_changes`` of the maps whose ``row_changes`` are ``parts``."""
+    sizes = [len(p[1]) for p in parts]
+    offsets = np.zeros(len(parts) + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum(sizes)
+    return merge_row_changes(
+        nx, np.stack([p[0] for p in parts]), offsets,
+        np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts]),
+    )  # fmt: skip
 
 
 @njit(cache=True)

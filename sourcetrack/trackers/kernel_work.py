@@ -16,9 +16,10 @@ import numpy as np
 from sourcetrack.grid import Grid
 from sourcetrack.trackers.flood_fill import (
     band_label_map,
-    label_events,
     mask_region_values,
+    merge_changes,
     multiply_normalise_labels,
+    row_changes,
 )
 from sourcetrack.trackers.kernel_regions import (
     N_REGIONS,
@@ -35,6 +36,8 @@ from sourcetrack.trackers.kernel_regions import (
 _BAND_CACHE: dict[tuple[int, int, bool, int, int], tuple[np.ndarray, np.ndarray, int]] = {}
 
 
+# Where each cached flood fill's labels change along its rows (``flood_fill.row_changes``).
+_ROW_CHANGES: dict[tuple[int, int, bool, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 _OFFSET_LABELS: dict[tuple[int, int], np.ndarray] = {}
 
 
@@ -130,17 +133,21 @@ class KernelWork:
             _BAND_SETS.move_to_end(key)
             return hit
         g = self.grid
-        nb = len(band_k)
-        labels = np.empty((nb, g.ny, g.nx), dtype=np.int8)
-        masks = np.zeros((nb, N_REGIONS), dtype=np.int32)
-        n_reg = np.zeros(nb, dtype=np.int64)
-        for j, k in enumerate(band_k):
-            lab, mask, nr = self.band_map(int(cand_iy[k]), int(cand_ix[k]))
-            labels[j] = lab
-            masks[j] = mask
-            n_reg[j] = nr
-        entry = BandSet(np.array(band_k, dtype=np.int64), labels, masks, n_reg,
-                        *label_events(labels))  # fmt: skip
+        maps, changes = [], []
+        for k in band_k:
+            iy, ix = int(cand_iy[k]), int(cand_ix[k])
+            maps.append(self.band_map(iy, ix))
+            cell_key = (g.ny, g.nx, self.authors, iy, ix)
+            ch = _ROW_CHANGES.get(cell_key)
+            if ch is None:
+                ch = _ROW_CHANGES[cell_key] = row_changes(maps[-1][0])
+            changes.append(ch)
+        labels = np.stack([m[0] for m in maps])
+        masks = np.stack([m[1] for m in maps])
+        n_reg = np.array([m[2] for m in maps], dtype=np.int64)
+        first = np.ascontiguousarray(labels[:, :, 0].T, dtype=np.int64)
+        entry = BandSet(np.array(band_k, dtype=np.int64), labels, masks, n_reg, first,
+                        *merge_changes(g.nx, changes))  # fmt: skip
         for a in entry.__dict__.values():
             a.flags.writeable = False
         while _BAND_SETS and _band_set_bytes + entry.nbytes > BAND_SET_BUDGET_BYTES:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from sourcetrack.grid import Grid
+from sourcetrack.trackers.flood_fill import band_region_sums, label_events
 from sourcetrack.trackers.kernel_regions import (
     axis_range,
     gaussian_density,
@@ -275,3 +276,38 @@ def test_update_from_offset_labels_is_the_closed_form_update(ny: int, nx: int) -
             za = multiply_normalise(a, w, iy, ix, np.empty(25))
             zb = multiply_normalise_offsets(b, w, iy, ix, np.empty(25), table)
             assert za == zb and a.tobytes() == b.tobytes()
+
+
+def test_band_sums_from_label_runs_equal_the_cell_by_cell_sums() -> None:
+    """The edge-band candidates' region masses from the label runs are, bit for bit, the sums
+    a cell-by-cell pass in row-major order gives; the runs' events are every label change of
+    every map, by row, column and map."""
+    grid = Grid(100, 50, 5.0)
+    work = KernelWork(grid, True)
+    cand_iy = np.array([49, 49, 48, 49, 30, 48], dtype=np.int64)
+    cand_ix = np.array([10, 11, 11, 99, 98, 0], dtype=np.int64)
+    band_k = np.arange(len(cand_iy))
+    band = work.band_set(("test", 1), cand_iy, cand_ix, band_k)
+    labels = band.labels
+    nb, ny, nx = labels.shape
+    expected_events = [(r, c, j, labels[j, r, c]) for r in range(ny) for c in range(1, nx)
+                       for j in range(nb) if labels[j, r, c] != labels[j, r, c - 1]]  # fmt: skip
+    got = [(r, int(band.col[e]), int(band.slot[e]), int(band.new[e]))
+           for r in range(ny) for e in range(band.row_start[r], band.row_start[r + 1])]  # fmt: skip
+    assert got == [(r, c, j, int(v)) for r, c, j, v in expected_events]
+    assert np.array_equal(band.first, labels[:, :, 0].T)
+    direct = label_events(labels)  # the stand-alone version agrees
+    for a, b in zip(direct, (band.first, band.row_start, band.col, band.slot, band.new),
+                    strict=True):  # fmt: skip
+        assert np.array_equal(a, b)
+    rng = np.random.default_rng(5)
+    q = rng.random((ny, nx)) ** 6
+    out = np.empty((nb, 25))
+    band_region_sums(q, nb, band.first, band.row_start, band.col, band.slot, band.new,
+                     np.empty(nb), np.empty(nb, dtype=np.int64), out)  # fmt: skip
+    ref = np.zeros((nb, 25))
+    for r in range(ny):
+        for c in range(nx):
+            for j in range(nb):
+                ref[j, labels[j, r, c]] += q[r, c]
+    assert out.tobytes() == ref.tobytes()
