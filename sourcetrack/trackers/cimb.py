@@ -219,7 +219,7 @@ def bernoulli_second_term(
     if n_reg == 0:
         return 0, 0
     # Series order each cell needs: the smallest N with |u| ≤ q·σ/(1 − q) ≤ u_max(N).
-    # Cells needing more than 2 (the heavy candidates, few) are listed in row-major order.
+    # Cells needing more than 2 (the heavy candidates) are listed in row-major order.
     hist = np.zeros(N_MAX + 2, dtype=np.int64)
     n_two = 0
     n_more = 0
@@ -241,7 +241,7 @@ def bernoulli_second_term(
                 nd += 1
             need[r, c] = nd
             hist[nd] += 1
-            heavy[n_more] = r * nx + c
+            heavy[n_more] = (r * nx + c) * 16 + nd  # its order in the low 4 bits
             n_more += 1
     hist[2] = n_two
     # Order N minimising (N − 1) power tables + heavy cells (need > N) × candidates × 2.
@@ -260,9 +260,8 @@ def bernoulli_second_term(
             order = m
     nh = 0
     for i in range(n_more):
-        cell = heavy[i]
-        if need[cell // nx, cell % nx] > order:
-            heavy[nh] = cell
+        if heavy[i] & 15 > order:
+            heavy[nh] = heavy[i] >> 4
             nh += 1
     binned_powers(q, need, ratio, order, a_lo, b_lo, T)
     m = order - 1
