@@ -246,3 +246,67 @@ def multiply_normalise(
         for c in range(nx):
             belief[r, c] *= inv
     return total
+
+
+@njit(cache=True)
+def offset_labels(ny: int, nx: int) -> np.ndarray:
+    """region_label of every offset a grid allows: out[Δr + ny − 1, Δc + nx − 1] (int8), so
+    that a row's labels are one contiguous slice for any vehicle cell."""
+    out = np.empty((2 * ny - 1, 2 * nx - 1), dtype=np.int8)
+    for i in range(2 * ny - 1):
+        for j in range(2 * nx - 1):
+            out[i, j] = region_label(i - (ny - 1), j - (nx - 1))
+    return out
+
+
+@njit(cache=True)
+def multiply_normalise_offsets(
+    belief: np.ndarray, w: np.ndarray, iy: int, ix: int, vals: np.ndarray, labels: np.ndarray
+) -> float:
+    """``multiply_normalise`` with the region labels read from ``offset_labels`` (the same
+    products, sum and scaling in the same order, without the per-cell label arithmetic)."""
+    region_values(w, vals)
+    ny, nx = belief.shape
+    total = 0.0
+    for r in range(ny):
+        row = r - iy + ny - 1
+        off = nx - 1 - ix
+        for c in range(nx):
+            v = belief[r, c] * vals[labels[row, c + off]]
+            belief[r, c] = v
+            total += v
+    inv = 1.0 / total
+    for r in range(ny):
+        for c in range(nx):
+            belief[r, c] *= inv
+    return total
+
+
+@njit(cache=True)
+def update_closed_form(
+    belief: np.ndarray,
+    x: float,
+    y: float,
+    iy: int,
+    ix: int,
+    hit: bool,
+    ideal: float,
+    sigma: float,
+    authors: bool,
+    x0: float,
+    y0: float,
+    cell: float,
+    w: np.ndarray,
+    vals: np.ndarray,
+    labels: np.ndarray,
+) -> bool:
+    """One probe's update in one compiled call where the closed form holds (``is_regular``):
+    the window (``window_values``) and ``multiply_normalise_offsets``. Returns False, and
+    changes nothing, in the authors' edge band."""
+    ny, nx = belief.shape
+    if not is_regular(iy, ix, ny, nx, authors):
+        return False
+    window_values(x, y, iy, ix, iy - 1, iy + 1, ix - 1, ix + 1, ny, nx, x0, y0, cell, hit,
+                  ideal, sigma, w)  # fmt: skip
+    multiply_normalise_offsets(belief, w, iy, ix, vals, labels)
+    return True

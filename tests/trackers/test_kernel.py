@@ -8,11 +8,14 @@ import numpy as np
 import pytest
 
 from sourcetrack.grid import Grid
+from sourcetrack.trackers.flood_fill import band_region_sums, label_events
 from sourcetrack.trackers.kernel_regions import (
     axis_range,
     gaussian_density,
     is_regular,
     multiply_normalise,
+    multiply_normalise_offsets,
+    offset_labels,
     wrap_angle,
 )
 from sourcetrack.trackers.kernel_work import KernelWork
@@ -256,3 +259,55 @@ def test_multiply_normalise_matches_direct_formula() -> None:
     multiply_normalise(b, w, 0, 4, np.empty(25))
     np.testing.assert_allclose(b, expected, rtol=1e-13)
     assert b.sum() == pytest.approx(1.0, abs=1e-14)
+
+
+@pytest.mark.parametrize("ny,nx", [(9, 13), (50, 100), (1, 5)])
+def test_update_from_offset_labels_is_the_closed_form_update(ny: int, nx: int) -> None:
+    """The update reading labels from the offset table gives the closed form's belief to the
+    bit, for vehicle cells everywhere (corners and edges included)."""
+    rng = np.random.default_rng(nx)
+    table = offset_labels(ny, nx)
+    belief = rng.random((ny, nx)) ** 4
+    belief /= belief.sum()
+    for iy in sorted({0, ny // 2, ny - 1}):
+        for ix in sorted({0, 1, nx // 3, nx - 2, nx - 1}):
+            w = rng.random((3, 3)) + 0.01
+            a, b = belief.copy(), belief.copy()
+            za = multiply_normalise(a, w, iy, ix, np.empty(25))
+            zb = multiply_normalise_offsets(b, w, iy, ix, np.empty(25), table)
+            assert za == zb and a.tobytes() == b.tobytes()
+
+
+def test_band_sums_from_label_runs_equal_the_cell_by_cell_sums() -> None:
+    """The edge-band candidates' region masses from the label runs are, bit for bit, the sums
+    a cell-by-cell pass in row-major order gives; the runs' events are every label change of
+    every map, by row, column and map."""
+    grid = Grid(100, 50, 5.0)
+    work = KernelWork(grid, True)
+    cand_iy = np.array([49, 49, 48, 49, 30, 48], dtype=np.int64)
+    cand_ix = np.array([10, 11, 11, 99, 98, 0], dtype=np.int64)
+    band_k = np.arange(len(cand_iy))
+    band = work.band_set(("test", 1), cand_iy, cand_ix, band_k)
+    labels = band.labels
+    nb, ny, nx = labels.shape
+    expected_events = [(r, c, j, labels[j, r, c]) for r in range(ny) for c in range(1, nx)
+                       for j in range(nb) if labels[j, r, c] != labels[j, r, c - 1]]  # fmt: skip
+    got = [(r, int(band.col[e]), int(band.slot[e]), int(band.new[e]))
+           for r in range(ny) for e in range(band.row_start[r], band.row_start[r + 1])]  # fmt: skip
+    assert got == [(r, c, j, int(v)) for r, c, j, v in expected_events]
+    assert np.array_equal(band.first, labels[:, :, 0].T)
+    direct = label_events(labels)  # the stand-alone version agrees
+    for a, b in zip(direct, (band.first, band.row_start, band.col, band.slot, band.new),
+                    strict=True):  # fmt: skip
+        assert np.array_equal(a, b)
+    rng = np.random.default_rng(5)
+    q = rng.random((ny, nx)) ** 6
+    out = np.empty((nb, 25))
+    band_region_sums(q, nb, band.first, band.row_start, band.col, band.slot, band.new,
+                     np.empty(nb), np.empty(nb, dtype=np.int64), out)  # fmt: skip
+    ref = np.zeros((nb, 25))
+    for r in range(ny):
+        for c in range(nx):
+            for j in range(nb):
+                ref[j, labels[j, r, c]] += q[r, c]
+    assert out.tobytes() == ref.tobytes()
