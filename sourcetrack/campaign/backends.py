@@ -5,15 +5,17 @@ on a ``TrialSpec`` and know nothing of a method's internals: they call the trial
 ``execute_trial`` never raises for an ``Exception`` in a trial; it returns an error outcome
 with the message, so one exploding trial becomes one ``error`` row and the study goes on.
 
-loky (default). Trials run in rounds of ``joblib.Parallel(return_as="generator_unordered",
-batch_size=1)``: each result is handed back (and stored) the moment it finishes. joblib
-consumes its task iterator in a callback thread, so trials discovered while a round runs
-(the dynamic rule's extra trials) wait for the next round, which starts as soon as the current
-one drains. Workers load each plume once per process (a small LRU keyed by path and mtime)
-and write logs straight into ``DIR/trials``. If a worker process dies (segfault, OOM kill) or a
-round stalls past the timeout, joblib aborts the round; the trials that were running at that
-moment (known from marker files) are rerun alone, so only a trial that kills its worker on its
-own becomes an error row, and the others are simply requeued.
+loky (default). Trials go to the process's reusable loky executor (``loky_executor``) the
+moment the study asks for them: the dynamic rule's extra trials of a cell start as soon as the
+result that calls for them is stored, while other cells' trials keep the workers busy (no
+rounds: no worker waits for a round's last trial). Each result is handed back (and stored) the
+moment it finishes. The same workers serve every study of the process (``compare
+--alternative``, sweeps) and its plume preparation. Workers load each plume once per process
+(a small LRU keyed by path and mtime) and write logs straight into ``DIR/trials``. If a worker
+process dies (segfault, OOM kill) or a trial runs past the timeout (its clock starts when its
+marker file appears, so queueing and worker start-up do not count), the executor is killed;
+the trials that were running then (known from marker files) are rerun alone, so only a trial
+that kills its worker on its own becomes an error row, and the others are simply requeued.
 
 dask. ``client.submit``/``distributed.wait`` directly, never joblib's dask backend (which hangs
 instead of raising when a worker dies or an argument does not pickle). A dead worker's task
@@ -33,11 +35,10 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import multiprocessing
+import os
 import signal
 import time
 import uuid
-import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol
@@ -92,18 +93,33 @@ def _nothing() -> None:
     return None
 
 
-def start_loky_workers(jobs: int) -> None:
-    """Start joblib's reusable loky pool of ``jobs`` workers, and its manager thread, deaf to
-    Ctrl-C: a Ctrl-C at the terminal then reaches only this process, which stops the study and
-    its workers, instead of every worker also printing a KeyboardInterrupt traceback. Later
-    ``Parallel(n_jobs=jobs, backend="loky")`` calls reuse the pool (a worker that dies is
-    replaced by the manager thread, deaf too). Called before each round: a pool that broke
-    (a worker died) is rebuilt by the next ``Parallel`` call, and must start deaf too."""
-    if jobs < 2:
-        return
+#: Thread-pool variables capped in every worker (as joblib's loky backend does): each worker
+#: gets its share of the cores, so that libraries do not oversubscribe them.
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+               "BLIS_NUM_THREADS", "VECLIB_MAXIMUM_THREADS", "NUMBA_NUM_THREADS",
+               "NUMEXPR_NUM_THREADS")
+IDLE_WORKER_S = 300  # a worker idle this long exits (it is started again when needed)
+
+
+def _worker_env(jobs: int) -> dict[str, str]:
+    from joblib import cpu_count
+
+    share = str(max(cpu_count() // jobs, 1))
+    env = {var: os.environ.get(var, share) for var in THREAD_VARS}
+    env["ENABLE_IPC"] = os.environ.get("ENABLE_IPC", "1")  # TBB schedulers coordinate
+    return env
+
+
+def loky_executor(jobs: int) -> Any:
+    """The process's reusable loky executor of ``jobs`` workers, started deaf to Ctrl-C: a
+    Ctrl-C at the terminal then reaches only this process, which stops the study and its
+    workers, instead of every worker also printing a KeyboardInterrupt traceback. Every study
+    of a process (``compare --alternative``, a sweep, the plume preparation) gets the same
+    workers, with what they hold (imports, plumes, compiled kernels); a broken or shut-down
+    executor (a worker died, a stalled trial was killed) is replaced, deaf too."""
     from multiprocessing import resource_tracker as stdlib_tracker
 
-    from joblib import Parallel, delayed
+    from joblib.externals.loky import get_reusable_executor
     from joblib.externals.loky.backend import resource_tracker as loky_tracker
 
     # Both trackers unblock SIGINT after starting their process (SIG_UNBLOCK, not a restore):
@@ -111,22 +127,77 @@ def start_loky_workers(jobs: int) -> None:
     stdlib_tracker.ensure_running()
     loky_tracker.ensure_running()
     with workers_deaf_to_ctrl_c():
-        Parallel(n_jobs=jobs, backend="loky")(delayed(_nothing)() for _ in range(jobs))
+        return get_reusable_executor(max_workers=jobs, timeout=IDLE_WORKER_S,
+                                     env=_worker_env(jobs))
 
 
-#: joblib warns when a round's generator is closed before it is consumed ("N tasks which were
-#: still being processed by the workers have been cancelled", or "N tasks have been
-#: successfully executed but not used"; both end with this advice). That happens when a
-#: Ctrl-C lands while the parent handles a result, between two ``next`` calls (a Ctrl-C inside
-#: ``next`` takes joblib's other path, which says nothing): hence only now and then. The study
-#: says "interrupted" itself. ``LokyRunner`` closes its rounds with this silenced; the
-#: process-wide filter is a backstop for a generator collected later (a second Ctrl-C).
-JOBLIB_EARLY_EXIT = r".*You could benefit from adjusting the input task iterator"
-warnings.filterwarnings("ignore", message=JOBLIB_EARLY_EXIT, category=UserWarning)
+def submit_deaf(executor: Any, fn: Any, *args: Any) -> Any:
+    """``executor.submit`` with SIGINT blocked: a submit may start worker processes (loky
+    replaces a worker that exited), which must not hear Ctrl-C either."""
+    with workers_deaf_to_ctrl_c():
+        return executor.submit(fn, *args)
+
+
+def kill_loky_workers(executor: Any, futures: Sequence[Any] = (), wait_s: float = 10.0) -> None:
+    """Kill the executor's workers (SIGKILL) and wait until loky has failed ``futures`` (the
+    trials it held); it then starts new workers on the next submit. (Not
+    ``shutdown(kill_workers=True)``: with trials still queued in the executor, loky's manager
+    thread then dies on a KeyError and prints its traceback.)"""
+    from concurrent.futures import wait
+
+    from joblib.externals.loky.backend.utils import kill_process_tree
+
+    for process in list(getattr(executor, "_processes", {}).values()):
+        with contextlib.suppress(OSError):
+            kill_process_tree(process)  # as loky itself kills workers
+    if futures:
+        wait(futures, timeout=wait_s)
+
+
+_STARTING: dict[str, tuple[Any, list[Any]]] = {}  # the executor and its start-up no-ops
+
+
+def start_loky_workers(jobs: int) -> Any:
+    """Start the workers now (see ``loky_executor``) without waiting for them, so that their
+    start-up overlaps whatever this process does next; returns the executor."""
+    executor = loky_executor(jobs)
+    known = _STARTING.get("current")
+    if known is None or known[0] is not executor:
+        _STARTING["current"] = (executor, [submit_deaf(executor, _nothing) for _ in range(jobs)])
+    return executor
+
+
+def ready_loky_executor(jobs: int) -> Any:
+    """The executor once at least one of its workers has run a task (a trial's timeout must
+    not count the workers' start-up)."""
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    executor = start_loky_workers(jobs)
+    wait(_STARTING["current"][1], return_when=FIRST_COMPLETED)
+    return executor
+
+
+#: Trials handed to the executor beyond one per worker, so that a worker that finishes takes
+#: its next trial at once instead of waiting for the parent to store the result first.
+PREFETCH = 1
 
 
 class LokyRunner:
-    """Rounds of ``joblib.Parallel(backend="loky", return_as="generator_unordered")``."""
+    """Trials on the process's loky executor (``jobs`` > 1) or in this process (``jobs`` 1).
+
+    A trial is submitted as soon as the study asks for it: the dynamic rule's extra trials of
+    a cell start the moment the result that calls for them is stored, while the other cells'
+    trials keep the workers busy (there are no rounds, so no worker waits for a round's last
+    trial). At most ``jobs`` + ``PREFETCH`` trials are in the executor at once; the others wait
+    here, the highest trial index first (a cell that far into the rule is the one that may
+    still call for more: starting it early shortens the study's tail). The order never changes
+    a result: a trial is a pure function of its spec.
+
+    If a worker process dies, loky fails every trial in the executor; if no result comes for
+    ``timeout_s``, the executor is killed. Either way the trials that were running (known from
+    their marker files) are rerun alone, so only a trial that kills its worker or stalls on
+    its own becomes an error row; the others are requeued.
+    """
 
     name = "loky"
 
@@ -146,9 +217,10 @@ class LokyRunner:
         self._refs: dict[str, PlumePath | None] = {}
         self._queue: list[TrialSpec] = []
         self._suspects: list[TrialSpec] = []
-        self._round: Any = None
-        self._pending: dict[str, TrialSpec] = {}
+        self._running: dict[Any, TrialSpec] = {}  # future -> its trial
+        self._progress_t = time.time()  # the last result, or the first trial into an idle pool
         self._blind_aborts = 0
+        self._executor: Any = None
         for stale in self.trials_dir.glob(".*.running"):
             with contextlib.suppress(FileNotFoundError):
                 stale.unlink()
@@ -158,9 +230,11 @@ class LokyRunner:
 
     def submit(self, specs: Sequence[TrialSpec]) -> None:
         self._queue.extend(specs)
+        self._queue.sort(key=lambda s: -s.trial)  # stable: equal indices keep the cell order
+        self._fill()
 
     def busy(self) -> bool:
-        return bool(self._queue or self._pending or self._suspects)
+        return bool(self._queue or self._running or self._suspects)
 
     def _args(self, spec: TrialSpec) -> tuple:
         return (
@@ -171,46 +245,93 @@ class LokyRunner:
             self.write_log,
         )
 
-    def _start_round(self) -> None:
-        from joblib import Parallel, delayed
+    def _pool(self) -> Any:
+        if self._executor is None:
+            self._executor = ready_loky_executor(self.jobs)
+        return self._executor
 
-        specs, self._queue = self._queue, []
-        self._pending = {s.key: s for s in specs}
-        parallel = Parallel(
-            n_jobs=self.jobs,
-            backend="loky",
-            return_as="generator_unordered",
-            batch_size=1,
-            timeout=self.timeout_s if self.jobs > 1 else None,  # sequential: not enforceable
-        )
-        start_loky_workers(self.jobs)
-        self._round = parallel(delayed(execute_trial)(*self._args(s)) for s in specs)
+    def _fill(self) -> None:
+        if self.jobs < 2 or self._suspects:
+            return  # sequential, or a suspect is next and must run alone
+        if not self._running:
+            self._progress_t = time.time()
+        while self._queue and len(self._running) < self.jobs + PREFETCH:
+            spec = self._queue.pop(0)
+            self._running[submit_deaf(self._pool(), execute_trial, *self._args(spec))] = spec
 
     def results(self) -> list[Result]:
-        while True:
-            if self._suspects:
-                return [self._run_alone(self._suspects.pop(0))]
-            if self._round is None:
-                if not self._queue:
-                    return []
-                self._start_round()
-            try:
-                out = next(self._round)
-            except StopIteration:
-                self._round = None
-                continue
-            except Exception:  # a worker died or the round stalled: joblib aborted it
-                self._round = None
-                self._recover()
-                continue
-            return [(self._pending.pop(out["key"]), out)]
+        if self.jobs < 2:  # in this process, one at a time (no timeout: not enforceable)
+            if not self._queue:
+                return []
+            spec = self._queue.pop(0)
+            return [(spec, execute_trial(*self._args(spec)))]
+        if self._suspects and not self._running:
+            return [self._run_alone(self._suspects.pop(0))]
+        self._fill()
+        if not self._running:
+            return []
+        from concurrent.futures import FIRST_COMPLETED, wait
 
-    def _recover(self) -> None:
-        """Requeue an aborted round; what was running then is rerun alone.
+        done, _ = wait(list(self._running), timeout=self._wait_s(),
+                       return_when=FIRST_COMPLETED)
+        if not done:
+            if self._stalled():  # kill the workers, rerun what was running
+                self._abort()
+            return []
+        out: list[Result] = []
+        broken = False
+        for fut in done:
+            try:
+                result = fut.result()
+            except Exception:  # the executor broke (a worker died): loky failed every trial
+                broken = True
+                continue
+            out.append((self._running.pop(fut), result))
+        if broken:
+            self._abort()
+            return out
+        self._progress_t = time.time()
+        self._blind_aborts = 0
+        self._fill()
+        return out
+
+    def _started(self) -> list[float]:
+        """When each trial in the executor started running (its marker's time), for those
+        that did: a trial still queued in the executor has no clock yet."""
+        out = []
+        for spec in self._running.values():
+            with contextlib.suppress(FileNotFoundError):
+                out.append((self.trials_dir / f".{spec.key}.running").stat().st_mtime)
+        return out
+
+    def _wait_s(self) -> float | None:
+        """How long to wait for a result before checking for a stalled trial."""
+        if self.timeout_s is None:
+            return None
+        started = self._started()
+        first = min(started) if started else self._progress_t
+        return max(0.05, first + self.timeout_s - time.time())
+
+    def _stalled(self) -> bool:
+        """A trial has run for ``timeout_s``, or nothing has started nor finished for that
+        long (a worker stuck before its trial)."""
+        started = self._started()
+        first = min(started) if started else self._progress_t
+        return time.time() - first >= self.timeout_s
+
+    def _kill_workers(self, futures: Sequence[Any] = ()) -> None:
+        executor, self._executor = self._executor, None
+        if executor is not None:
+            kill_loky_workers(executor, futures)
+
+    def _abort(self) -> None:
+        """Kill the executor and requeue its trials; those that were running are rerun alone.
 
         If no trial was marked as running (the worker died before starting it) twice in a
         row, every pending trial is run alone, so the study always moves on."""
-        pending, self._pending = list(self._pending.values()), {}
+        pending = list(self._running.values())
+        self._kill_workers(list(self._running))
+        self._running.clear()
         markers = {s.key: self.trials_dir / f".{s.key}.running" for s in pending}
         suspects = [s for s in pending if markers[s.key].exists()]
         self._blind_aborts = 0 if suspects else self._blind_aborts + 1
@@ -219,24 +340,32 @@ class LokyRunner:
         for spec in pending:
             with contextlib.suppress(FileNotFoundError):
                 markers[spec.key].unlink()
-            (self._suspects if spec in suspects else self._queue).append(spec)
+        self._suspects.extend(suspects)
+        self._queue[:0] = [s for s in pending if s not in suspects]
 
     def _run_alone(self, spec: TrialSpec) -> Result:
-        """One suspect trial in a round of its own: if it kills its worker or stalls now, it
-        is the culprit and becomes an error row."""
-        from joblib import Parallel, delayed
+        """One suspect trial with nothing else running: if it kills its worker or stalls now,
+        it is the culprit and becomes an error row."""
+        from concurrent.futures import wait
 
         t0 = time.perf_counter()
         try:
-            parallel = Parallel(
-                n_jobs=self.jobs, backend="loky", return_as="generator", timeout=self.timeout_s
-            )
-            start_loky_workers(self.jobs)
-            return spec, next(iter(parallel([delayed(execute_trial)(*self._args(spec))])))
-        except (TimeoutError, multiprocessing.TimeoutError):
-            msg = f"timed out after {self.timeout_s:g} s"
+            fut = submit_deaf(self._pool(), execute_trial, *self._args(spec))
+            self._running = {fut: spec}
+            self._progress_t = time.time()
+            while not wait([fut], timeout=self._wait_s())[0]:
+                if self._stalled():
+                    msg = f"timed out after {self.timeout_s:g} s"
+                    break
+            else:
+                result = fut.result()
+                self._running.clear()
+                self._progress_t = time.time()
+                return spec, result
         except Exception as exc:
             msg = f"worker process died ({one_line(exc)})"
+        self._kill_workers(list(self._running))
+        self._running.clear()
         with contextlib.suppress(FileNotFoundError):
             (self.trials_dir / f".{spec.key}.running").unlink()
         return spec, error_outcome(spec, msg, time.perf_counter() - t0)
@@ -245,13 +374,14 @@ class LokyRunner:
         return {"backend": "loky", "jobs": self.jobs}
 
     def close(self) -> None:
-        """Abandon the round in flight (after a Ctrl-C or an error), without joblib's advice."""
-        round_, self._round = self._round, None
-        if round_ is not None:
-            with warnings.catch_warnings():
-                warnings.filterwarnings("ignore", message=JOBLIB_EARLY_EXIT,
-                                        category=UserWarning)
-                round_.close()
+        """Abandon what is in flight (after a Ctrl-C or an error): the workers are killed, so
+        none goes on with a trial nobody will store. An idle executor is kept for the next
+        study of this process."""
+        if self._running:
+            self._kill_workers(list(self._running))
+            self._running.clear()
+        self._queue.clear()
+        self._suspects.clear()
 
 
 class DaskRunner:

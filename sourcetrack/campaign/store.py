@@ -162,9 +162,11 @@ def row_sort_key(record: dict[str, Any]) -> tuple[str, int, str, int]:
     )
 
 
-def write_trials_csv(path: Path, records: Iterable[dict[str, Any]]) -> None:
+def write_trials_csv(path: Path, records: Iterable[dict[str, Any]], parquet: bool = True) -> None:
     """Write ``trials.csv`` atomically, rows sorted by (scenario, start, method, trial), and
-    the same table as ``trials.parquet`` beside it when pyarrow is installed."""
+    (``parquet``) the same table as ``trials.parquet`` beside it when pyarrow is installed.
+    A study refreshes trials.csv while it runs without the parquet file (about 40 ms a
+    write, taken from the workers), which it writes when the run stops."""
     rows = sorted(records, key=row_sort_key)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -172,7 +174,8 @@ def write_trials_csv(path: Path, records: Iterable[dict[str, Any]]) -> None:
     for record in rows:
         writer.writerow(csv_row(record))
     write_text_atomic(path, buf.getvalue())  # the main file first: parquet is optional
-    write_trials_parquet(Path(path).with_suffix(".parquet"), rows)
+    if parquet:
+        write_trials_parquet(Path(path).with_suffix(".parquet"), rows)
 
 
 #: The type of each ``trials.csv`` column in ``trials.parquet`` (the others are strings).

@@ -47,7 +47,9 @@ from sourcetrack.campaign.backends import (
     DaskRunner,
     LokyRunner,
     Runner,
+    loky_executor,
     start_loky_workers,
+    submit_deaf,
 )
 from sourcetrack.campaign.checks import (
     BACKENDS,
@@ -186,13 +188,12 @@ def _ensure_plumes(
         by_key.setdefault(k, (s, directory))
     work = list(by_key.items())
     if len(work) > 1 and jobs > 1:
-        from joblib import Parallel, delayed
-
-        start_loky_workers(min(jobs, len(work)))
-        made = Parallel(n_jobs=min(jobs, len(work)), backend="loky")(
-            delayed(_ensure_noting_warnings)(plumes, s, d) for _, (s, d) in work)
+        executor = loky_executor(jobs)  # the study's own workers, kept for its trials
+        futures = [submit_deaf(executor, _ensure_noting_warnings, plumes, s, d)
+                   for _, (s, d) in work]
         paths = []
-        for path, notes in made:  # a worker's warnings would be lost with it: say them here
+        for future in futures:  # a worker's warnings would be lost with it: say them here
+            path, notes = future.result()
             for note in notes:
                 warnings.warn(note, stacklevel=2)
             paths.append(path)
@@ -305,7 +306,8 @@ class _Target:
 
     def write_outputs(self, status: str, t_start: float,
                       summary: dict[str, Any] | None = None) -> None:
-        write_trials_csv(self.trials_csv, self.plan.rows())
+        # trials.parquet when the run stops; meanwhile it is the last run's (a subset)
+        write_trials_csv(self.trials_csv, self.plan.rows(), parquet=status != "running")
         meta = self.meta
         meta["status"] = status
         if summary is not None:
@@ -406,6 +408,13 @@ def run_studies(
         t, c = first_pending
         check_picklable({"the trial runner": runner, "the plume provider": plumes,
                          "a trial specification": t.plan.spec(c, 1)})
+        # No more workers than trials can run at once: the first round is the widest.
+        first_round = {c.keys[j - 1] for t in targets for c, p in t.initial for j in p.todo}
+        jobs = min(jobs, max(1, len(first_round)))
+        if backend == "loky" and jobs > 1:
+            # Their start-up (imports) overlaps the rest of the set-up here; nothing is
+            # written by it, and a failure below leaves them idle until this process exits.
+            start_loky_workers(jobs)
 
     bar = ProgressBar(sys.stderr.isatty() if progress is None else progress)
     versions = _versions(backend)
@@ -465,9 +474,6 @@ def run_studies(
             t.started = True
             t.write_outputs("running", t_start)
         if todo:
-            # No more workers than trials can run at once: the first round is the widest.
-            first_round = {c.keys[j - 1] for t in targets for c, p in t.initial for j in p.todo}
-            jobs = min(jobs, max(1, len(first_round)))
             if backend == "dask":
                 pool = DaskRunner(scheduler, jobs, runner, write_logs, trial_timeout_s)
             else:
@@ -589,7 +595,7 @@ def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressB
             if time.perf_counter() - last_csv > CSV_INTERVAL_S:
                 for t in targets:
                     if id(t) in dirty:
-                        write_trials_csv(t.trials_csv, t.plan.rows())
+                        write_trials_csv(t.trials_csv, t.plan.rows(), parquet=False)
                 dirty.clear()
                 last_csv = time.perf_counter()
             status = dispatch()
