@@ -548,9 +548,18 @@ def compare(
             from sourcetrack.interrupts import ignore_interrupts_from_now
 
             ignore_interrupts_from_now()  # all saved complete: a Ctrl-C has nothing to stop
+            _stop_workers()
         status = max(status, _print_compare(summary))
     if status:
         raise typer.Exit(status)
+
+
+def _stop_workers() -> None:
+    """Every study of the command is saved: stop its workers now rather than at exit, where
+    loky joins them one by one (about 1 s)."""
+    from sourcetrack.campaign.backends import stop_loky_workers
+
+    stop_loky_workers()
 
 
 def _parse_alternative(text: str, out: Path, paths: list[Path], set_: list[str] | None):
@@ -626,6 +635,7 @@ def sweep(
     from sourcetrack.interrupts import ignore_interrupts_from_now
 
     ignore_interrupts_from_now()  # saved complete: a Ctrl-C from here has nothing to stop
+    _stop_workers()
     executed = reused = rows = 0
     for point, s in summary.points:
         typer.echo(f"# {point.name}: {out / point.name}")

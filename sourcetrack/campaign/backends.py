@@ -552,3 +552,13 @@ class DaskRunner:
         if self._cluster is not None:
             with contextlib.suppress(Exception):
                 self._cluster.close()
+
+
+def stop_loky_workers() -> None:
+    """Stop this process's loky workers now, idle ones at once (SIGKILL: nothing of theirs is
+    left to save), instead of at interpreter exit, where loky asks each to finish and joins
+    them (about 1 s after a study)."""
+    known = _STARTING.pop("current", None)
+    if known is not None:
+        with contextlib.suppress(Exception):
+            known[0].shutdown(wait=True, kill_workers=True)
