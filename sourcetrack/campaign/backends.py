@@ -10,8 +10,10 @@ moment the study asks for them: the dynamic rule's extra trials of a cell start 
 result that calls for them is stored, while other cells' trials keep the workers busy (no
 rounds: no worker waits for a round's last trial). Each result is handed back (and stored) the
 moment it finishes. The same workers serve every study of the process (``compare
---alternative``, sweeps) and its plume preparation. Workers load each plume once per process
-(a small LRU keyed by path and mtime) and write logs straight into ``DIR/trials``. If a worker
+--alternative``, sweeps) and its plume preparation. Each plume file is decoded once, on one
+worker, into a temporary copy that every worker memory-maps (``SharedPlume``: one copy in the
+page cache, no worker decompressing 50 MB of its own); workers write logs straight into
+``DIR/trials``. If a worker
 process dies (segfault, OOM kill) or a trial runs past the timeout (its clock starts when its
 marker file appears, so queueing and worker start-up do not count), the executor is killed;
 the trials that were running then (known from marker files) are rerun alone, so only a trial
@@ -47,10 +49,12 @@ from sourcetrack.campaign.runner import TrialRunner, TrialSpec
 from sourcetrack.campaign.worker import (
     InstalledPlume,
     PlumePath,
+    SharedPlume,
     error_outcome,
     execute_trial,
     one_line,
     plume_installer,
+    share_plume,
 )
 from sourcetrack.errors import InputError
 
@@ -155,6 +159,28 @@ def kill_loky_workers(executor: Any, futures: Sequence[Any] = (), wait_s: float 
 
 
 _STARTING: dict[str, tuple[Any, list[Any]]] = {}  # the executor and its start-up no-ops
+_SHARED: dict[str, SharedPlume] = {}  # plume file identity -> its decoded copy
+_SHARE_DIR: list[Path] = []
+
+
+def _share_dir() -> Path:
+    """This process's directory of decoded plumes, removed when its workers stop or it
+    exits."""
+    if not _SHARE_DIR:
+        import atexit
+        import tempfile
+
+        _SHARE_DIR.append(Path(tempfile.mkdtemp(prefix="sourcetrack-plumes-")))
+        atexit.register(_remove_shared)
+    return _SHARE_DIR[0]
+
+
+def _remove_shared() -> None:
+    import shutil
+
+    _SHARED.clear()
+    while _SHARE_DIR:
+        shutil.rmtree(_SHARE_DIR.pop(), ignore_errors=True)
 
 
 def start_loky_workers(jobs: int) -> Any:
@@ -221,12 +247,41 @@ class LokyRunner:
         self._progress_t = time.time()  # the last result, or the first trial into an idle pool
         self._blind_aborts = 0
         self._executor: Any = None
+        self._unshared = False  # plumes added but not yet shared with the workers
         for stale in self.trials_dir.glob(".*.running"):
             with contextlib.suppress(FileNotFoundError):
                 stale.unlink()
 
     def add_plume(self, scenario_key: str, path: Path | None) -> None:
         self._refs[scenario_key] = None if path is None else PlumePath(str(Path(path).resolve()))
+        self._unshared = self._unshared or path is not None
+
+    def _share_plumes(self) -> None:
+        """Decode each plume file once, in parallel on the workers, for all of them to map
+        (``SharedPlume``); kept for the process's later studies. A plume that cannot be shared
+        (e.g. no space for the copy) is loaded by each worker from its file, as before."""
+        self._unshared = False
+        todo: dict[str, tuple[str, Any]] = {}
+        for key, ref in self._refs.items():
+            if not isinstance(ref, PlumePath):
+                continue
+            st = os.stat(ref.path)
+            ident = f"{ref.path}|{st.st_mtime_ns}|{st.st_size}"
+            if ident in _SHARED:
+                self._refs[key] = _SHARED[ident]
+            elif ident not in todo:
+                dest = _share_dir() / (hashlib.sha256(ident.encode()).hexdigest()[:20] + ".pkl")
+                todo[ident] = (ref.path, submit_deaf(self._pool(), share_plume,
+                                                     self.runner.plumes, ref.path, str(dest)))
+        for ident, (source, fut) in todo.items():
+            with contextlib.suppress(Exception):
+                _SHARED[ident] = SharedPlume(fut.result(), source)
+        for key, ref in self._refs.items():
+            if isinstance(ref, PlumePath):
+                st = os.stat(ref.path)
+                shared = _SHARED.get(f"{ref.path}|{st.st_mtime_ns}|{st.st_size}")
+                if shared is not None:
+                    self._refs[key] = shared
 
     def submit(self, specs: Sequence[TrialSpec]) -> None:
         self._queue.extend(specs)
@@ -253,6 +308,8 @@ class LokyRunner:
     def _fill(self) -> None:
         if self.jobs < 2 or self._suspects:
             return  # sequential, or a suspect is next and must run alone
+        if self._unshared and self._queue:
+            self._share_plumes()
         if not self._running:
             self._progress_t = time.time()
         while self._queue and len(self._running) < self.jobs + PREFETCH:
@@ -562,3 +619,4 @@ def stop_loky_workers() -> None:
     if known is not None:
         with contextlib.suppress(Exception):
             known[0].shutdown(wait=True, kill_workers=True)
+    _remove_shared()

@@ -1,10 +1,12 @@
 """The worker side of a campaign: rebuild the scenario, find the plume, run one trial, and turn
 whatever happens into an outcome (an ``Exception`` becomes an error outcome, never a raise).
 
-Plumes reach a worker in one of two ways: a path on a filesystem it shares with the parent
-(loky: loaded once per process, a small LRU keyed by path and mtime), or installed in the
-process by a dask worker plugin (``PlumeInstaller``). A field realised per trial (a stochastic
-backend) has no reference at all: the runner realises it.
+Plumes reach a worker in one of three ways: a decoded copy it memory-maps with the other
+workers (loky: ``SharedPlume``), a path on a filesystem it shares with the parent (loaded once
+per process, a small LRU keyed by path and mtime; loky with one worker, or a plume that could
+not be shared), or installed in the process by a dask worker plugin (``PlumeInstaller``). A
+field realised per trial (a stochastic backend) has no reference at all: the runner realises
+it.
 """
 
 from __future__ import annotations
@@ -31,6 +33,28 @@ class PlumePath:
     """A plume file on a filesystem the worker shares with the parent (loky)."""
 
     path: str
+
+
+@dataclass(frozen=True)
+class SharedPlume:
+    """A plume decoded once for all of this machine's workers (loky): a joblib pickle whose
+    arrays each worker memory-maps (copy-on-write), so the workers share one copy in the page
+    cache instead of each decompressing the file into memory of its own."""
+
+    path: str
+    source: str  # the plume file it was decoded from
+
+
+def share_plume(plumes: PlumeProvider, source: str, dest: str) -> str:
+    """Decode the plume file ``source`` into ``dest`` (see ``SharedPlume``); run in a worker."""
+    import joblib
+
+    from sourcetrack.atomic import atomic_path
+
+    plume = plumes.load(Path(source))
+    with atomic_path(dest) as tmp:
+        joblib.dump(plume, tmp)
+    return dest
 
 
 @dataclass(frozen=True)
@@ -76,6 +100,16 @@ def _plume(ref: Any, plumes: PlumeProvider | None) -> Any:
             raise RuntimeError(
                 f"plume {ref.cache_key} is not installed in this dask worker"
             ) from None
+    if isinstance(ref, SharedPlume):
+        plume = _PLUMES.get((ref.path, 0, 0))
+        if plume is None:
+            import joblib
+
+            plume = joblib.load(ref.path, mmap_mode="c")
+            _PLUMES[(ref.path, 0, 0)] = plume
+            while len(_PLUMES) > PLUME_CACHE_SIZE:
+                _PLUMES.popitem(last=False)
+        return plume
     if not isinstance(ref, PlumePath):
         return ref  # the plume itself
     st = os.stat(ref.path)

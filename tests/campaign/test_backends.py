@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 
 import pandas as pd
@@ -44,6 +45,10 @@ def test_workers_load_each_plume_once(loky_rows):
     per_process = Counter((pid, name) for pid, name in loads)
     assert max(per_process.values()) == 1  # never once per trial
     assert len(loads) < two.executed
+    # jobs=2: each plume file is decoded once for both workers (they map that one copy),
+    # not once per worker; the jobs=1 study loaded them in this process.
+    in_workers = Counter(name for pid, name in loads if int(pid) != os.getpid())
+    assert sorted(in_workers.values()) == [1] * len(SCENARIOS), loads
 
 
 def test_dead_worker_becomes_an_error_row(tmp_path):
