@@ -156,12 +156,45 @@ def simulate(
         state = "cached" if cached else f"computed in {wall:.2f} s"
         typer.echo(f"{sc.name}: {path} ({state}, {size_mb:.1f} MB, solver {sc.plume.solver})")
         if plot:
+            png = path.with_suffix(".png")
+            drawn = _snapshots_key(sc, path)
+            stamp = png.with_name(png.name + ".key")
+            if cached and png.is_file() and _read_text(stamp) == drawn:
+                typer.echo(f"{sc.name}: snapshots {png} (cached)")
+                continue
             from sourcetrack.plotting import plot_plume_snapshots
 
-            png = plot_plume_snapshots(load_plume(path), sc, path.with_suffix(".png"))
+            png = plot_plume_snapshots(load_plume(path), sc, png)
+            from sourcetrack.atomic import write_text_atomic
+
+            write_text_atomic(stamp, drawn)
             typer.echo(f"{sc.name}: snapshots {png}")
     if solving:
         mark_compiled(["solver"])
+
+
+def _snapshots_key(sc, plume_path: Path) -> str:
+    """What a plume's snapshot figure is drawn from: the scenario, the plume file (its content
+    key and identity) and the plotting code. ``simulate --plot`` redraws only when it
+    changed (drawing three figures took seconds of every ``make reproduce``)."""
+    import importlib.util
+
+    from sourcetrack import __version__
+    from sourcetrack.hashing import content_hash
+    from sourcetrack.sim.store import read_key
+
+    spec = importlib.util.find_spec("sourcetrack.plotting")
+    code = Path(spec.origin).stat() if spec and spec.origin else None
+    st = plume_path.stat()
+    return content_hash([sc.content_key(), read_key(plume_path), st.st_size, st.st_mtime_ns,
+                         __version__, code and (code.st_size, code.st_mtime_ns)])
+
+
+def _read_text(path: Path) -> str | None:
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return None
 
 
 @contextlib.contextmanager
@@ -445,6 +478,26 @@ class _StudyArgs:
 def _study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
                 min_trials, min_successes, max_trials, set_, force, dry_run) -> _StudyArgs:
     """Load and check the scenarios and the shared options (nothing written)."""
+    if backend == "loky" and not dry_run and (jobs is None or jobs > 1):
+        from joblib import cpu_count
+
+        from sourcetrack.campaign.backends import start_loky_workers
+
+        # The workers import while this process loads the scenarios and plans: by the first
+        # trial they are ready. Bad input stops them again at once (in the except below).
+        start_loky_workers(cpu_count() if jobs is None else jobs)
+    try:
+        return _checked_study_args(scenarios, methods, starts, out, plumes, jobs, backend,
+                                   scheduler, seed, min_trials, min_successes, max_trials,
+                                   set_, force, dry_run)
+    except BaseException:
+        _stop_workers()
+        raise
+
+
+def _checked_study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
+                        min_trials, min_successes, max_trials, set_, force,
+                        dry_run) -> _StudyArgs:
     loaded = _load(scenarios, set_)
     _check_dirs(out=out, plumes=plumes)
     cores = os.cpu_count() or 1

@@ -474,3 +474,22 @@ def test_compare_refuses_a_bad_alternative_before_running_anything(tmp_path, alt
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr
     assert not list(tmp_path.iterdir())
+
+
+def test_simulate_plot_redraws_only_what_changed(tmp_path):
+    """``simulate --plot`` on a cached plume keeps its figure when nothing it is drawn from
+    changed, and draws it again when the scenario did."""
+    scenario = str(SCENARIOS / "a.yaml")
+    short = ["--set", "plume.duration=30", "--set", "workspace.cell=10"]
+    png = tmp_path / "p" / "a.png"
+    first = _cli("simulate", scenario, "--out", str(tmp_path / "p"), "--plot", *short)
+    assert first.returncode == 0, first.stderr
+    drawn = png.stat().st_mtime_ns
+    again = _cli("simulate", scenario, "--out", str(tmp_path / "p"), "--plot", *short)
+    assert again.returncode == 0, again.stderr
+    assert f"snapshots {png} (cached)" in again.stdout
+    assert png.stat().st_mtime_ns == drawn
+    changed = _cli("simulate", scenario, "--out", str(tmp_path / "p"), "--plot", *short,
+                   "--set", "source.position=[100, 100]")
+    assert changed.returncode == 0, changed.stderr
+    assert "(cached)" not in changed.stdout and png.stat().st_mtime_ns != drawn

@@ -179,10 +179,12 @@ def _ensure_plumes(
     todo: list[tuple[Scenario, Path, str]],
     plumes: PlumeProvider,
     jobs: int,
+    meanwhile: Callable[[], None] = lambda: None,
 ) -> dict[str, Path | None]:
     """Plume file per plume content key (None: realised per trial); each distinct plume made
     once (in parallel if several). ``todo``: (scenario, its plume directory, its plume key),
-    the keys computed once by the caller."""
+    the keys computed once by the caller. ``meanwhile`` runs here while the workers make or
+    check the plumes (after them, when this process does)."""
     by_key: dict[str, tuple[Scenario, Path]] = {}
     for s, directory, k in todo:
         by_key.setdefault(k, (s, directory))
@@ -191,6 +193,7 @@ def _ensure_plumes(
         executor = loky_executor(jobs)  # the study's own workers, kept for its trials
         futures = [submit_deaf(executor, _ensure_noting_warnings, plumes, s, d)
                    for _, (s, d) in work]
+        meanwhile()
         paths = []
         for future in futures:  # a worker's warnings would be lost with it: say them here
             path, notes = future.result()
@@ -199,6 +202,7 @@ def _ensure_plumes(
             paths.append(path)
     else:
         paths = [plumes.ensure(s, d) for _, (s, d) in work]
+        meanwhile()
     return {k: None if p is None else Path(p) for (k, _), p in zip(work, paths, strict=True)}
 
 
@@ -456,8 +460,15 @@ def run_studies(
             bar.note(f"plumes: {len({k for *_, k in todo})} plume(s) for {len(todo)} "
                      f"scenario(s) -> {', '.join(where[:3])}{' ...' if len(where) > 3 else ''}")
             t_plumes = time.perf_counter()
-            by_key = _ensure_plumes(todo, plumes, jobs)
-            plumes_s = round(time.perf_counter() - t_plumes, 3)
+            prepare_s = []
+
+            def prepare() -> None:  # e.g. JIT kernels compiled once, not per worker
+                t0 = time.perf_counter()
+                runner.prepare(list(methods))
+                prepare_s.append(time.perf_counter() - t0)
+
+            by_key = _ensure_plumes(todo, plumes, jobs, meanwhile=prepare)
+            plumes_s = round(time.perf_counter() - t_plumes - sum(prepare_s), 3)
             for t, keys in zip(targets, plume_keys_of, strict=True):
                 if not t.pending:
                     continue
@@ -466,7 +477,6 @@ def run_studies(
                 t.meta["plumes"] = {name: None if p is None else str(p)
                                     for name, p in t.plume_paths.items()}
                 t.meta["run"]["plumes_s"] = plumes_s
-            runner.prepare(list(methods))  # e.g. JIT kernels compiled once, not per worker
         if on_start is not None:
             on_start()
         for t in targets:
@@ -541,10 +551,24 @@ def _place_log(source: Path, dest: Path, move: bool) -> None:
             shutil.copyfile(source, tmp)
 
 
+def _import_in_background(name: str) -> None:
+    """Import ``name`` in a thread while this process mostly waits for results, so that the
+    study's final writes (trials.parquet: pyarrow, about 0.3 s to import) do not pay it."""
+    import importlib
+    import threading
+
+    def load() -> None:
+        with contextlib.suppress(Exception):
+            importlib.import_module(name)
+
+    threading.Thread(target=load, name=f"import {name}", daemon=True).start()
+
+
 def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressBar,
              runner_name: str, t_start: float) -> None:
     """Dispatch what is due in every study, store each result (in every study that has its
     key) as it arrives, re-plan."""
+    _import_in_background("pyarrow.parquet")
     inflight: set[str] = set()
     owners: dict[str, list[tuple[_Target, Any, int]]] = {}
     for t in targets:
