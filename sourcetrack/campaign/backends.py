@@ -436,6 +436,9 @@ class LokyRunner:
         study of this process."""
         if self._running:
             self._kill_workers(list(self._running))
+            for spec in self._running.values():  # killed mid-trial: no marker left behind
+                with contextlib.suppress(FileNotFoundError):
+                    (self.trials_dir / f".{spec.key}.running").unlink()
             self._running.clear()
         self._queue.clear()
         self._suspects.clear()
