@@ -170,9 +170,26 @@ def _share_dir() -> Path:
         import atexit
         import tempfile
 
-        _SHARE_DIR.append(Path(tempfile.mkdtemp(prefix="sourcetrack-plumes-")))
+        _remove_orphans(Path(tempfile.gettempdir()))
+        _SHARE_DIR.append(Path(tempfile.mkdtemp(prefix=f"sourcetrack-plumes-{os.getpid()}-")))
         atexit.register(_remove_shared)
     return _SHARE_DIR[0]
+
+
+def _remove_orphans(tmp: Path) -> None:
+    """The directories of processes that were killed (no exit handler ran): their pid is gone."""
+    import shutil
+
+    for orphan in tmp.glob("sourcetrack-plumes-*-*"):
+        pid = orphan.name.split("-")[2]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(orphan, ignore_errors=True)
+        except OSError:
+            pass  # alive (another user's, or not ours to signal)
 
 
 def _remove_shared() -> None:

@@ -121,3 +121,27 @@ def test_ctrl_c_between_two_results_says_nothing_of_joblib(tmp_path, monkeypatch
     said = [str(w.message) for w in caught]
     assert not [m for m in said if "tasks which were" in m or "You could benefit" in m], said
     assert json.loads((tmp_path / "out" / "study.json").read_text())["status"] == "interrupted"
+
+
+def test_decoded_plumes_of_a_killed_process_are_removed(tmp_path, monkeypatch):
+    """A process killed before its exit handler leaves its decoded plumes in the temporary
+    directory; the next process that shares plumes removes them (a live one's stay)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from sourcetrack.campaign import backends
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(backends, "_SHARE_DIR", [])
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    orphan = tmp_path / f"sourcetrack-plumes-{dead}-abc"
+    alive = tmp_path / f"sourcetrack-plumes-{os.getppid()}-abc"
+    for d in (orphan, alive):
+        d.mkdir()
+        (d / "x.pkl").write_bytes(b"0")
+    mine = backends._share_dir()
+    assert not orphan.exists() and alive.exists() and mine.parent == tmp_path
+    backends._remove_shared()
+    assert not mine.exists()
