@@ -47,7 +47,9 @@ from sourcetrack.campaign.backends import (
     DaskRunner,
     LokyRunner,
     Runner,
+    loky_executor,
     start_loky_workers,
+    submit_deaf,
 )
 from sourcetrack.campaign.checks import (
     BACKENDS,
@@ -177,27 +179,30 @@ def _ensure_plumes(
     todo: list[tuple[Scenario, Path, str]],
     plumes: PlumeProvider,
     jobs: int,
+    meanwhile: Callable[[], None] = lambda: None,
 ) -> dict[str, Path | None]:
     """Plume file per plume content key (None: realised per trial); each distinct plume made
     once (in parallel if several). ``todo``: (scenario, its plume directory, its plume key),
-    the keys computed once by the caller."""
+    the keys computed once by the caller. ``meanwhile`` runs here while the workers make or
+    check the plumes (after them, when this process does)."""
     by_key: dict[str, tuple[Scenario, Path]] = {}
     for s, directory, k in todo:
         by_key.setdefault(k, (s, directory))
     work = list(by_key.items())
     if len(work) > 1 and jobs > 1:
-        from joblib import Parallel, delayed
-
-        start_loky_workers(min(jobs, len(work)))
-        made = Parallel(n_jobs=min(jobs, len(work)), backend="loky")(
-            delayed(_ensure_noting_warnings)(plumes, s, d) for _, (s, d) in work)
+        executor = loky_executor(jobs)  # the study's own workers, kept for its trials
+        futures = [submit_deaf(executor, _ensure_noting_warnings, plumes, s, d)
+                   for _, (s, d) in work]
+        meanwhile()
         paths = []
-        for path, notes in made:  # a worker's warnings would be lost with it: say them here
+        for future in futures:  # a worker's warnings would be lost with it: say them here
+            path, notes = future.result()
             for note in notes:
                 warnings.warn(note, stacklevel=2)
             paths.append(path)
     else:
         paths = [plumes.ensure(s, d) for _, (s, d) in work]
+        meanwhile()
     return {k: None if p is None else Path(p) for (k, _), p in zip(work, paths, strict=True)}
 
 
@@ -305,7 +310,8 @@ class _Target:
 
     def write_outputs(self, status: str, t_start: float,
                       summary: dict[str, Any] | None = None) -> None:
-        write_trials_csv(self.trials_csv, self.plan.rows())
+        # trials.parquet when the run stops; meanwhile it is the last run's (a subset)
+        write_trials_csv(self.trials_csv, self.plan.rows(), parquet=status != "running")
         meta = self.meta
         meta["status"] = status
         if summary is not None:
@@ -406,6 +412,13 @@ def run_studies(
         t, c = first_pending
         check_picklable({"the trial runner": runner, "the plume provider": plumes,
                          "a trial specification": t.plan.spec(c, 1)})
+        # No more workers than trials can run at once: the first round is the widest.
+        first_round = {c.keys[j - 1] for t in targets for c, p in t.initial for j in p.todo}
+        jobs = min(jobs, max(1, len(first_round)))
+        if backend == "loky" and jobs > 1:
+            # Their start-up (imports) overlaps the rest of the set-up here; nothing is
+            # written by it, and a failure below leaves them idle until this process exits.
+            start_loky_workers(jobs)
 
     bar = ProgressBar(sys.stderr.isatty() if progress is None else progress)
     versions = _versions(backend)
@@ -447,8 +460,15 @@ def run_studies(
             bar.note(f"plumes: {len({k for *_, k in todo})} plume(s) for {len(todo)} "
                      f"scenario(s) -> {', '.join(where[:3])}{' ...' if len(where) > 3 else ''}")
             t_plumes = time.perf_counter()
-            by_key = _ensure_plumes(todo, plumes, jobs)
-            plumes_s = round(time.perf_counter() - t_plumes, 3)
+            prepare_s = []
+
+            def prepare() -> None:  # e.g. JIT kernels compiled once, not per worker
+                t0 = time.perf_counter()
+                runner.prepare(list(methods))
+                prepare_s.append(time.perf_counter() - t0)
+
+            by_key = _ensure_plumes(todo, plumes, jobs, meanwhile=prepare)
+            plumes_s = round(time.perf_counter() - t_plumes - sum(prepare_s), 3)
             for t, keys in zip(targets, plume_keys_of, strict=True):
                 if not t.pending:
                     continue
@@ -457,7 +477,6 @@ def run_studies(
                 t.meta["plumes"] = {name: None if p is None else str(p)
                                     for name, p in t.plume_paths.items()}
                 t.meta["run"]["plumes_s"] = plumes_s
-            runner.prepare(list(methods))  # e.g. JIT kernels compiled once, not per worker
         if on_start is not None:
             on_start()
         for t in targets:
@@ -465,9 +484,6 @@ def run_studies(
             t.started = True
             t.write_outputs("running", t_start)
         if todo:
-            # No more workers than trials can run at once: the first round is the widest.
-            first_round = {c.keys[j - 1] for t in targets for c, p in t.initial for j in p.todo}
-            jobs = min(jobs, max(1, len(first_round)))
             if backend == "dask":
                 pool = DaskRunner(scheduler, jobs, runner, write_logs, trial_timeout_s)
             else:
@@ -535,10 +551,24 @@ def _place_log(source: Path, dest: Path, move: bool) -> None:
             shutil.copyfile(source, tmp)
 
 
+def _import_in_background(name: str) -> None:
+    """Import ``name`` in a thread while this process mostly waits for results, so that the
+    study's final writes (trials.parquet: pyarrow, about 0.3 s to import) do not pay it."""
+    import importlib
+    import threading
+
+    def load() -> None:
+        with contextlib.suppress(Exception):
+            importlib.import_module(name)
+
+    threading.Thread(target=load, name=f"import {name}", daemon=True).start()
+
+
 def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressBar,
              runner_name: str, t_start: float) -> None:
     """Dispatch what is due in every study, store each result (in every study that has its
     key) as it arrives, re-plan."""
+    _import_in_background("pyarrow.parquet")
     inflight: set[str] = set()
     owners: dict[str, list[tuple[_Target, Any, int]]] = {}
     for t in targets:
@@ -589,7 +619,7 @@ def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressB
             if time.perf_counter() - last_csv > CSV_INTERVAL_S:
                 for t in targets:
                     if id(t) in dirty:
-                        write_trials_csv(t.trials_csv, t.plan.rows())
+                        write_trials_csv(t.trials_csv, t.plan.rows(), parquet=False)
                 dirty.clear()
                 last_csv = time.perf_counter()
             status = dispatch()

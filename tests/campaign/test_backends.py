@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 
 import pandas as pd
@@ -44,6 +45,10 @@ def test_workers_load_each_plume_once(loky_rows):
     per_process = Counter((pid, name) for pid, name in loads)
     assert max(per_process.values()) == 1  # never once per trial
     assert len(loads) < two.executed
+    # jobs=2: each plume file is decoded once for both workers (they map that one copy),
+    # not once per worker; the jobs=1 study loaded them in this process.
+    in_workers = Counter(name for pid, name in loads if int(pid) != os.getpid())
+    assert sorted(in_workers.values()) == [1] * len(SCENARIOS), loads
 
 
 def test_dead_worker_becomes_an_error_row(tmp_path):
@@ -116,3 +121,27 @@ def test_ctrl_c_between_two_results_says_nothing_of_joblib(tmp_path, monkeypatch
     said = [str(w.message) for w in caught]
     assert not [m for m in said if "tasks which were" in m or "You could benefit" in m], said
     assert json.loads((tmp_path / "out" / "study.json").read_text())["status"] == "interrupted"
+
+
+def test_decoded_plumes_of_a_killed_process_are_removed(tmp_path, monkeypatch):
+    """A process killed before its exit handler leaves its decoded plumes in the temporary
+    directory; the next process that shares plumes removes them (a live one's stay)."""
+    import subprocess
+    import sys
+    import tempfile
+
+    from sourcetrack.campaign import backends
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(backends, "_SHARE_DIR", [])
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    orphan = tmp_path / f"sourcetrack-plumes-{dead}-abc"
+    alive = tmp_path / f"sourcetrack-plumes-{os.getppid()}-abc"
+    for d in (orphan, alive):
+        d.mkdir()
+        (d / "x.pkl").write_bytes(b"0")
+    mine = backends._share_dir()
+    assert not orphan.exists() and alive.exists() and mine.parent == tmp_path
+    backends._remove_shared()
+    assert not mine.exists()
