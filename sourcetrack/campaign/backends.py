@@ -158,6 +158,12 @@ def kill_loky_workers(executor: Any, futures: Sequence[Any] = (), wait_s: float 
         wait(futures, timeout=wait_s)
 
 
+def file_ident(path: str | Path) -> str:
+    """A plume file's identity: its path, modification time and size (a rewrite changes it)."""
+    st = os.stat(path)
+    return f"{path}|{st.st_mtime_ns}|{st.st_size}"
+
+
 _STARTING: dict[str, tuple[Any, list[Any]]] = {}  # the executor and its start-up no-ops
 _SHARED: dict[str, SharedPlume] = {}  # plume file identity -> its decoded copy
 _SHARE_DIR: list[Path] = []
@@ -279,11 +285,11 @@ class LokyRunner:
         (e.g. no space for the copy) is loaded by each worker from its file, as before."""
         self._unshared = False
         todo: dict[str, tuple[str, Any]] = {}
+        idents: dict[str, str] = {}
         for key, ref in self._refs.items():
             if not isinstance(ref, PlumePath):
                 continue
-            st = os.stat(ref.path)
-            ident = f"{ref.path}|{st.st_mtime_ns}|{st.st_size}"
+            ident = idents[key] = file_ident(ref.path)
             if ident in _SHARED:
                 self._refs[key] = _SHARED[ident]
             elif ident not in todo:
@@ -293,12 +299,9 @@ class LokyRunner:
         for ident, (source, fut) in todo.items():
             with contextlib.suppress(Exception):
                 _SHARED[ident] = SharedPlume(fut.result(), source)
-        for key, ref in self._refs.items():
-            if isinstance(ref, PlumePath):
-                st = os.stat(ref.path)
-                shared = _SHARED.get(f"{ref.path}|{st.st_mtime_ns}|{st.st_size}")
-                if shared is not None:
-                    self._refs[key] = shared
+        for key, ident in idents.items():
+            if ident in _SHARED:
+                self._refs[key] = _SHARED[ident]
 
     def submit(self, specs: Sequence[TrialSpec]) -> None:
         self._queue.extend(specs)
@@ -318,7 +321,10 @@ class LokyRunner:
         )
 
     def _pool(self) -> Any:
-        if self._executor is None:
+        # A worker that died outside a trial (decoding a plume) leaves the executor broken:
+        # the next submit would raise, so take the process's replacement instead.
+        flags = getattr(self._executor, "_flags", None)
+        if self._executor is None or (flags is not None and flags.broken is not None):
             self._executor = ready_loky_executor(self.jobs)
         return self._executor
 
@@ -378,20 +384,22 @@ class LokyRunner:
                 out.append((self.trials_dir / f".{spec.key}.running").stat().st_mtime)
         return out
 
+    def _clock_start(self) -> float:
+        """When the timeout's clock started: the oldest running trial's marker, or the last
+        progress when none has started (a worker stuck before its trial)."""
+        started = self._started()
+        return min(started) if started else self._progress_t
+
     def _wait_s(self) -> float | None:
         """How long to wait for a result before checking for a stalled trial."""
         if self.timeout_s is None:
             return None
-        started = self._started()
-        first = min(started) if started else self._progress_t
-        return max(0.05, first + self.timeout_s - time.time())
+        return max(0.05, self._clock_start() + self.timeout_s - time.time())
 
     def _stalled(self) -> bool:
         """A trial has run for ``timeout_s``, or nothing has started nor finished for that
-        long (a worker stuck before its trial)."""
-        started = self._started()
-        first = min(started) if started else self._progress_t
-        return time.time() - first >= self.timeout_s
+        long."""
+        return time.time() - self._clock_start() >= self.timeout_s
 
     def _kill_workers(self, futures: Sequence[Any] = ()) -> None:
         executor, self._executor = self._executor, None
@@ -528,8 +536,7 @@ class DaskRunner:
             self._refs[scenario_key] = None
             return
         path = Path(path).resolve()
-        st = path.stat()
-        ident = f"{path}|{st.st_mtime_ns}|{st.st_size}"
+        ident = file_ident(path)
         # One name per study run, so concurrent studies on one cluster never share a plugin.
         cache_key = hashlib.sha256(ident.encode()).hexdigest()[:16] + "-" + self._nonce
         if cache_key not in self._plugins:

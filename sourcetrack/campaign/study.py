@@ -255,8 +255,9 @@ def run_study(
     ``runner`` runs the trials (``trial_fn`` with ``plumes`` makes one, for tests and simple
     alternatives); ``known_methods`` (default: the tracker registry) is for runners whose
     methods are not trackers. ``trial_timeout_s`` bounds one
-    trial's running time (dask: per trial; loky: a round with no result for that long is
-    aborted and its running trials rerun alone; not enforced with ``jobs=1``).
+    trial's running time, counted from when the trial starts (dask: per trial; loky: its
+    workers are killed and the trials that were running rerun alone; not enforced with
+    ``jobs=1``).
     ``replace``: allow a run that covers fewer scenarios, methods or starts than the study
     already in ``out_dir``, or a scenario of the same name whose settings changed (its
     trials.csv and study.json then describe the new set; the stored trials stay on disk, keyed

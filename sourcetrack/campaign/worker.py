@@ -101,28 +101,25 @@ def _plume(ref: Any, plumes: PlumeProvider | None) -> Any:
                 f"plume {ref.cache_key} is not installed in this dask worker"
             ) from None
     if isinstance(ref, SharedPlume):
-        plume = _PLUMES.get((ref.path, 0, 0))
-        if plume is None:
-            import joblib
+        import joblib
 
-            plume = joblib.load(ref.path, mmap_mode="c")
-            _PLUMES[(ref.path, 0, 0)] = plume
-            while len(_PLUMES) > PLUME_CACHE_SIZE:
-                _PLUMES.popitem(last=False)
-        return plume
+        return _cached((ref.path, 0, 0), lambda: joblib.load(ref.path, mmap_mode="c"))
     if not isinstance(ref, PlumePath):
         return ref  # the plume itself
+    assert plumes is not None
     st = os.stat(ref.path)
-    cache_key = (ref.path, st.st_mtime_ns, st.st_size)
-    plume = _PLUMES.get(cache_key)
+    return _cached((ref.path, st.st_mtime_ns, st.st_size), lambda: plumes.load(Path(ref.path)))
+
+
+def _cached(key: tuple[str, int, int], load: Any) -> Any:
+    """The worker's plume for ``key``, loaded on a miss; the least recently used go first."""
+    plume = _PLUMES.get(key)
     if plume is None:
-        assert plumes is not None
-        plume = plumes.load(Path(ref.path))
-        _PLUMES[cache_key] = plume
+        plume = _PLUMES[key] = load()
         while len(_PLUMES) > PLUME_CACHE_SIZE:
             _PLUMES.popitem(last=False)
     else:
-        _PLUMES.move_to_end(cache_key)
+        _PLUMES.move_to_end(key)
     return plume
 
 

@@ -177,6 +177,21 @@ class FakePlumes:
         return Path(path).read_text()
 
 
+class DecodeKillsAWorker(FakePlumes):
+    """The first load in a worker process kills that worker (a plume decode that runs out of
+    memory, say); every later load, in any process, works."""
+
+    def __init__(self, marker: Path):
+        self.parent_pid = os.getpid()
+        self.marker = Path(marker)
+
+    def load(self, path: Path) -> Any:
+        if os.getpid() != self.parent_pid and not self.marker.exists():
+            self.marker.touch()
+            os._exit(3)
+        return super().load(path)
+
+
 class RealisedPlumes(FakePlumes):
     """A provider with nothing to prepare: its fields are realised per trial."""
 

@@ -69,6 +69,19 @@ def test_dead_worker_becomes_an_error_row(tmp_path):
     assert len(df) == 2 * 4
 
 
+def test_a_worker_dying_while_decoding_a_plume_does_not_stop_the_study(tmp_path):
+    """The shared decode's dead worker breaks the executor; the trials then get a new one
+    and load the plume from its file (before: loky's TerminatedWorkerError escaped)."""
+    marker = tmp_path / "died"
+    summary = study(tmp_path, scenarios=SCENARIOS, methods=["all"], jobs=2,
+                    plumes=fakes.DecodeKillsAWorker(marker))
+    assert marker.exists()  # a worker did die
+    df = read(summary.trials_csv)
+    assert summary.errors == 0 and (df.status == "ok").all()
+    assert rows(summary).equals(rows(study(tmp_path, scenarios=SCENARIOS, methods=["all"],
+                                           out="jobs1", jobs=1)))
+
+
 def test_stuck_trial_times_out(tmp_path):
     summary = study(
         tmp_path,
