@@ -321,10 +321,6 @@ def _effect_word(eta: float) -> str:
 _TERM_WORDS = {"method": "Method", "variant": "Variant", "method:variant": "Interaction"}
 
 
-def _p_text(p: float) -> str:
-    return "p < 0.001" if p < 0.001 else f"p = {p:.3g}"
-
-
 def anova_reading(comp: Comparison) -> str:
     """One plain-language paragraph generated from the numbers of the type III table."""
     t3 = comp.anova[3].set_index("term")
@@ -339,7 +335,7 @@ def anova_reading(comp: Comparison) -> str:
         sig = r["p"] < ALPHA
         parts.append(
             f"{_TERM_WORDS[term]}: {'significant' if sig else 'not significant'} "
-            f"(F({int(r['df'])}, {res_df}) = {r['F']:.3g}, {_p_text(r['p'])}), partial η² = "
+            f"(F({int(r['df'])}, {res_df}) = {r['F']:.3g}, {tables.p_text(r['p'])}), partial η² = "
             f"{r['partial_eta_sq']:.3f} ({_effect_word(r['partial_eta_sq'])} by Cohen's "
             "benchmarks)."
         )
@@ -381,7 +377,7 @@ def levene_reading(comp: Comparison) -> str:
         if math.isnan(r.p):
             bits.append(f"{name}: undefined (no within-cell spread)")
         else:
-            bits.append(f"{name}: W({r.df1}, {r.df2}) = {r.statistic:.3g}, {_p_text(r.p)}")
+            bits.append(f"{name}: W({r.df1}, {r.df2}) = {r.statistic:.3g}, {tables.p_text(r.p)}")
     verdict = {c: (not math.isnan(lv[c].p)) and lv[c].p < ALPHA for c in ("median", "mean")}
     if verdict["median"] and verdict["mean"]:
         tail = ("Both reject equal variances at 0.05: the ANOVA's homogeneity assumption is "
@@ -554,10 +550,6 @@ def build_document(
     return doc
 
 
-def _csv(frame: pd.DataFrame) -> str:
-    return frame.to_csv(index=False, lineterminator="\n")
-
-
 def write_atomic(path: Path, data: bytes | str) -> None:
     """Write-then-rename, so a failed report never leaves a half file."""
     write_bytes_atomic(path, data.encode("utf-8") if isinstance(data, str) else data)
@@ -616,6 +608,12 @@ def strip_blocks(data: StudyData, methods: Sequence[str], variants: Sequence[str
 
 SENSITIVITY_FILES: tuple[str, ...] = (
     "sensitivity.csv", "sensitivity_success.png", "sensitivity_success.pdf",
+)
+#: Files a report writes only when it has their section: an earlier run's copy is removed
+#: when this run has none, so the directory never holds a table the report does not describe.
+OPTIONAL_OUTPUTS: tuple[str, ...] = (
+    *SENSITIVITY_FILES, exploration.FILE_NAME, "anova_localised.csv", "mcnemar.csv",
+    "wilcoxon.csv", "km.csv", "logrank.csv",
 )
 
 
@@ -746,19 +744,20 @@ def build_report(
     if sens is not None:
         analysis["sensitivity"] = sens.summary()
     text_outputs = {
-        "success_rates.csv": _csv(tables.success_frame(table)),
+        "success_rates.csv": tables.csv_text(tables.success_frame(table)),
         "success_rates.md": tables.success_markdown(table),
         "success_rates.tex": tables.success_latex(table),
-        "anova.csv": _csv(anova_frame(comps)),
-        "levene.csv": _csv(levene_frame(comps)),
+        "anova.csv": tables.csv_text(anova_frame(comps)),
+        "levene.csv": tables.csv_text(levene_frame(comps)),
     }
     if comps_localised is not None:
-        text_outputs["anova_localised.csv"] = _csv(anova_frame(comps_localised))
+        text_outputs["anova_localised.csv"] = tables.csv_text(anova_frame(comps_localised))
     text_outputs.update(beyond.outputs())
     if sens is not None:
         text_outputs["sensitivity.csv"] = sens.csv()
     if explore_cells is not None:
-        text_outputs[exploration.FILE_NAME] = _csv(exploration.explore_frame(explore_cells))
+        text_outputs[exploration.FILE_NAME] = tables.csv_text(
+            exploration.explore_frame(explore_cells))
     text_outputs.update({
         "analysis.json": json.dumps(analysis, indent=2) + "\n",
         "report.md": d.to_markdown(doc),
@@ -777,9 +776,8 @@ def build_report(
             old.unlink(missing_ok=True)
     for name, text in text_outputs.items():  # the reports last: they refer to the rest
         write_atomic(out / name, text)
-    if sens is None:  # a sensitivity section from an earlier run would no longer be described
-        for name in SENSITIVITY_FILES:
+    written = set(text_outputs) | {f"{f.name}.{ext}" for f in figs for ext in ("png", "pdf")}
+    for name in OPTIONAL_OUTPUTS:
+        if name not in written:
             (out / name).unlink(missing_ok=True)
-    if explore_cells is None:  # likewise an earlier run's exploration table
-        (out / exploration.FILE_NAME).unlink(missing_ok=True)
     return out

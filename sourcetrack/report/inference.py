@@ -66,9 +66,7 @@ class Inference:
     # ------------------------------------------------------------------ outputs
     def outputs(self) -> dict[str, str]:
         """The CSV files of the section (full precision)."""
-        def csv(frame: pd.DataFrame) -> str:
-            return frame.to_csv(index=False, lineterminator="\n")
-
+        csv = tables.csv_text
         out = {"glm.csv": csv(self.glm.frame())}
         if self.mcnemar:
             out["mcnemar.csv"] = csv(mcnemar_frame(self.mcnemar))

@@ -42,7 +42,7 @@ from sourcetrack.report.stats import (
     order_methods,
     wilson_interval,
 )
-from sourcetrack.report.tables import p_text
+from sourcetrack.report.tables import csv_text, p_text
 from sourcetrack.sweep_manifest import FILE_NAME, SweepManifest, read_sweep_manifest
 
 
@@ -214,7 +214,7 @@ def summary_frame(data: SweepData, methods: Sequence[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def cells_frame(data: SweepData, methods: Sequence[str]) -> pd.DataFrame:
+def cells_frame(data: SweepData) -> pd.DataFrame:
     """One row per point, method and variant: trials, successes, localised."""
     g = data.trials.groupby(["point", *data.fields, "method", "variant"], sort=False)
     out = g.agg(trials=("success", "size"), successes=("success", "sum"),
@@ -486,8 +486,8 @@ def build_sweep_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
             for f in data.fields for m in methods],
     }
     texts = {
-        "sweep_summary.csv": summary.to_csv(index=False, lineterminator="\n"),
-        "sweep_cells.csv": cells_frame(data, methods).to_csv(index=False, lineterminator="\n"),
+        "sweep_summary.csv": csv_text(summary),
+        "sweep_cells.csv": csv_text(cells_frame(data)),
         "analysis.json": json.dumps(analysis, indent=2) + "\n",
         "report.md": d.to_markdown(doc),
         "report.html": d.to_html(doc),

@@ -285,6 +285,11 @@ def fmt_num(x: float, digits: int = 4) -> str:
     return f"{x:.1f}" if ax >= 1000 else f"{x:.{digits}g}"
 
 
+def csv_text(frame: pd.DataFrame) -> str:
+    """A table file's text: no index, Unix line ends (the same bytes on every platform)."""
+    return frame.to_csv(index=False, lineterminator="\n")
+
+
 def p_text(p: float | None) -> str:
     """A p-value in a sentence: "p < 0.001", "p = 0.0123" (3 significant digits)."""
     if p is None or math.isnan(p):

@@ -420,3 +420,15 @@ def test_beyond_the_paper_degrades_with_a_reason(tmp_path: Path, case: str) -> N
     }[case]
     for needle in expected:
         assert needle in section, needle
+
+
+def test_a_report_over_an_earlier_one_leaves_only_its_own_files(
+        paired_report: Path, tmp_path: Path) -> None:
+    """An earlier report's optional tables (McNemar, Wilcoxon, Kaplan–Meier, ...) are removed
+    when the new report has no such section: the directory holds what a fresh one would."""
+    reused = tmp_path / "reused"
+    shutil.copytree(paired_report, reused)
+    study = _study(tmp_path / "one", "unbalanced", STUDY_JSON)
+    fresh = build_report(study, tmp_path / "fresh")
+    build_report(study, reused)
+    assert {p.name for p in reused.iterdir()} == {p.name for p in fresh.iterdir()}

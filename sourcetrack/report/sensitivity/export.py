@@ -15,6 +15,7 @@ from sourcetrack.report.sensitivity.cells import cell_stats, overall_stats, with
 from sourcetrack.report.sensitivity.comparison import AlternativeResult
 from sourcetrack.report.sensitivity.study import Study
 from sourcetrack.report.stats import natural_key, order_methods, wilson_interval
+from sourcetrack.report.tables import csv_text
 
 CSV_COLUMNS: tuple[str, ...] = (
     "study", "label", "method", "variant", "trials", "successes", "success_rate",
@@ -58,7 +59,7 @@ class Sensitivity:
         return pd.DataFrame(rows, columns=list(CSV_COLUMNS))
 
     def csv(self) -> str:
-        return self.frame().to_csv(index=False, lineterminator="\n")
+        return csv_text(self.frame())
 
     def summary(self) -> list[dict[str, Any]]:
         """analysis.json entry: what was compared with what, and how variants were paired."""
