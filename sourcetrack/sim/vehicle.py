@@ -219,18 +219,13 @@ class BlueBoat:
                 self._noise[0] = a * self._noise[0] + b * z[2 * k]
                 self._noise[1] = a * self._noise[1] + b * z[2 * k + 1]
                 nx, ny = self._noise
-            if self.flow_at is None and self.is_land is None:
-                s.x_m += (fraction * self.flow[0] + nx) * dt
-                s.y_m += (fraction * self.flow[1] + ny) * dt
-                self._clamp()
-            else:
-                fx, fy = self.local_flow(s.x_m, s.y_m)
-                x0, y0 = s.x_m, s.y_m
-                s.x_m += (fraction * fx + nx) * dt
-                s.y_m += (fraction * fy + ny) * dt
-                self._clamp()
-                if self.is_land is not None:
-                    s.x_m, s.y_m, _ = self._ashore(x0, y0, s.x_m, s.y_m)
+            fx, fy = self.local_flow(s.x_m, s.y_m)  # a site: open water returned above
+            x0, y0 = s.x_m, s.y_m
+            s.x_m += (fraction * fx + nx) * dt
+            s.y_m += (fraction * fy + ny) * dt
+            self._clamp()
+            if self.is_land is not None:
+                s.x_m, s.y_m, _ = self._ashore(x0, y0, s.x_m, s.y_m)
             self.t_s += dt
 
     def advance(

@@ -183,18 +183,6 @@ def binned_prefix_dd(
             lo[a, b] += lo[a - 1, b] + e
 
 
-@njit(cache=True)
-def _query(hi: np.ndarray, lo: np.ndarray, ia0: int, ia1: int, ib0: int, ib1: int) -> float:
-    """Sum over bins [ia0, ia1] × [ib0, ib1] (inclusive; empty if reversed)."""
-    if ia0 > ia1 or ib0 > ib1:
-        return 0.0
-    s, e1 = two_sum(hi[ia1 + 1, ib1 + 1], -hi[ia0, ib1 + 1])
-    s, e2 = two_sum(s, -hi[ia1 + 1, ib0])
-    s, e3 = two_sum(s, hi[ia0, ib0])
-    tail = lo[ia1 + 1, ib1 + 1] - lo[ia0, ib1 + 1] - lo[ia1 + 1, ib0] + lo[ia0, ib0]
-    return s + (e1 + e2 + e3 + tail)
-
-
 @njit(cache=True, inline="always")
 def outer_bounds(r: int, ia: int, ib: int, last: int) -> tuple[int, int, int, int]:
     """Bin rectangle [ia0, ia1] × [ib0, ib1] of outer region ``r`` (9..24) for a candidate
