@@ -571,40 +571,64 @@ def compare(
     dry_run: DryRunOpt = False,
     alternative: Annotated[list[str] | None, typer.Option(
         metavar="LABEL:METHODS:FIELD=VALUE",
-        help="After the study, run a named alternative of it into OUT-LABEL, the same as "
+        help="Beside the study, run a named alternative of it into OUT-LABEL, the same as "
              "'compare ... --out OUT-LABEL [--methods METHODS] --set FIELD=VALUE' (METHODS '-': "
-             "the same methods), in this process: its workers, and the scenarios, plumes and "
-             "compiled kernels they hold, serve every study (repeatable).")] = None,
+             "the same methods), on the same pool of workers: the studies run together, and "
+             "the scenarios, plumes and compiled kernels the workers hold serve every study "
+             "(repeatable).")] = None,
 ) -> None:
     """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
     args = _study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
                        min_trials, min_successes, max_trials, set_, force, dry_run)
     alternatives = [_parse_alternative(a, out, scenarios, set_) for a in alternative or []]
-    runs = [(out, args.loaded, args.methods)]
-    runs += [(alt_out, alt_loaded, args.methods if alt_methods is None else alt_methods)
-             for _label, alt_out, alt_loaded, alt_methods in alternatives]
-    status = 0
-    for i, (run_out, run_loaded, run_methods) in enumerate(runs):
-        if i and dry_run:
-            break  # a dry run previews the study itself
-        if i:
-            _say(f"# alternative {alternatives[i - 1][0]}: {run_out}")
-        names = {**args.names, "replace": (str(run_out), "--force")}
+    if dry_run or not alternatives:  # a dry run previews the study itself
         try:
-            summary = _run_compare(run_loaded, run_out, {**args.run, "methods": run_methods})
+            summary = _run_compare(args.loaded, out, args.run)
         except InputError as exc:
-            raise renamed(exc, names) from None
+            raise renamed(exc, args.names) from None
         if dry_run:
-            _print_preview(run_loaded, scenarios, summary)
-            continue
-        if i == len(runs) - 1:
-            from sourcetrack.interrupts import ignore_interrupts_from_now
+            _print_preview(args.loaded, scenarios, summary)
+            return
+        summaries = [summary]
+    else:
+        try:
+            summaries = _run_with_alternatives(args, out, alternatives)
+        except InputError as exc:
+            raise renamed(exc, args.names) from None
+    from sourcetrack.interrupts import ignore_interrupts_from_now
 
-            ignore_interrupts_from_now()  # all saved complete: a Ctrl-C has nothing to stop
-            _stop_workers()
+    ignore_interrupts_from_now()  # all saved complete: a Ctrl-C has nothing to stop
+    _stop_workers()
+    status = 0
+    for i, summary in enumerate(summaries):
+        if i:
+            _say(f"# alternative {alternatives[i - 1][0]}: {summary.out_dir}")
         status = max(status, _print_compare(summary))
     if status:
         raise typer.Exit(status)
+
+
+def _run_with_alternatives(args, out: Path, alternatives) -> list:
+    """The study and its alternatives as one run on one pool of workers (``run_studies``):
+    each its own directory, exactly as separate runs leave them, but no study waits for the
+    last trials of the one before, and a trial an alternative's setting does not reach runs
+    once for both."""
+    import shutil
+
+    from sourcetrack.campaign.study import StudyDir, run_studies
+    from sourcetrack.trial import SimulatedTrials
+
+    plumes_dir = Path(args.run["plumes_dir"])
+    dirs = [StudyDir(list(args.loaded), out, {s.name: plumes_dir for s in args.loaded})]
+    dirs += [StudyDir(list(loaded), alt_out, {s.name: plumes_dir for s in loaded},
+                      None if methods is None else tuple(methods))
+             for _label, alt_out, loaded, methods in alternatives]
+    run = {k: v for k, v in args.run.items() if k != "plumes_dir"}
+    staging = out / ".staging"  # trial logs before they are placed in their studies
+    summaries = run_studies(dirs, runner=SimulatedTrials(on_compile=note),
+                            staging_dir=staging, **run)
+    shutil.rmtree(staging, ignore_errors=True)
+    return summaries
 
 
 def _stop_workers() -> None:

@@ -442,13 +442,17 @@ def _rows(study_dir: Path) -> list[list[str]]:
     return [[v for k, v in r.items() if k != "wall_s"] for r in rows]
 
 
-def test_compare_alternatives_give_the_rows_of_separate_studies(tmp_path):
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_compare_alternatives_give_the_rows_of_separate_studies(tmp_path, jobs):
+    """The study and its alternatives run together on one pool (in this process with one
+    job, on loky workers with two), each leaving what a separate run would."""
     plumes = str(tmp_path / "p")
-    proc = _cli("compare", str(SCENARIOS / "a.yaml"), *QUICK, "--methods", "proposed,bessel",
-                "--out", str(tmp_path / "s"), "--plumes", plumes,
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), *QUICK, "--jobs", jobs,
+                "--methods", "proposed,bessel", "--out", str(tmp_path / "s"), "--plumes", plumes,
                 "--alternative", "r20:bessel:tracker.bessel.emission_rate=20",
                 "--alternative", "arrival:-:guidance.policy=on_arrival")
     assert proc.returncode == 0, proc.stderr
+    assert not (tmp_path / "s" / ".staging").exists()
     assert "# alternative r20" in proc.stdout and "# alternative arrival" in proc.stdout
     for label, methods, field in (("r20", "bessel", "tracker.bessel.emission_rate=20"),
                                   ("arrival", "proposed,bessel", "guidance.policy=on_arrival")):
@@ -459,6 +463,30 @@ def test_compare_alternatives_give_the_rows_of_separate_studies(tmp_path):
         got, want = _rows(tmp_path / f"s-{label}"), _rows(tmp_path / f"alone-{label}")
         assert got == want and len(got) == 2 * len(methods.split(","))
     assert _rows(tmp_path / "s") != _rows(tmp_path / "s-arrival")  # the override took effect
+
+
+def test_compare_alternative_sharing_trials_stores_each_log_in_each_study(tmp_path):
+    """A Bessel setting does not reach proposed's trials: the same keys in both studies, run
+    once on the workers and placed in both directories (a link or copy, then the move)."""
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), *QUICK, "--jobs", "2",
+                "--methods", "proposed,bessel", "--out", str(tmp_path / "s"), "--plumes",
+                str(tmp_path / "p"), "--alternative", "r20:-:tracker.bessel.emission_rate=20")
+    assert proc.returncode == 0, proc.stderr
+    import csv
+
+    logs = {}
+    for name in ("s", "s-r20"):
+        with open(tmp_path / name / "trials.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert rows and all(r["log"] for r in rows)
+        for r in rows:
+            assert (tmp_path / name / "trials" / r["log"]).is_file(), (name, r["log"])
+        logs[name] = {r["method"]: r["log"] for r in rows}
+    assert logs["s"]["proposed"] == logs["s-r20"]["proposed"]  # the same trials
+    assert logs["s"]["bessel"] != logs["s-r20"]["bessel"]
+    shared = logs["s"]["proposed"]  # run once: one log file, linked into both studies
+    assert os.path.samefile(tmp_path / "s" / "trials" / shared,
+                            tmp_path / "s-r20" / "trials" / shared)
 
 
 @pytest.mark.parametrize(("alternative", "needle"), [

@@ -223,6 +223,8 @@ class StudyDir:
     scenarios: list[Scenario]
     out_dir: Path
     plumes_dirs: dict[str, Path]
+    methods: tuple[str, ...] | None = None  # None: the run's methods (a compare alternative
+    # may run fewer)
 
 
 def run_study(
@@ -351,9 +353,10 @@ def run_studies(
 ) -> list[StudySummary] | list[StudyPreview]:
     """Run (or resume) several studies with one pool of workers: each directory is a study
     of its own (records, trials.csv, study.json, lock), exactly as ``run_study`` would leave
-    it, and the same methods, starts, seed and sampling rule apply to all (see ``run_study``
-    for the arguments). A trial whose content key appears in several directories (a setting
-    that does not reach it) runs once and is stored in each.
+    it, and the same starts, seed and sampling rule apply to all (see ``run_study`` for the
+    arguments); ``methods`` too, unless a directory names its own (``StudyDir.methods``). A
+    trial whose content key appears in several directories (a setting that does not reach it)
+    runs once and is stored in each.
 
     ``staging_dir``: where loky workers write trial logs before they are moved into their
     directories; needed for more than one directory (one directory: its own trials/).
@@ -362,20 +365,22 @@ def run_studies(
     Returns one summary (or, with ``dry_run``, one preview) per directory, in order.
     """
     t_start = time.perf_counter()
-    dirs = [StudyDir(list(d.scenarios), Path(d.out_dir), dict(d.plumes_dirs)) for d in dirs]
+    dirs = [StudyDir(list(d.scenarios), Path(d.out_dir), dict(d.plumes_dirs),
+                     tuple(methods if d.methods is None else d.methods)) for d in dirs]
     if not dirs:
         raise InputError("no study to run")
     if len({d.out_dir.resolve() for d in dirs}) != len(dirs):
         raise ValueError("two studies of one run share a directory")
-    methods = list(methods)
+    methods = list(dict.fromkeys(m for d in dirs for m in d.methods or ()))
     rule = SamplingRule(min_trials, min_successes, max_trials)
     for d in dirs:
-        validate_arguments(d.scenarios, methods, starts, backend, scheduler, jobs, seed,
-                           known_methods, trial_timeout_s, d.out_dir)
+        validate_arguments(d.scenarios, list(d.methods or ()), starts, backend, scheduler, jobs,
+                           seed, known_methods, trial_timeout_s, d.out_dir)
     if not replace:
         for d in dirs:
-            refuse_narrowing(d.out_dir / FILE_NAME, d.scenarios, methods, starts)
-            refuse_changed_content(d.out_dir / FILE_NAME, d.scenarios, methods, starts)
+            own = list(d.methods or ())
+            refuse_narrowing(d.out_dir / FILE_NAME, d.scenarios, own, starts)
+            refuse_changed_content(d.out_dir / FILE_NAME, d.scenarios, own, starts)
     if runner is None:
         if trial_fn is None or plumes is None:
             raise TypeError("run_study needs a runner (sourcetrack.trial.SimulatedTrials()) "
@@ -403,7 +408,8 @@ def run_studies(
                 key_memo[ck] = plumes.key(sc)
             keys[sc.name] = key_memo[ck]
         plume_keys_of.append(keys)
-        plan = StudyPlan(d.scenarios, methods, starts, seed, rule, runner.name, keys)
+        plan = StudyPlan(d.scenarios, list(d.methods or ()), starts, seed, rule, runner.name,
+                         keys)
         targets.append(_Target(d, plan, TrialStore(d.out_dir), retry_errors))
     if dry_run:
         return [t.preview(rule) for t in targets]
@@ -428,8 +434,8 @@ def run_studies(
             "schema": RECORD_SCHEMA,
             "status": "running",
             "seed": seed,
-            "methods": methods,
-            "method_labels": {m: method_label(m) for m in methods},
+            "methods": list(t.where.methods or ()),
+            "method_labels": {m: method_label(m) for m in t.where.methods or ()},
             "starts": list(starts) if starts is not None else None,
             "sampling": asdict(rule),
             "retry_errors": retry_errors,
