@@ -218,7 +218,7 @@ class _PotentialLookup:
         g = sol.grid
         self.x0, self.y0, self.cell = g.x0, g.y0, g.cell_m
         self.nx, self.ny = g.nx, g.ny
-        self.fields = [a.tolist() for a in sol.centre_velocities()]  # u_x, v_x, u_y, v_y
+        self.fields = sol.centre_lists()  # u_x, v_x, u_y, v_y (read only)
         self.far = far
 
     @classmethod

@@ -47,6 +47,16 @@ class UnitFlows:
             out.append(np.where(water, 0.5 * (fy[:-1] + fy[1:]), 0.0))
         return tuple(out)  # (u_x, v_x, u_y, v_y)
 
+    def centre_lists(self) -> tuple[list[list[float]], ...]:
+        """``centre_velocities`` as nested Python lists (cached): what a per-point scalar
+        look-up indexes without numpy's per-call cost; built once per solution, not per
+        trial."""
+        cache = self.__dict__.get("_centre_lists")
+        if cache is None:
+            cache = tuple(a.tolist() for a in self.centre_velocities())
+            object.__setattr__(self, "_centre_lists", cache)
+        return cache
+
     @property
     def max_gain(self) -> float:
         """Largest speed for a unit far field in any direction (Cauchy–Schwarz bound)."""

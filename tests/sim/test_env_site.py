@@ -89,3 +89,12 @@ def test_the_scalar_current_lookup_is_the_fields_own(flow):
     for t, x, y in zip(ts, xs, ys, strict=True):
         u, v = flow.velocity_m_s(t, x, y)
         assert sampler._lookup(t, x, y) == (float(u), float(v))
+
+
+def test_the_scalar_lookup_tables_are_built_once_per_site_not_per_trial():
+    """Every trial builds its own sampler; the potential flow's centre velocities it indexes
+    are the site's (cached per content), not a new copy each time (6 ms a harbour trial)."""
+    sc = load_scenario(SCENARIOS / "site" / "harbour.yaml")
+    first, second = SiteSampler(sc), SiteSampler(sc)
+    assert first._lookup is not None and second._lookup is not None
+    assert first._lookup.fields is second._lookup.fields
