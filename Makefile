@@ -62,23 +62,30 @@ site: $(STAMP)
 	$(BIN)/python bench/harbour_study.py --out $(SITE)/study --plumes $(PLUMES) \
 		--trials $(SITE_TRIALS) --jobs $(JOBS) --table $(SITE)/table.md
 
-# One compare process runs the study and then each alternative (--alternative), so its workers,
-# and the scenarios, plumes and compiled kernels they hold, serve all of them (a process per
-# study paid its start-up, worker start and plume loads sixteen times).
+# One compare process runs the study and each alternative together on one pool of workers
+# (--alternative), so the workers, and the scenarios, plumes and compiled kernels they hold,
+# serve all of them and no study waits for the last trials of another. With ../shared present
+# the paper's own plume is one more pair of alternatives there: its scenario files
+# (--alternative-scenarios), alone and with the wave motion.
+EMPTY :=
+SPACE := $(EMPTY) $(EMPTY)
+COMMA := ,
+PAPER_PLUME_FILES := $(subst $(SPACE),$(COMMA),$(strip $(PAPER_SCENARIOS)))
 reproduce: $(STAMP)
 	$(BIN)/sourcetrack simulate $(SCENARIOS) --out $(PLUMES) --plot
-	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS) \
-		$(foreach alt,$(ALTERNATIVES),--alternative $(alt))
 	alts=""; for alt in $(ALTERNATIVES); do \
 		label=$${alt%%:*}; alts="$$alts --alternative $$label=$(STUDY)-$$label"; \
 	done; \
+	paper=""; \
 	if [ -d $(PAPER_FRAMES) ]; then \
-		$(BIN)/sourcetrack compare $(PAPER_SCENARIOS) --out $(STUDY)-paper-plume \
-			--plumes $(PLUMES) --jobs $(JOBS) \
-			--alternative wave-0.15:-:vehicle.drift_noise=0.15 || exit 1; \
+		paper="--alternative-scenarios paper-plume=$(PAPER_PLUME_FILES)"; \
+		paper="$$paper --alternative-scenarios paper-plume-wave-0.15=$(PAPER_PLUME_FILES)"; \
+		paper="$$paper --alternative paper-plume-wave-0.15:-:vehicle.drift_noise=0.15"; \
 		alts="$$alts --alternative paper-plume=$(STUDY)-paper-plume"; \
 		alts="$$alts --alternative paper-plume-wave-0.15=$(STUDY)-paper-plume-wave-0.15"; \
 	else echo "reproduce: $(PAPER_FRAMES) absent, skipping the paper-plume study"; fi; \
+	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS) \
+		$(foreach alt,$(ALTERNATIVES),--alternative $(alt)) $$paper || exit 1; \
 	$(BIN)/sourcetrack report $(STUDY) $$alts
 	@echo "reproduce: report at $(STUDY)/report/report.html (and report.md)"
 

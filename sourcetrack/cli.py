@@ -505,22 +505,7 @@ def _checked_study_args(scenarios, methods, starts, out, plumes, jobs, backend, 
         typer.echo(f"sourcetrack: warning: --jobs {jobs} is more than this machine's {cores} "
                    "cores; trials will compete for them", err=True)
     study = loaded[0].study
-    first_with_name: dict[str, Path] = {}
-    for path, sc in zip(scenarios, loaded, strict=True):
-        if sc.name in first_with_name:
-            raise InputError(f"is {sc.name!r}, as in {first_with_name[sc.name]}: variant names "
-                             "would clash", path=str(path), field="name")
-        first_with_name[sc.name] = path
-    for path, sc in zip(scenarios[1:], loaded[1:], strict=True):
-        if sc.study != study:
-            differing = [
-                k for k in type(study).model_fields if getattr(sc.study, k) != getattr(study, k)
-            ]
-            raise InputError(
-                f"differs from {scenarios[0]}'s; one study takes one study section",
-                path=str(path),
-                field=f"study.{differing[0]}",
-            )
+    _check_one_study(scenarios, loaded, study, scenarios[0])
     method_list = (
         [m.strip() for m in methods.split(",") if m.strip()]
         if methods is not None
@@ -552,6 +537,27 @@ def _checked_study_args(scenarios, methods, starts, out, plumes, jobs, backend, 
     return _StudyArgs(list(scenarios), loaded, study, method_list, names, run)
 
 
+def _check_one_study(paths, loaded, study, first) -> None:
+    """The scenarios of one study: distinct names (they name the variants) and the study
+    section of ``first`` (``study``) in every one (InputError naming the file and field)."""
+    first_with_name: dict[str, Path] = {}
+    for path, sc in zip(paths, loaded, strict=True):
+        if sc.name in first_with_name:
+            raise InputError(f"is {sc.name!r}, as in {first_with_name[sc.name]}: variant names "
+                             "would clash", path=str(path), field="name")
+        first_with_name[sc.name] = path
+    for path, sc in zip(paths, loaded, strict=True):
+        if sc.study != study:
+            differing = [
+                k for k in type(study).model_fields if getattr(sc.study, k) != getattr(study, k)
+            ]
+            raise InputError(
+                f"differs from {first}'s; one study takes one study section",
+                path=str(path),
+                field=f"study.{differing[0]}",
+            )
+
+
 @app.command()
 def compare(
     scenarios: ScenariosArg,
@@ -576,11 +582,23 @@ def compare(
              "the same methods), on the same pool of workers: the studies run together, and "
              "the scenarios, plumes and compiled kernels the workers hold serve every study "
              "(repeatable).")] = None,
+    alternative_scenarios: Annotated[list[str] | None, typer.Option(
+        metavar="LABEL=FILE,FILE,...",
+        help="The scenario files of alternative LABEL instead of the study's (the --alternative "
+             "of that label, or else an alternative of these files alone: 'compare FILE ... "
+             "--out OUT-LABEL' beside the study); their study sections must be the study's "
+             "(repeatable).")] = None,
 ) -> None:
     """Run methods × variants with the paper's dynamic sampling rule, in parallel, resumably."""
     args = _study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
                        min_trials, min_successes, max_trials, set_, force, dry_run)
-    alternatives = [_parse_alternative(a, out, scenarios, set_) for a in alternative or []]
+    files_of = _parse_alternative_scenarios(alternative_scenarios or [])
+    alternatives = [_parse_alternative(a, out, scenarios, set_, files_of)
+                    for a in alternative or []]
+    labels = [a[0] for a in alternatives]
+    alternatives += [_files_alternative(label, paths, out, set_)
+                     for label, paths in files_of.items() if label not in labels]
+    _check_alternatives(alternatives, args.loaded[0].study, scenarios[0])
     if dry_run or not alternatives:  # a dry run previews the study itself
         try:
             summary = _run_compare(args.loaded, out, args.run)
@@ -622,7 +640,7 @@ def _run_with_alternatives(args, out: Path, alternatives) -> list:
     dirs = [StudyDir(list(args.loaded), out, {s.name: plumes_dir for s in args.loaded})]
     dirs += [StudyDir(list(loaded), alt_out, {s.name: plumes_dir for s in loaded},
                       None if methods is None else tuple(methods))
-             for _label, alt_out, loaded, methods in alternatives]
+             for _label, alt_out, loaded, methods, _paths in alternatives]
     run = {k: v for k, v in args.run.items() if k != "plumes_dir"}
     staging = out / ".staging"  # trial logs before they are placed in their studies
     summaries = run_studies(dirs, runner=SimulatedTrials(on_compile=note),
@@ -639,23 +657,63 @@ def _stop_workers() -> None:
     stop_loky_workers()
 
 
-def _parse_alternative(text: str, out: Path, paths: list[Path], set_: list[str] | None):
-    """``LABEL:METHODS:FIELD=VALUE`` → (label, OUT-LABEL, its scenarios, methods or None);
-    checked (scenarios and override included) before any study runs."""
+def _parse_alternative(text: str, out: Path, paths: list[Path], set_: list[str] | None,
+                       files_of: dict[str, list[Path]] | None = None):
+    """``LABEL:METHODS:FIELD=VALUE`` → (label, OUT-LABEL, its scenarios, methods or None,
+    their files); checked (scenarios and override included) before any study runs. Its
+    scenario files are ``files_of[label]`` when given (--alternative-scenarios)."""
     parts = text.split(":", 2)
     if len(parts) != 3 or not parts[0] or "=" not in parts[2]:
         raise InputError(f"expected LABEL:METHODS:FIELD=VALUE, got {text!r}",
                          field="--alternative")
     label, methods, field = parts
-    if not all(ch.isalnum() or ch in "-_." for ch in label) or label.startswith("."):
-        raise InputError(f"label {label!r} must be letters, digits, '-', '_' or '.' (it names "
-                         "a directory)", field="--alternative")
+    _check_label(label, "--alternative")
     method_list = None if methods == "-" else [m.strip() for m in methods.split(",") if m.strip()]
     if method_list is not None and not method_list:
         raise InputError(f"no methods in {text!r} ('-': the study's)", field="--alternative")
     alt_out = out.parent / f"{out.name}-{label}"
     _check_dirs(out=alt_out)
-    return label, alt_out, _load(paths, [*(set_ or []), field]), method_list
+    paths = (files_of or {}).get(label, paths)
+    return label, alt_out, _load(paths, [*(set_ or []), field]), method_list, paths
+
+
+def _check_label(label: str, flag: str) -> None:
+    if not all(ch.isalnum() or ch in "-_." for ch in label) or label.startswith("."):
+        raise InputError(f"label {label!r} must be letters, digits, '-', '_' or '.' (it names "
+                         "a directory)", field=flag)
+
+
+def _parse_alternative_scenarios(texts: list[str]) -> dict[str, list[Path]]:
+    """``LABEL=FILE,FILE,...`` → {label: files}, in order; each label once."""
+    out: dict[str, list[Path]] = {}
+    flag = "--alternative-scenarios"
+    for text in texts:
+        label, sep, files = text.partition("=")
+        paths = [Path(f.strip()) for f in files.split(",") if f.strip()]
+        if not sep or not label or not paths:
+            raise InputError(f"expected LABEL=FILE,FILE,..., got {text!r}", field=flag)
+        _check_label(label, flag)
+        if label in out:
+            raise InputError(f"label {label!r} given twice", field=flag)
+        out[label] = paths
+    return out
+
+
+def _files_alternative(label: str, paths: list[Path], out: Path, set_: list[str] | None):
+    """An alternative of other scenario files alone (the study's options and --set)."""
+    alt_out = out.parent / f"{out.name}-{label}"
+    _check_dirs(out=alt_out)
+    return label, alt_out, _load(paths, set_), None, paths
+
+
+def _check_alternatives(alternatives, study, first) -> None:
+    """Labels used once; each alternative's scenarios one study with the study's section."""
+    seen: set[str] = set()
+    for label, _out, loaded, _methods, paths in alternatives:
+        if label in seen:
+            raise InputError(f"label {label!r} given twice", field="--alternative")
+        seen.add(label)
+        _check_one_study(paths, loaded, study, first)
 
 
 @app.command()

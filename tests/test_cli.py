@@ -465,6 +465,53 @@ def test_compare_alternatives_give_the_rows_of_separate_studies(tmp_path, jobs):
     assert _rows(tmp_path / "s") != _rows(tmp_path / "s-arrival")  # the override took effect
 
 
+def test_compare_alternative_scenarios_give_the_rows_of_their_own_studies(tmp_path):
+    """--alternative-scenarios: other scenario files beside the study, alone and with an
+    --alternative's setting, as separate compares of those files leave them."""
+    plumes = str(tmp_path / "p")
+    a, b = str(SCENARIOS / "a.yaml"), str(SCENARIOS / "b.yaml")
+    proc = _cli("compare", a, *QUICK, "--methods", "proposed", "--out", str(tmp_path / "s"),
+                "--plumes", plumes, "--alternative-scenarios", f"other={b}",
+                "--alternative-scenarios", f"other-arrival={b}",
+                "--alternative", "other-arrival:-:guidance.policy=on_arrival")
+    assert proc.returncode == 0, proc.stderr
+    assert "# alternative other-arrival" in proc.stdout and "# alternative other:" in proc.stdout
+    for label, extra in (("other", []), ("other-arrival", ["--set", "guidance.policy=on_arrival"])):
+        alone = _cli("compare", b, *QUICK, "--methods", "proposed", *extra,
+                     "--out", str(tmp_path / f"alone-{label}"), "--plumes", plumes)
+        assert alone.returncode == 0, alone.stderr
+        got, want = _rows(tmp_path / f"s-{label}"), _rows(tmp_path / f"alone-{label}")
+        assert got == want and {r[0] for r in got} == {"b-1"}, got
+    assert _rows(tmp_path / "s-other") != _rows(tmp_path / "s-other-arrival")
+
+
+@pytest.mark.parametrize(("option", "needle"), [
+    ("nolabel", "LABEL=FILE"),
+    ("x=", "LABEL=FILE"),
+    ("../up=a.yaml", "names a directory"),
+    ("x=missing.yaml", "missing.yaml"),
+])
+def test_compare_refuses_bad_alternative_scenarios_before_running_anything(tmp_path, option,
+                                                                          needle):
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--out", str(tmp_path / "s"), "--plumes",
+                str(tmp_path / "p"), "--alternative-scenarios", option)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr
+    assert not list(tmp_path.iterdir())
+
+
+def test_compare_refuses_alternative_scenarios_of_another_study_section(tmp_path):
+    """Their trials would run with the study's seed and sampling rule, not their own."""
+    other = tmp_path / "b.yaml"
+    other.write_text((SCENARIOS / "b.yaml").read_text() + "\nstudy:\n  seed: 7\n")
+    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--out", str(tmp_path / "s"), "--plumes",
+                str(tmp_path / "p"), "--alternative-scenarios", f"x={other}")
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "study.seed" in proc.stderr and str(other) in proc.stderr
+    assert not (tmp_path / "s").exists()
+
+
 def test_compare_alternative_sharing_trials_stores_each_log_in_each_study(tmp_path):
     """A Bessel setting does not reach proposed's trials: the same keys in both studies, run
     once on the workers and placed in both directories (a link or copy, then the move)."""
