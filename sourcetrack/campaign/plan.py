@@ -37,6 +37,8 @@ class Cell:
     keys: list[str]
     known: dict[int, Outcome] = field(default_factory=dict)
     records: dict[int, dict[str, Any]] = field(default_factory=dict)
+    # plan_cell of ``known`` and its needed trials' successes, until the next record
+    planned: tuple[CellPlan, int] | None = field(default=None, repr=False, compare=False)
 
 
 class StudyPlan:
@@ -74,9 +76,18 @@ class StudyPlan:
     def record(self, cell: Cell, j: int, record: dict[str, Any]) -> None:
         cell.known[j] = outcome_of(record)
         cell.records[j] = record
+        cell.planned = None
+
+    def _planned(self, cell: Cell) -> tuple[CellPlan, int]:
+        """The cell's plan and the successes among its needed trials: re-planned only after
+        a record arrived (a run of many studies asks after every batch of results)."""
+        if cell.planned is None:
+            p = plan_cell(cell.known, self.rule)
+            cell.planned = (p, sum(bool(cell.known.get(j)) for j in p.needed))
+        return cell.planned
 
     def plans(self) -> list[tuple[Cell, CellPlan]]:
-        return [(c, plan_cell(c.known, self.rule)) for c in self.cells]
+        return [(c, self._planned(c)[0]) for c in self.cells]
 
     def rows(self) -> list[dict[str, Any]]:
         """The records of every needed trial that has one: the rows of ``trials.csv``."""
@@ -101,10 +112,11 @@ class StudyPlan:
         one pass over the cells (it runs after every batch of results)."""
         new: list[TrialSpec] = []
         total = done = successes = at_most = 0
-        for c, p in self.plans():
+        for c in self.cells:
+            p, wins = self._planned(c)
             total += len(p.needed)
             done += len(p.needed) - len(p.todo)
-            successes += sum(bool(c.known.get(j)) for j in p.needed)
+            successes += wins
             at_most += len(p.needed) if p.complete else self.rule.max_trials
             new.extend(self.spec(c, j) for j in p.todo if c.keys[j - 1] not in inflight)
         return new, PlanStatus(done, total, successes, at_most)
