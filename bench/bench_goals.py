@@ -18,6 +18,9 @@ Parts (all by default; each prints `figure | measured | goal | met | load`):
   ratio (goal ≤ 0.6×), the study's rate (Σ simulated s / wall; goal ≥ 15,000×), the parallel
   efficiency (Σ trial wall / (2 × wall)) and the study's rate against the slowest method's own
   rate (Σ runtime / Σ trial wall of that method; goal ≥ 1.6×).
+- ``cores``: this machine's ceiling for the study goals: one fixed batch of trials (no study
+  machinery) in one process alone, then in two processes at once; 2 × alone / together is the
+  most two workers can give on these cores (1.0× per process on two real cores).
 - ``dask``: the same study with ``--backend dask --jobs 2`` (a LocalCluster of 2 workers).
 
 Timings on a shared machine carry other processes' load (printed beside each figure): compare
@@ -204,6 +207,54 @@ def part_study(plumes: Path, reps: int) -> None:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def _batch_worker(plumes: str, barrier, out) -> None:
+    """One process: warm up, wait for the others, then time the same batch of trials."""
+    from sourcetrack.trial import run_trial
+
+    scen = _scenarios(Path(plumes))
+    batch = [(sc, field, start, method) for sc, field in scen for start in (1, 2)
+             for method in MAIN]
+    for method in MAIN:
+        run_trial(scen[0][0], 1, method, 99, scen[0][1])  # numba's cache loaded
+    barrier.wait()
+    t0, c0 = time.perf_counter(), time.process_time()
+    for sc, field, start, method in batch:
+        run_trial(sc, start, method, 0, field)
+    out.put((time.perf_counter() - t0, time.process_time() - c0))
+
+
+def _batch(plumes: Path, n: int) -> list[tuple[float, float]]:
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    barrier, out = ctx.Barrier(n), ctx.Queue()
+    procs = [ctx.Process(target=_batch_worker, args=(str(plumes), barrier, out))
+             for _ in range(n)]
+    for p in procs:
+        p.start()
+    got = [out.get() for _ in procs]
+    for p in procs:
+        p.join()
+    return got
+
+
+def part_cores(plumes: Path, reps: int) -> None:
+    """The machine's own ceiling for the study goals: the same batch of trials (a, b, c × both
+    starts × proposed, cimb, bessel, seed 0, no log, no study machinery) in one process alone,
+    then in two processes at once. Two independent processes reach (2 × alone / together) ×
+    the throughput of one; no scheduling of a study can do better."""
+    alone, together = [], []
+    for _ in range(reps):
+        alone.append(_batch(plumes, 1)[0][0])
+        together.append(statistics.mean(w for w, _ in _batch(plumes, 2)))
+    a, t = statistics.median(alone), statistics.median(together)
+    say(f"machine: the same trials in 2 processes at once / 1 alone (wall per process, median "
+        f"of {reps})", f"{t:.2f} / {a:.2f} s = {t / a:.2f}×", "1.00× (2 real cores)", None)
+    say("machine: 2 processes' throughput / 1 process's (the ceiling of --jobs 2)",
+        f"{2 * a / t:.2f}× (best --jobs 2 / --jobs 1: {t / (2 * a):.2f}×; efficiency "
+        f"{100 * a / t:.0f} %)", "≥ 1.6× to allow the study goals", 2 * a / t >= 1.6)
+
+
 def part_dask(plumes: Path) -> None:
     try:
         import distributed  # noqa: F401
@@ -221,8 +272,9 @@ def part_dask(plumes: Path) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--parts", nargs="+", default=["methods", "fixed", "bessel", "study", "dask"],
-                    choices=["methods", "fixed", "bessel", "study", "dask"])
+    ap.add_argument("--parts", nargs="+",
+                    default=["methods", "fixed", "bessel", "cores", "study", "dask"],
+                    choices=["methods", "fixed", "bessel", "cores", "study", "dask"])
     ap.add_argument("--plumes", type=Path, default=ROOT / "results" / "plumes")
     ap.add_argument("--seeds", type=int, default=2, help="seeds per variant (methods)")
     ap.add_argument("--reps", type=int, default=3, help="study runs per --jobs value")
@@ -237,6 +289,8 @@ def main() -> int:
             part_fixed(args.plumes)
         elif part == "bessel":
             part_bessel()
+        elif part == "cores":
+            part_cores(args.plumes, args.reps)
         elif part == "study":
             part_study(args.plumes, args.reps)
         else:

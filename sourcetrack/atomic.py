@@ -45,15 +45,22 @@ def _naming(exc: OSError, target: Path) -> OSError:
     return type(exc)(exc.errno, exc.strerror, str(target))
 
 
-def write_bytes_atomic(target: str | os.PathLike[str], data: bytes) -> None:
-    """Write ``data`` to ``target`` atomically (fsync, then rename)."""
+def write_bytes_atomic(target: str | os.PathLike[str], data: bytes,
+                       durable: bool = True) -> None:
+    """Write ``data`` to ``target`` atomically (fsync, then rename). ``durable=False`` skips
+    the fsync: still whole or absent if the process dies, but after a crash of the machine
+    itself the file may be empty; for files whose readers treat that as missing (a study's
+    trial records: the trial is rerun), where an fsync per file would cost more than the
+    file (about 1 ms each, blocking the study's dispatch)."""
     with atomic_path(target) as tmp:
         with open(tmp, "wb") as fh:
             fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
 
 
-def write_text_atomic(target: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` (UTF-8) to ``target`` atomically (fsync, then rename)."""
-    write_bytes_atomic(target, text.encode("utf-8"))
+def write_text_atomic(target: str | os.PathLike[str], text: str, durable: bool = True) -> None:
+    """Write ``text`` (UTF-8) to ``target`` atomically (fsync unless not ``durable``, then
+    rename)."""
+    write_bytes_atomic(target, text.encode("utf-8"), durable)

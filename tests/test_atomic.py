@@ -31,3 +31,13 @@ def test_a_directory_that_cannot_be_written_is_named_by_the_target(tmp_path):
         assert exc.value.filename == str(ro / "study.json")
     finally:
         ro.chmod(0o700)
+
+
+@pytest.mark.parametrize("durable", [True, False])
+def test_durable_writes_fsync_and_the_others_do_not(tmp_path, monkeypatch, durable):
+    synced = []
+    monkeypatch.setattr(os, "fsync", lambda fd: synced.append(fd))
+    write_text_atomic(tmp_path / "f.json", "{}", durable=durable)
+    assert (tmp_path / "f.json").read_text() == "{}"
+    assert bool(synced) == durable
+    assert os.listdir(tmp_path) == ["f.json"]

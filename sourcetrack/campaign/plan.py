@@ -118,5 +118,6 @@ class StudyPlan:
             done += len(p.needed) - len(p.todo)
             successes += wins
             at_most += len(p.needed) if p.complete else self.rule.max_trials
-            new.extend(self.spec(c, j) for j in p.todo if c.keys[j - 1] not in inflight)
+            if p.todo:  # most cells are complete, or have all their trials in flight
+                new.extend(self.spec(c, j) for j in p.todo if c.keys[j - 1] not in inflight)
         return new, PlanStatus(done, total, successes, at_most)

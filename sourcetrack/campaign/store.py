@@ -14,6 +14,8 @@ configuration therefore gets new keys, hence new trials, and never mixes with ol
 which stay on disk untouched. A record is written only after its log, so a record's
 presence means the trial is complete; a kill at any moment leaves at most an orphan
 temporary file (ignored) or a log without a record (overwritten when the trial is rerun).
+Records and logs are renamed into place but not fsynced: after a crash of the machine (not
+of the process) one may be empty, which ``get`` reads as missing, so the trial is rerun.
 """
 
 from __future__ import annotations
@@ -116,7 +118,10 @@ class TrialStore:
             with atomic_path(self.log_path(key)) as tmp:
                 tmp.write_bytes(log_bytes)
             record = {**record, "log": self.log_path(key).name}
-        write_text_atomic(self.record_path(key), json.dumps(record, indent=1, sort_keys=True))
+        # Not fsynced (as the logs are not): a record emptied by a crash of the machine reads
+        # as unreadable in ``get``, and its trial is rerun.
+        write_text_atomic(self.record_path(key), json.dumps(record, indent=1, sort_keys=True),
+                          durable=False)
         return record
 
 

@@ -79,3 +79,14 @@ def test_without_pyarrow_no_parquet_and_a_stale_one_is_removed(tmp_path, monkeyp
     store.write_trials_csv(tmp_path / "trials.csv", [])
     assert (tmp_path / "trials.csv").read_text().startswith("variant,")
     assert not stale.exists()
+
+
+def test_a_record_emptied_by_a_machine_crash_reads_as_missing(tmp_path):
+    """Records are renamed into place without an fsync: after a crash of the machine one may
+    be empty, and must then count as not run (its trial reruns), never as a result."""
+    s = store.TrialStore(tmp_path)
+    s.put({"key": "k1", "status": "ok", "success": True})
+    assert s.get("k1") is not None
+    s.record_path("k1").write_bytes(b"")
+    with pytest.warns(UserWarning, match="unreadable trial record"):
+        assert s.get("k1") is None
