@@ -619,3 +619,7 @@ class StudyStrips:
         if self._plume is not None:
             self._plume[1].attrs["h5"].close()
             self._plume = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Sent to a report worker (report --jobs) without the open plume: it opens its own.
+        return {"frames": self.frames, "_plume": None}

@@ -868,11 +868,15 @@ def report(
     screenshot: Annotated[bool, typer.Option(
         help="Open report.html in headless Chromium: check that every image loaded, no "
              "console error and the tables are there; keep screenshot.png beside it.")] = False,
+    jobs: Annotated[int, typer.Option(
+        help="Worker processes rendering the figures and strips while the statistics are "
+             "computed (1: all in this process). The files are the same.")] = 1,
 ) -> None:
     """Success table, two-way ANOVA with partial eta squared, Levene, figures, report.md/html."""
-    from sourcetrack.report.options import parse_alternative
+    from sourcetrack.report.options import check_jobs, parse_alternative
 
     alternatives = [parse_alternative(a) for a in alternative or []]  # fail fast, before imports
+    check_jobs(jobs)
     if not 0 <= strip_frames <= 20:
         raise InputError("must be in [0, 20]", field="--strip-frames")
     _check_dirs(out=out)
@@ -885,7 +889,7 @@ def report(
     from sourcetrack.sweep_manifest import FILE_NAME as SWEEP_FILE
 
     if (results / SWEEP_FILE).is_file():
-        out_dir = _report_sweep(results, out, reference, alternatives)
+        out_dir = _report_sweep(results, out, reference, alternatives, jobs)
         if screenshot:
             _browser_check(out_dir)
         return
@@ -898,7 +902,7 @@ def report(
         strips = StudyStrips(strip_frames)
     try:
         out_dir = build_report(results, out, reference, alternatives or None,
-                               trial_strip=strips)
+                               trial_strip=strips, jobs=jobs)
     finally:
         if strips is not None:
             strips.close()
@@ -932,7 +936,8 @@ def _browser_check(out_dir: Path) -> None:
         raise typer.Exit(1)
 
 
-def _report_sweep(results: Path, out: Path | None, reference, alternatives) -> Path:
+def _report_sweep(results: Path, out: Path | None, reference, alternatives,
+                  jobs: int = 1) -> Path:
     """``report`` on a sweep directory: the sweep's own report (docs/sweeps.md)."""
     if alternatives:
         raise InputError("a sweep's report has no alternatives (report a point's directory "
@@ -943,7 +948,7 @@ def _report_sweep(results: Path, out: Path | None, reference, alternatives) -> P
     from sourcetrack.report.sweep import build_sweep_report
     from sourcetrack.sweep_manifest import FILE_NAME, read_sweep_manifest
 
-    out_dir = build_sweep_report(results, out)
+    out_dir = build_sweep_report(results, out, jobs=jobs)
     status = read_sweep_manifest(results / FILE_NAME).status
     if status != "complete":
         typer.echo(f"sourcetrack: warning: the sweep's status is {status!r}, not 'complete': "

@@ -22,6 +22,15 @@ class InputError(Exception):
             where = f"{field}: "
         super().__init__(f"{where}{message}")
 
+    def __reduce__(self):
+        # Pickled as its parts (a report worker's error reaches the main process the same).
+        return (_input_error, (type(self), self.message, self.path, self.field))
+
+
+def _input_error(cls: type[InputError], message: str, path: str | None,
+                 field: str | None) -> InputError:
+    return cls(message, path=path, field=field)
+
 
 class WorkError(Exception):
     """Work that failed through no fault of the input (an external solver's run): rendered as

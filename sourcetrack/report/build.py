@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import json
 import math
+import pickle
 import re
 import warnings
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, Future
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,8 +25,8 @@ from sourcetrack.errors import InputError
 from sourcetrack.manifest import FILE_NAME as MANIFEST_FILE
 from sourcetrack.manifest import read_manifest
 from sourcetrack.report import document as d
-from sourcetrack.report import exploration, figures, inference, tables
-from sourcetrack.report.options import MAIN_LABEL, check_labels
+from sourcetrack.report import exploration, figures, inference, tables, workers
+from sourcetrack.report.options import MAIN_LABEL, check_jobs, check_labels
 from sourcetrack.report.sensitivity.comparison import AlternativeResult, compare
 from sourcetrack.report.sensitivity.export import Sensitivity
 from sourcetrack.report.sensitivity.figure import success_figure
@@ -573,37 +575,77 @@ def example_trials(trials: pd.DataFrame, methods: Sequence[str],
     return first.sort_values("method", key=lambda c: c.map(order)).drop_duplicates("method")
 
 
+def _draw_strip(draw: TrialStrip, log: Path, study_dir: Path, plume_file: str | None) -> bytes:
+    """A worker's task: one strip, by the worker's own copy of the drawer (closed after: it
+    may hold a plume file open)."""
+    try:
+        return draw(log, study_dir, plume_file)
+    finally:
+        close = getattr(draw, "close", None)
+        if callable(close):
+            close()
+
+
+class StripDrawing:
+    """The "Example trials" section: one strip per method (or the reason it is missing).
+    With a pool (and a drawer that can be pickled) the strips are submitted at once and
+    drawn there; otherwise each is drawn in place when ``blocks`` is called."""
+
+    def __init__(self, data: StudyData, methods: Sequence[str], variants: Sequence[str],
+                 draw: TrialStrip, pool: Executor | None = None) -> None:
+        self.variant = variants[0] if variants else ""
+        self.draw = draw
+        picked = example_trials(data.trials, methods, variants)
+        plumes = (data.config or {}).get("plumes") or {}
+        self.study_dir = data.study_dir
+        self.strips: list[tuple[str, Path, str | None, str, Future | None]] = []
+        if pool is not None:
+            try:
+                pickle.dumps(draw)
+            except (pickle.PicklingError, TypeError, AttributeError):
+                pool = None  # e.g. a closure: drawn here
+        for _, row in picked.iterrows():
+            method = str(row["method"])
+            log = data.study_dir / "trials" / str(row["log"]).strip()
+            plume = plumes.get(str(row.get("scenario", "")).strip())
+            caption = (f"{method_label(method)}, {self.variant} trial 1 (seed {row['seed']})"
+                       if "seed" in row else f"{method_label(method)}, {self.variant} trial 1")
+            pending = (pool.submit(_draw_strip, draw, log, data.study_dir, plume)
+                       if pool is not None else None)
+            self.strips.append((method, log, plume, caption, pending))
+
+    def blocks(self) -> tuple[list[d.Block], list[d.Image]]:
+        """The section's blocks and its images (waiting for the strips drawn elsewhere)."""
+        if not self.strips:
+            return [], []
+        blocks: list[d.Block] = [d.Heading(2, "Example trials"), d.Para(
+            f"Trial 1 of variant {self.variant} for each method: every method faced the same "
+            "seed (start drift, wave motion and, in turbulent water, the plume's realisation). "
+            "Each strip shows the search at the updates whose belief the trial log keeps (its "
+            "snapshots): above, the plume at that time with the track (white), hits (orange), "
+            "the current waypoint (yellow +), the boat (magenta), the estimate (green x) and "
+            "its SCI box (dashed); below, the belief relative to its peak (log scale). "
+            "`sourcetrack trial ... --animate OUT.gif` makes the film of a trial "
+            "(docs/animations.md).")]
+        images: list[d.Image] = []
+        for method, log, plume, caption, pending in self.strips:
+            try:
+                png = (self.draw(log, self.study_dir, plume) if pending is None
+                       else workers.result(pending))
+            except InputError as exc:
+                blocks.append(d.Para(f"{method_label(method)}: no strip ({exc})."))
+                continue
+            safe = re.sub(r"[^A-Za-z0-9_.-]", "_", method)
+            image = d.Image(f"{STRIP_PREFIX}{safe}.png", png, caption)
+            blocks.append(image)
+            images.append(image)
+        return blocks, images
+
+
 def strip_blocks(data: StudyData, methods: Sequence[str], variants: Sequence[str],
                  draw: TrialStrip) -> tuple[list[d.Block], list[d.Image]]:
-    """The "Example trials" section: one strip per method (or the reason it is missing)."""
-    picked = example_trials(data.trials, methods, variants)
-    if picked.empty:
-        return [], []
-    plumes = (data.config or {}).get("plumes") or {}
-    blocks: list[d.Block] = [d.Heading(2, "Example trials"), d.Para(
-        f"Trial 1 of variant {variants[0]} for each method: every method faced the same seed "
-        "(start drift, wave motion and, in turbulent water, the plume's realisation). Each "
-        "strip shows the search at the updates whose belief the trial log keeps (its "
-        "snapshots): above, the plume at that time with the track (white), hits (orange), the "
-        "current waypoint (yellow +), the boat (magenta), the estimate (green x) and its SCI "
-        "box (dashed); below, the belief relative to its peak (log scale). `sourcetrack trial "
-        "... --animate OUT.gif` makes the film of a trial (docs/animations.md).")]
-    images: list[d.Image] = []
-    for _, row in picked.iterrows():
-        method = str(row["method"])
-        log = data.study_dir / "trials" / str(row["log"]).strip()
-        try:
-            png = draw(log, data.study_dir, plumes.get(str(row.get("scenario", "")).strip()))
-        except InputError as exc:
-            blocks.append(d.Para(f"{method_label(method)}: no strip ({exc})."))
-            continue
-        safe = re.sub(r"[^A-Za-z0-9_.-]", "_", method)
-        image = d.Image(f"{STRIP_PREFIX}{safe}.png", png,
-                        f"{method_label(method)}, {variants[0]} trial 1 (seed {row['seed']})"
-                        if "seed" in row else f"{method_label(method)}, {variants[0]} trial 1")
-        blocks.append(image)
-        images.append(image)
-    return blocks, images
+    """The "Example trials" section, drawn here (``StripDrawing`` without a pool)."""
+    return StripDrawing(data, methods, variants, draw).blocks()
 
 
 SENSITIVITY_FILES: tuple[str, ...] = (
@@ -663,6 +705,7 @@ def build_report(
     reference: str | None = None,
     alternatives: Sequence[tuple[str, Path]] | None = None,
     trial_strip: TrialStrip | None = None,
+    jobs: int = 1,
 ) -> Path:
     """Analyse RESULTS (a study directory or a trials.csv) and write the report; return its
     directory (default ``<study dir>/report``). ``alternatives``: (label, study dir or
@@ -671,8 +714,29 @@ def build_report(
     exploration.csv tabulate every study's cells by the explore mode that ran.
     ``trial_strip`` draws the example trials' strips (the report itself never reads a plume:
     the CLI passes ``sourcetrack.animation.StudyStrips``); without it there are none.
+    ``jobs`` > 1: the figures and strips are rendered in that many worker processes
+    (``sourcetrack.report.workers``) while this one goes on; the files are the same bytes.
     Raises InputError on bad input (before anything is written)."""
-    csv, study_dir = resolve_input(Path(results))
+    check_jobs(jobs, "jobs")
+    with workers.drawing_pool(jobs) as pool:
+        report = _made_report(Path(results), reference, alternatives, trial_strip, pool)
+    return _write_report(report, out_dir)
+
+
+@dataclass
+class _MadeReport:
+    """Every output of a report, in memory (every figure's bytes resolved)."""
+
+    study_dir: Path
+    figs: list[figures.RenderedFigure]
+    strip_images: list[d.Image]
+    text_outputs: dict[str, str]
+
+
+def _made_report(results: Path, reference: str | None,
+                 alternatives: Sequence[tuple[str, Path]] | None,
+                 trial_strip: TrialStrip | None, pool: Executor | None) -> _MadeReport:
+    csv, study_dir = resolve_input(results)
     trials, errored, scen = load_trials(csv)
     config = load_config(study_dir)
     check_complete(csv, len(trials) + len(errored), config)
@@ -681,7 +745,16 @@ def build_report(
     methods = order_methods(trials["method"])
     variants = order_variants(trials["variant"])
     ref = resolve_reference(reference, methods, csv)
+    # The strips and the two main figures need only the trials: with a pool they render
+    # while the alternatives are read and the statistics computed.
+    strips_drawing = (StripDrawing(data, methods, variants, trial_strip, pool)
+                      if trial_strip is not None else None)
     max_time_s, max_time_note = max_time_from_config(config)
+    figs = [
+        figures.error_figure(trials.loc[trials["success"], ["method", "variant", "error_m",
+                                                             "localised"]], methods, variants),
+        figures.runtime_figure(trials, methods, variants, max_time_s),
+    ]
     sens: Sensitivity | None = None
     main = make_study(MAIN_LABEL, csv, study_dir, trials, len(errored), config, max_time_s)
     if alternatives:
@@ -698,11 +771,6 @@ def build_report(
     if not np.isnan(localised).all():
         errors_loc = trials.loc[localised == 1.0, ["method", "variant", "error_m"]]
         comps_localised = all_comparisons(errors_loc, methods, variants, ref)
-    figs = [
-        figures.error_figure(trials.loc[trials["success"], ["method", "variant", "error_m",
-                                                             "localised"]], methods, variants),
-        figures.runtime_figure(trials, methods, variants, max_time_s),
-    ]
     beyond = inference.analyse(trials, methods, variants, max_time_s, table)
     if beyond.figure is not None:
         figs.append(beyond.figure)
@@ -713,8 +781,8 @@ def build_report(
         extra = section_blocks(sens.main, sens.results, sens_fig)
     if explore_cells is not None:
         extra = [*exploration_blocks(explore_cells), *extra]
-    strips, strip_images = (strip_blocks(data, methods, variants, trial_strip)
-                            if trial_strip is not None else ([], []))
+    strips, strip_images = (strips_drawing.blocks() if strips_drawing is not None
+                            else ([], []))
     doc = build_document(data, table, comps, figs[:2], ref, max_time_note, extra,
                          comps_localised, max_time_s, beyond.blocks(), strips)
     analysis = {
@@ -764,7 +832,16 @@ def build_report(
         "report.html": d.to_html(doc),
     })
 
-    out = Path(out_dir) if out_dir is not None else study_dir / "report"
+    for f in figs:  # every byte here before the pool is shut down
+        f.wait()
+    return _MadeReport(study_dir, figs, strip_images, text_outputs)
+
+
+def _write_report(report: _MadeReport, out_dir: Path | None) -> Path:
+    """Write every file of ``report`` atomically, the reports last; remove what an earlier
+    report wrote that this one does not describe."""
+    figs, strip_images, text_outputs = report.figs, report.strip_images, report.text_outputs
+    out = Path(out_dir) if out_dir is not None else report.study_dir / "report"
     for f in figs:
         write_atomic(out / f"{f.name}.png", f.png)
         write_atomic(out / f"{f.name}.pdf", f.pdf)

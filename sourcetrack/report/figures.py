@@ -10,11 +10,15 @@ study has.
 
 from __future__ import annotations
 
+import contextvars
 import hashlib
 import io
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+import pickle
+import weakref
+from collections.abc import Iterator, Sequence
+from concurrent.futures import Executor, Future
+from contextlib import contextmanager
 
 import matplotlib
 
@@ -26,6 +30,7 @@ import pandas as pd  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter  # noqa: E402
+from matplotlib.transforms import TransformNode  # noqa: E402
 
 from sourcetrack.report.stats import method_label  # noqa: E402
 
@@ -48,12 +53,50 @@ _FC_COLOUR = "#d00000"
 ERROR_FLOOR_M = 1e-3
 
 
-@dataclass(frozen=True)
 class RenderedFigure:
-    name: str  # file stem, e.g. "error_by_variant"
-    png: bytes
-    pdf: bytes
-    caption: str
+    """A figure's file stem (e.g. "error_by_variant"), PNG and PDF bytes and caption. The bytes
+    may still be rendering in a worker process (``report --jobs``): reading ``png`` or ``pdf``
+    then waits for them, and raises what the rendering raised."""
+
+    __slots__ = ("name", "caption", "_bytes", "_pending")
+
+    def __init__(self, name: str, png: bytes, pdf: bytes, caption: str) -> None:
+        self.name = name
+        self.caption = caption
+        self._bytes: tuple[bytes, bytes] | None = (png, pdf)
+        self._pending: Future | None = None
+
+    @classmethod
+    def rendering(cls, name: str, pending: Future, caption: str) -> RenderedFigure:
+        """The figure whose (png, pdf) bytes ``pending`` will deliver."""
+        fig = cls(name, b"", b"", caption)
+        fig._bytes, fig._pending = None, pending
+        return fig
+
+    def _resolved(self) -> tuple[bytes, bytes]:
+        if self._bytes is None:
+            from sourcetrack.report.workers import result
+
+            self._bytes = result(self._pending)
+            self._pending = None
+        return self._bytes
+
+    def wait(self) -> RenderedFigure:
+        """The figure, once its bytes are here."""
+        self._resolved()
+        return self
+
+    @property
+    def png(self) -> bytes:
+        return self._resolved()[0]
+
+    @property
+    def pdf(self) -> bytes:
+        return self._resolved()[1]
+
+    def __repr__(self) -> str:
+        state = "rendering" if self._bytes is None else f"{len(self._bytes[0])} B png"
+        return f"RenderedFigure({self.name!r}, {state})"
 
 
 def method_style(method: str) -> tuple[str, str]:
@@ -127,12 +170,17 @@ def log_ticks(lo: float, hi: float) -> list[float]:
     return [float(f"{lo:.2g}"), float(f"{hi:.2g}")]  # under a factor of 2: the ends
 
 
+def _plain_number(y: float, _pos: object) -> str:
+    """A tick label (a named function, not a lambda: a figure with it can be pickled)."""
+    return f"{y:g}"
+
+
 def _label_log_axis(ax) -> None:
     lo, hi = ax.get_ylim()
     ticks = log_ticks(lo, hi)
     ax.yaxis.set_major_locator(FixedLocator(ticks))
     # Plain numbers (1, 2, 5, 10, 20, ...) read better than 2x10^1 and skip mathtext.
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda y, _: f"{y:g}"))
+    ax.yaxis.set_major_formatter(FuncFormatter(_plain_number))
     ax.yaxis.set_minor_formatter(NullFormatter())
     ax.set_ylim(lo, hi)
 
@@ -161,13 +209,90 @@ def _method_handle(m: str, **kw) -> Line2D:
                   **kw)
 
 
-def _render(fig: Figure, name: str, caption: str) -> RenderedFigure:
+#: The worker processes ``_render`` hands its figures to (``rendering_in``); None: drawn here.
+_POOL: contextvars.ContextVar[Executor | None] = contextvars.ContextVar("render_pool",
+                                                                        default=None)
+
+
+@contextmanager
+def rendering_in(pool: Executor | None) -> Iterator[None]:
+    """Inside the block every figure ``_render`` is given is pickled and rendered in ``pool``
+    (its bytes resolved when first read), so the caller goes on while it renders; with None,
+    rendered in place, as outside the block."""
+    token = _POOL.set(pool)
+    try:
+        yield
+    finally:
+        _POOL.reset(token)
+
+
+def figure_bytes(fig: Figure) -> tuple[bytes, bytes]:
+    """(PNG, PDF) of a figure, without the dates and versions that would make two renders of
+    the same figure differ."""
     png, pdf = io.BytesIO(), io.BytesIO()
     fig.savefig(png, format="png", dpi=150, metadata={"Software": None})
     fig.savefig(pdf, format="pdf", metadata={"CreationDate": None, "Creator": None,
                                              "Producer": None})
-    plt.close(fig)
-    return RenderedFigure(name, png.getvalue(), pdf.getvalue(), caption)
+    return png.getvalue(), pdf.getvalue()
+
+
+@contextmanager
+def _transform_links_by_id() -> Iterator[None]:
+    """Unpickled transforms linked to their parents by the parents' own ids.
+
+    A matplotlib transform keeps its dependants ("parents", which it invalidates when it
+    changes) in a dict keyed by their ``id()``, and unpickling restores those keys as they
+    were in the process that pickled them (matplotlib 3.11). A new transform that happens to
+    sit at such an address in this process then overwrites the entry, a parent is no longer
+    invalidated, and the PDF drawn after the PNG keeps a clip box at the PNG's dpi (seen in
+    forked workers, whose addresses are the parent's: one report in a few). Re-keyed as each
+    transform is unpickled, the figure renders as the original does."""
+    original = TransformNode.__setstate__
+
+    def setstate(self, data_dict):
+        original(self, data_dict)
+        parents = [ref() for ref in self._parents.values()]
+        self._parents = {}
+        for parent in parents:
+            if parent is not None:
+                key = id(parent)
+                self._parents[key] = weakref.ref(
+                    parent, lambda _, pop=self._parents.pop, k=key: pop(k, None))
+
+    TransformNode.__setstate__ = setstate
+    try:
+        yield
+    finally:
+        TransformNode.__setstate__ = original
+
+
+def render_pickled(pickled: bytes) -> tuple[bytes, bytes]:
+    """A worker's task: ``figure_bytes`` of a pickled figure (the same bytes as the figure's
+    own: pickling keeps every artist and setting)."""
+    with _transform_links_by_id():
+        fig = pickle.loads(pickled)
+    try:
+        return figure_bytes(fig)
+    finally:
+        plt.close(fig)
+
+
+def _render(fig: Figure, name: str, caption: str) -> RenderedFigure:
+    pool = _POOL.get()
+    if pool is not None:
+        try:
+            pickled = pickle.dumps(fig, protocol=pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            pickled = None  # e.g. a plug-in's figure holding a lambda: rendered here
+        if pickled is not None:
+            plt.close(fig)
+            return RenderedFigure.rendering(name, pool.submit(render_pickled, pickled),
+                                            caption)
+    try:
+        png, pdf = figure_bytes(fig)
+    finally:
+        plt.close(fig)
+    return RenderedFigure(name, png, pdf, caption)
 
 
 def _missing(summary: pd.DataFrame) -> list[str]:

@@ -1,5 +1,6 @@
-"""Parsing of the report's ``--alternative LABEL=DIR`` options, kept free of the analysis
-imports (pandas, statsmodels, matplotlib) so a mistyped option fails at once, in one line."""
+"""Parsing of the report's ``--alternative LABEL=DIR`` and ``--jobs`` options, kept free of the
+analysis imports (pandas, statsmodels, matplotlib) so a mistyped option fails at once, in one
+line."""
 
 from __future__ import annotations
 
@@ -42,3 +43,11 @@ def parse_alternative(text: str) -> tuple[str, Path]:
     if not p.exists():
         raise InputError(f"alternative {label!r}: no such file or directory", path=path)
     return label, p
+
+
+def check_jobs(jobs: int, field: str = "--jobs") -> int:
+    """``jobs`` (a report's worker processes) when it is a whole number >= 1; InputError
+    naming ``field`` otherwise."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise InputError(f"must be a whole number >= 1, got {jobs!r}", field=field)
+    return jobs

@@ -34,6 +34,7 @@ from sourcetrack.report.build import (
     success_rule_text,
     write_atomic,
 )
+from sourcetrack.report.options import check_jobs
 from sourcetrack.report.paired import exact_mcnemar_p as mcnemar_exact
 from sourcetrack.report.stats import (
     ALPHA,
@@ -43,6 +44,7 @@ from sourcetrack.report.stats import (
     wilson_interval,
 )
 from sourcetrack.report.tables import csv_text, p_text
+from sourcetrack.report.workers import drawing_pool
 from sourcetrack.sweep_manifest import FILE_NAME, SweepManifest, read_sweep_manifest
 
 
@@ -462,15 +464,20 @@ def build_document(data: SweepData, methods: Sequence[str], summary: pd.DataFram
     return doc
 
 
-def build_sweep_report(sweep_dir: Path, out_dir: Path | None = None) -> Path:
+def build_sweep_report(sweep_dir: Path, out_dir: Path | None = None, jobs: int = 1) -> Path:
     """Analyse the sweep in ``sweep_dir`` and write its report (default ``SWEEP/report``);
-    InputError on bad input, before anything is written."""
+    InputError on bad input, before anything is written. ``jobs`` > 1: the figures are
+    rendered in that many worker processes (the same bytes)."""
+    check_jobs(jobs, "jobs")
     data = load_sweep(Path(sweep_dir))
     methods = order_methods(data.trials["method"])
     summary = summary_frame(data, methods)
-    field_figs = {f: field_figure(data, f, methods) for f in data.fields}
-    heat_figs = [heatmap_figure(data, b, a, methods)
-                 for a, b in itertools.combinations(data.fields, 2)]
+    with drawing_pool(jobs):
+        field_figs = {f: field_figure(data, f, methods) for f in data.fields}
+        heat_figs = [heatmap_figure(data, b, a, methods)
+                     for a, b in itertools.combinations(data.fields, 2)]
+        for f in [*field_figs.values(), *heat_figs]:
+            f.wait()
     doc = build_document(data, methods, summary, field_figs, heat_figs)
     analysis = {
         "sweep": str(data.sweep_dir),
