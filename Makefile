@@ -86,7 +86,7 @@ reproduce: $(STAMP)
 	else echo "reproduce: $(PAPER_FRAMES) absent, skipping the paper-plume study"; fi; \
 	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS) \
 		$(foreach alt,$(ALTERNATIVES),--alternative $(alt)) $$paper || exit 1; \
-	$(BIN)/sourcetrack report $(STUDY) $$alts
+	$(BIN)/sourcetrack report $(STUDY) --jobs $(JOBS) $$alts
 	@echo "reproduce: report at $(STUDY)/report/report.html (and report.md)"
 
 # Wider studies than the paper's (make reproduce stays the paper's): the same three methods and
@@ -98,7 +98,7 @@ extended: $(STAMP)
 	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS)
 	$(BIN)/sourcetrack compare $(TURBULENT_SCENARIOS) --out $(STUDY)-turbulent --plumes $(PLUMES) \
 		--jobs $(JOBS)
-	$(BIN)/sourcetrack report $(STUDY) --alternative turbulent=$(STUDY)-turbulent \
+	$(BIN)/sourcetrack report $(STUDY) --jobs $(JOBS) --alternative turbulent=$(STUDY)-turbulent \
 		--out $(STUDY)-extended-report
 	@echo "extended: report at $(STUDY)-extended-report/report.html (and report.md)"
 
@@ -113,7 +113,8 @@ methods: $(STAMP)
 		--out $(STUDY)-methods-turbulent --plumes $(PLUMES) --jobs $(JOBS)
 	$(BIN)/sourcetrack compare $(HARD_SCENARIOS) --methods $(ALL_METHODS) \
 		--out $(STUDY)-methods-hard --plumes $(PLUMES) --jobs $(JOBS)
-	$(BIN)/sourcetrack report $(STUDY)-methods --alternative turbulent=$(STUDY)-methods-turbulent
+	$(BIN)/sourcetrack report $(STUDY)-methods --jobs $(JOBS) \
+		--alternative turbulent=$(STUDY)-methods-turbulent
 	$(BIN)/python bench/methods_summary.py laminar=$(STUDY)-methods \
 		turbulent=$(STUDY)-methods-turbulent hard=$(STUDY)-methods-hard \
 		| tee $(STUDY)-methods/summary.md
@@ -127,7 +128,7 @@ SWEEP_GRID := --grid sonde.threshold=0.01,0.1,1 --grid sonde.interval=0.5,1,2
 sweep: $(STAMP)
 	$(BIN)/sourcetrack sweep $(SCENARIOS) $(SWEEP_GRID) --out $(SWEEP) --plumes $(PLUMES) \
 		--jobs $(JOBS)
-	$(BIN)/sourcetrack report $(SWEEP)
+	$(BIN)/sourcetrack report $(SWEEP) --jobs $(JOBS)
 	@echo "sweep: report at $(SWEEP)/report/report.html (and report.md)"
 
 clean:
