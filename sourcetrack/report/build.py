@@ -588,31 +588,43 @@ def _draw_strip(draw: TrialStrip, log: Path, study_dir: Path, plume_file: str | 
 
 class StripDrawing:
     """The "Example trials" section: one strip per method (or the reason it is missing).
-    With a pool (and a drawer that can be pickled) the strips are submitted at once and
-    drawn there; otherwise each is drawn in place when ``blocks`` is called."""
+    ``submit`` hands them to a pool (when the drawer can be pickled); the others are drawn
+    in place when ``blocks`` is called."""
 
     def __init__(self, data: StudyData, methods: Sequence[str], variants: Sequence[str],
-                 draw: TrialStrip, pool: Executor | None = None) -> None:
+                 draw: TrialStrip) -> None:
         self.variant = variants[0] if variants else ""
         self.draw = draw
+        self.study_dir = data.study_dir
         picked = example_trials(data.trials, methods, variants)
         plumes = (data.config or {}).get("plumes") or {}
-        self.study_dir = data.study_dir
-        self.strips: list[tuple[str, Path, str | None, str, Future | None]] = []
-        if pool is not None:
-            try:
-                pickle.dumps(draw)
-            except (pickle.PicklingError, TypeError, AttributeError):
-                pool = None  # e.g. a closure: drawn here
+        self.strips: list[tuple[str, Path, str | None, str]] = []
         for _, row in picked.iterrows():
             method = str(row["method"])
             log = data.study_dir / "trials" / str(row["log"]).strip()
             plume = plumes.get(str(row.get("scenario", "")).strip())
             caption = (f"{method_label(method)}, {self.variant} trial 1 (seed {row['seed']})"
                        if "seed" in row else f"{method_label(method)}, {self.variant} trial 1")
-            pending = (pool.submit(_draw_strip, draw, log, data.study_dir, plume)
-                       if pool is not None else None)
-            self.strips.append((method, log, plume, caption, pending))
+            self.strips.append((method, log, plume, caption))
+        self.pending: list[Future | None] = [None] * len(self.strips)
+
+    def warm_up(self) -> None:
+        """The drawer's own preparation (``warm_up(log)``, e.g. its imports), done once here
+        before the workers are forked, so that each does not repeat it."""
+        prepare = getattr(self.draw, "warm_up", None)
+        if self.strips and callable(prepare):
+            prepare(self.strips[0][1])
+
+    def submit(self, pool: Executor | None) -> None:
+        """Every strip to ``pool`` (none: they are drawn in ``blocks``)."""
+        if pool is None or not self.strips:
+            return
+        try:
+            pickle.dumps(self.draw)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            return  # e.g. a closure: drawn here
+        self.pending = [pool.submit(_draw_strip, self.draw, log, self.study_dir, plume)
+                        for _, log, plume, _ in self.strips]
 
     def blocks(self) -> tuple[list[d.Block], list[d.Image]]:
         """The section's blocks and its images (waiting for the strips drawn elsewhere)."""
@@ -628,7 +640,8 @@ class StripDrawing:
             "`sourcetrack trial ... --animate OUT.gif` makes the film of a trial "
             "(docs/animations.md).")]
         images: list[d.Image] = []
-        for method, log, plume, caption, pending in self.strips:
+        for (method, log, plume, caption), pending in zip(self.strips, self.pending,
+                                                          strict=True):
             try:
                 png = (self.draw(log, self.study_dir, plume) if pending is None
                        else workers.result(pending))
@@ -718,8 +731,14 @@ def build_report(
     (``sourcetrack.report.workers``) while this one goes on; the files are the same bytes.
     Raises InputError on bad input (before anything is written)."""
     check_jobs(jobs, "jobs")
-    with workers.drawing_pool(jobs) as pool:
-        report = _made_report(Path(results), reference, alternatives, trial_strip, pool)
+    data, methods, variants, ref = _read_study(Path(results), reference)
+    strips = (StripDrawing(data, methods, variants, trial_strip) if trial_strip is not None
+              else None)
+    warm_up = [figures.warm_up, *([strips.warm_up] if strips is not None else [])]
+    with workers.drawing_pool(jobs, warm_up) as pool:
+        if strips is not None:  # first: they need only the trials and take the longest
+            strips.submit(pool)
+        report = _made_report(data, methods, variants, ref, alternatives, strips)
     return _write_report(report, out_dir)
 
 
@@ -733,9 +752,10 @@ class _MadeReport:
     text_outputs: dict[str, str]
 
 
-def _made_report(results: Path, reference: str | None,
-                 alternatives: Sequence[tuple[str, Path]] | None,
-                 trial_strip: TrialStrip | None, pool: Executor | None) -> _MadeReport:
+def _read_study(results: Path,
+                reference: str | None) -> tuple[StudyData, list[str], list[str], str]:
+    """The main study's trials (validated), its methods and variants in order, and the
+    reference method."""
     csv, study_dir = resolve_input(results)
     trials, errored, scen = load_trials(csv)
     config = load_config(study_dir)
@@ -744,11 +764,19 @@ def _made_report(results: Path, reference: str | None,
     data = StudyData(csv, study_dir, trials, errored, scen, config)
     methods = order_methods(trials["method"])
     variants = order_variants(trials["variant"])
-    ref = resolve_reference(reference, methods, csv)
-    # The strips and the two main figures need only the trials: with a pool they render
-    # while the alternatives are read and the statistics computed.
-    strips_drawing = (StripDrawing(data, methods, variants, trial_strip, pool)
-                      if trial_strip is not None else None)
+    return data, methods, variants, resolve_reference(reference, methods, csv)
+
+
+def _made_report(data: StudyData, methods: list[str], variants: list[str], ref: str,
+                 alternatives: Sequence[tuple[str, Path]] | None,
+                 strips_drawing: StripDrawing | None) -> _MadeReport:
+    """Every figure (rendered in the pool ``figures.rendering_in`` names, if any), table and
+    the reports, in memory."""
+    csv, study_dir, trials, errored, scen, config = (
+        data.source, data.study_dir, data.trials, data.errored, data.scenario_by_variant,
+        data.config)
+    # The two main figures need only the trials: with a pool they render while the
+    # alternatives are read and the statistics computed.
     max_time_s, max_time_note = max_time_from_config(config)
     figs = [
         figures.error_figure(trials.loc[trials["success"], ["method", "variant", "error_m",

@@ -226,6 +226,17 @@ def rendering_in(pool: Executor | None) -> Iterator[None]:
         _POOL.reset(token)
 
 
+def warm_up() -> None:
+    """Render a small figure with text to PNG and PDF: the PDF backend, its font subsetting
+    (fontTools) and the font are loaded (about 0.2 s), once, before workers are forked."""
+    fig = plt.figure(figsize=(1.0, 1.0))
+    fig.text(0.5, 0.5, "0.1 m")
+    try:
+        figure_bytes(fig)
+    finally:
+        plt.close(fig)
+
+
 def figure_bytes(fig: Figure) -> tuple[bytes, bytes]:
     """(PNG, PDF) of a figure, without the dates and versions that would make two renders of
     the same figure differ."""

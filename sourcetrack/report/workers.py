@@ -15,7 +15,7 @@ import multiprocessing
 import signal
 import sys
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
@@ -58,14 +58,20 @@ def _sigint_blocked() -> Iterator[None]:
 
 
 @contextmanager
-def drawing_pool(jobs: int) -> Iterator[Executor | None]:
+def drawing_pool(jobs: int,
+                 warm_up: Sequence[Callable[[], None]] = ()) -> Iterator[Executor | None]:
     """``jobs`` worker processes for the block, every figure ``figures._render`` is given in
-    it rendered there; None (and no process) for ``jobs == 1``. The pool is shut down on
-    every way out of the block: what has not started is cancelled, what runs is waited for."""
+    it rendered there; None (and no process) for ``jobs == 1``. ``warm_up`` runs here first
+    (imports, font caches): forked workers start with it done instead of each doing it. The
+    pool is shut down on every way out of the block: what has not started is cancelled, what
+    runs is waited for."""
     check_jobs(jobs)
     if jobs == 1:
         yield None
         return
+    if _start_method() == "fork":
+        for prepare in warm_up:
+            prepare()
     pool: ProcessPoolExecutor | None = None
     try:
         with _sigint_blocked():

@@ -77,7 +77,8 @@ def test_jobs_2_writes_every_file_as_jobs_1(studies, tmp_path, monkeypatch) -> N
     own = figures.figure_bytes
 
     def recorded(fig):  # a forked worker inherits it: where each figure was rendered
-        (rendered_in / f"{os.urandom(8).hex()}.{os.getpid()}").touch()
+        if fig.axes:  # not the warm-up's
+            (rendered_in / f"{os.urandom(8).hex()}.{os.getpid()}").touch()
         return own(fig)
 
     monkeypatch.setattr(figures, "figure_bytes", recorded)
