@@ -256,6 +256,14 @@ def test_the_report_draws_a_strip_per_method_of_a_real_study(tmp_path):
         with Image.open(png) as im:
             assert im.format == "PNG"
     assert md.count("](trial_strip_") == 2  # one strip a method, no more
+    # drawn in worker processes (the strips by StudyStrips' own copies): the same files
+    proc = _cli("report", str(study), "--strip-frames", "3", "--jobs", "2", "--out",
+                str(tmp_path / "report2"))
+    assert proc.returncode == 0, proc.stderr
+    names = sorted(p.name for p in report.iterdir())
+    assert names == sorted(p.name for p in (tmp_path / "report2").iterdir())
+    for name in names:
+        assert (report / name).read_bytes() == (tmp_path / "report2" / name).read_bytes(), name
     # the plume gone: the report still builds and says why there is no strip
     (plumes / "a.h5").unlink()
     proc = _cli("report", str(study))
