@@ -620,15 +620,6 @@ class StudyStrips:
             self._plume[1].attrs["h5"].close()
             self._plume = None
 
-    def warm_up(self, log_path: Path) -> None:
-        """Read a trial log's scenario: imports what drawing needs (the plug-in registries, the
-        compiled kernels), once, before the report's workers are forked. A log that cannot be
-        read is said by the strip itself."""
-        try:
-            read_replay(log_path)
-        except InputError:
-            pass
-
     def __getstate__(self) -> dict[str, Any]:
         # Sent to a report worker (report --jobs) without the open plume: it opens its own.
         return {"frames": self.frames, "_plume": None}

@@ -575,21 +575,29 @@ def example_trials(trials: pd.DataFrame, methods: Sequence[str],
     return first.sort_values("method", key=lambda c: c.map(order)).drop_duplicates("method")
 
 
-def _draw_strip(draw: TrialStrip, log: Path, study_dir: Path, plume_file: str | None) -> bytes:
-    """A worker's task: one strip, by the worker's own copy of the drawer (closed after: it
-    may hold a plume file open)."""
+def _draw_strips(draw: TrialStrip,
+                 strips: Sequence[tuple[Path, Path, str | None]]) -> list[bytes | InputError]:
+    """A worker's task: every strip, by the worker's own copy of the drawer (so one plume
+    file open and one set of imports for them all, as in place), each PNG or the InputError
+    that says why it cannot be drawn; the drawer closed after."""
+    out: list[bytes | InputError] = []
     try:
-        return draw(log, study_dir, plume_file)
+        for log, study_dir, plume_file in strips:
+            try:
+                out.append(draw(log, study_dir, plume_file))
+            except InputError as exc:
+                out.append(exc)
     finally:
         close = getattr(draw, "close", None)
         if callable(close):
             close()
+    return out
 
 
 class StripDrawing:
     """The "Example trials" section: one strip per method (or the reason it is missing).
-    ``submit`` hands them to a pool (when the drawer can be pickled); the others are drawn
-    in place when ``blocks`` is called."""
+    ``submit`` hands them to a pool, as one task (when the drawer can be pickled); otherwise
+    they are drawn in place when ``blocks`` is called."""
 
     def __init__(self, data: StudyData, methods: Sequence[str], variants: Sequence[str],
                  draw: TrialStrip) -> None:
@@ -606,25 +614,30 @@ class StripDrawing:
             caption = (f"{method_label(method)}, {self.variant} trial 1 (seed {row['seed']})"
                        if "seed" in row else f"{method_label(method)}, {self.variant} trial 1")
             self.strips.append((method, log, plume, caption))
-        self.pending: list[Future | None] = [None] * len(self.strips)
-
-    def warm_up(self) -> None:
-        """The drawer's own preparation (``warm_up(log)``, e.g. its imports), done once here
-        before the workers are forked, so that each does not repeat it."""
-        prepare = getattr(self.draw, "warm_up", None)
-        if self.strips and callable(prepare):
-            prepare(self.strips[0][1])
+        self.pending: Future | None = None
 
     def submit(self, pool: Executor | None) -> None:
-        """Every strip to ``pool`` (none: they are drawn in ``blocks``)."""
+        """The strips to ``pool`` (none: they are drawn in ``blocks``)."""
         if pool is None or not self.strips:
             return
         try:
             pickle.dumps(self.draw)
         except (pickle.PicklingError, TypeError, AttributeError):
             return  # e.g. a closure: drawn here
-        self.pending = [pool.submit(_draw_strip, self.draw, log, self.study_dir, plume)
-                        for _, log, plume, _ in self.strips]
+        self.pending = pool.submit(_draw_strips, self.draw,
+                                   [(log, self.study_dir, plume) for _, log, plume, _ in
+                                    self.strips])
+
+    def _drawn(self) -> list[bytes | InputError]:
+        if self.pending is not None:
+            return workers.result(self.pending)
+        out: list[bytes | InputError] = []
+        for _, log, plume, _ in self.strips:
+            try:
+                out.append(self.draw(log, self.study_dir, plume))
+            except InputError as exc:
+                out.append(exc)
+        return out
 
     def blocks(self) -> tuple[list[d.Block], list[d.Image]]:
         """The section's blocks and its images (waiting for the strips drawn elsewhere)."""
@@ -640,13 +653,9 @@ class StripDrawing:
             "`sourcetrack trial ... --animate OUT.gif` makes the film of a trial "
             "(docs/animations.md).")]
         images: list[d.Image] = []
-        for (method, log, plume, caption), pending in zip(self.strips, self.pending,
-                                                          strict=True):
-            try:
-                png = (self.draw(log, self.study_dir, plume) if pending is None
-                       else workers.result(pending))
-            except InputError as exc:
-                blocks.append(d.Para(f"{method_label(method)}: no strip ({exc})."))
+        for (method, _, _, caption), png in zip(self.strips, self._drawn(), strict=True):
+            if isinstance(png, InputError):
+                blocks.append(d.Para(f"{method_label(method)}: no strip ({png})."))
                 continue
             safe = re.sub(r"[^A-Za-z0-9_.-]", "_", method)
             image = d.Image(f"{STRIP_PREFIX}{safe}.png", png, caption)
@@ -734,8 +743,7 @@ def build_report(
     data, methods, variants, ref = _read_study(Path(results), reference)
     strips = (StripDrawing(data, methods, variants, trial_strip) if trial_strip is not None
               else None)
-    warm_up = [figures.warm_up, *([strips.warm_up] if strips is not None else [])]
-    with workers.drawing_pool(jobs, warm_up) as pool:
+    with workers.drawing_pool(jobs, [figures.warm_up]) as pool:
         if strips is not None:  # first: they need only the trials and take the longest
             strips.submit(pool)
         report = _made_report(data, methods, variants, ref, alternatives, strips)
