@@ -108,6 +108,26 @@ def test_jobs_2_writes_every_file_as_jobs_1(studies, tmp_path, monkeypatch) -> N
     assert not multiprocessing.active_children()  # the pool is gone
 
 
+def test_a_sweep_report_with_jobs_2_is_the_same_files(tmp_path, monkeypatch) -> None:
+    from sourcetrack.report.sweep import build_sweep_report
+    from tests.report.test_sweep_report import make_sweep
+
+    sweep = make_sweep(tmp_path)
+    here = []
+    own = figures.figure_bytes
+    monkeypatch.setattr(figures, "figure_bytes",
+                        lambda fig: (here.append(bool(fig.axes)), own(fig))[1])
+    one = build_sweep_report(sweep, tmp_path / "r1")
+    n_one, here[:] = sum(here), []
+    two = build_sweep_report(sweep, tmp_path / "r2", jobs=2)
+    assert n_one == 3 and sum(here) == 0  # 3 figures, none drawn here with a pool
+    names = sorted(p.name for p in one.iterdir())
+    assert names == sorted(p.name for p in two.iterdir())
+    assert sum(n.endswith(".pdf") for n in names) == 3
+    for name in names:
+        assert (one / name).read_bytes() == (two / name).read_bytes(), name
+
+
 def test_a_strip_drawer_that_cannot_be_pickled_is_drawn_here(studies, tmp_path) -> None:
     main, _ = studies
     seen = tmp_path / "seen"
