@@ -624,9 +624,9 @@ class StripDrawing:
             pickle.dumps(self.draw)
         except (pickle.PicklingError, TypeError, AttributeError):
             return  # e.g. a closure: drawn here
-        self.pending = pool.submit(_draw_strips, self.draw,
-                                   [(log, self.study_dir, plume) for _, log, plume, _ in
-                                    self.strips])
+        self.pending = workers.submit(pool, _draw_strips, self.draw,
+                                      [(log, self.study_dir, plume) for _, log, plume, _ in
+                                       self.strips])
 
     def _drawn(self) -> list[bytes | InputError]:
         if self.pending is not None:

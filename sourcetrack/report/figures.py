@@ -297,7 +297,9 @@ def _render(fig: Figure, name: str, caption: str) -> RenderedFigure:
             pickled = None  # e.g. a plug-in's figure holding a lambda: rendered here
         if pickled is not None:
             plt.close(fig)
-            return RenderedFigure.rendering(name, pool.submit(render_pickled, pickled),
+            from sourcetrack.report.workers import submit
+
+            return RenderedFigure.rendering(name, submit(pool, render_pickled, pickled),
                                             caption)
     try:
         png, pdf = figure_bytes(fig)

@@ -87,10 +87,22 @@ def drawing_pool(jobs: int,
                 pool.shutdown(wait=True, cancel_futures=True)
 
 
+def _died(exc: BrokenProcessPool) -> WorkError:
+    return WorkError(f"a report worker process died ({exc}); rerun with --jobs 1")
+
+
+def submit(pool: Executor, fn: Callable[..., T], *args: object) -> Future[T]:
+    """``pool.submit``; a pool broken by a worker that died is a WorkError."""
+    try:
+        return pool.submit(fn, *args)
+    except BrokenProcessPool as exc:
+        raise _died(exc) from None
+
+
 def result(pending: Future[T]) -> T:
     """The task's result, or the exception it raised (an InputError as the serial path raises
     it); a worker that died (killed, out of memory) is a WorkError."""
     try:
         return pending.result()
     except BrokenProcessPool as exc:
-        raise WorkError(f"a report worker process died ({exc}); rerun with --jobs 1") from None
+        raise _died(exc) from None

@@ -18,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from sourcetrack.errors import InputError
+from sourcetrack.errors import InputError, WorkError
 from sourcetrack.report import build_report, figures, workers
 from sourcetrack.report.build import load_trials
 from sourcetrack.report.stats import order_methods, order_variants
@@ -33,11 +33,14 @@ class FakeStrips:
     ``seen`` (a directory); ``fail`` maps a log stem to the exception to raise."""
 
     def __init__(self, seen: Path, fail: dict[str, Exception] | None = None,
-                 sleep_s: float = 0.0) -> None:
+                 sleep_s: float = 0.0, die_in_worker: bool = False) -> None:
         self.seen, self.fail, self.sleep_s = seen, fail or {}, sleep_s
+        self.die_in = -1 if not die_in_worker else os.getpid()  # dies where it is not made
 
     def __call__(self, log: Path, study_dir: Path, plume_file: str | None) -> bytes:
         (self.seen / f"{log.stem}.{os.getpid()}").write_text(str(plume_file))
+        if self.die_in not in (-1, os.getpid()):
+            os._exit(3)  # as a worker killed (out of memory, a signal)
         time.sleep(self.sleep_s)
         if log.stem in self.fail:
             raise self.fail[log.stem]
@@ -148,6 +151,16 @@ def test_an_error_in_a_worker_propagates_and_nothing_is_written(studies, tmp_pat
         with pytest.raises(ZeroDivisionError, match="a bug in the drawer"):
             build_report(main, tmp_path / f"out{jobs}", trial_strip=draw, jobs=jobs)
         assert not (tmp_path / f"out{jobs}").exists()
+    assert not multiprocessing.active_children()
+
+
+def test_a_worker_that_dies_is_a_work_error(studies, tmp_path) -> None:
+    seen = tmp_path / "seen"
+    seen.mkdir()
+    with pytest.raises(WorkError, match="a report worker process died"):
+        build_report(studies[0], tmp_path / "out", trial_strip=FakeStrips(seen, die_in_worker=True),
+                     jobs=2)
+    assert not (tmp_path / "out").exists()
     assert not multiprocessing.active_children()
 
 
