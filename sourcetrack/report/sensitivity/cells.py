@@ -60,9 +60,17 @@ def overall_stats(t: pd.DataFrame, max_time_s: float, variants: Sequence[str],
                   column: str = "variant") -> CellStats:
     """Pooled counts, errors and runtimes over ``variants``; the rate is the mean of their
     per-variant rates (the paper's Overall)."""
-    sel = t[t[column].isin(list(variants))]
-    rates = [sel.loc[sel[column] == v, "success"].mean() for v in variants
-             if (sel[column] == v).any()]
+    wanted = list(variants)
+    sel = t[t[column].isin(wanted)]
+    # per-variant rates on plain arrays: one pass per variant instead of three pandas filters
+    # (a report of 15 alternatives asks 192 times); a mean of 0/1 values is exact either way
+    cols = sel[column].to_numpy()
+    won = sel["success"].to_numpy(bool)
+    rates = []
+    for v in wanted:
+        mine = cols == v
+        if mine.any():
+            rates.append(won[mine].mean())
     rate = float(np.mean(rates)) if rates else math.nan
     return cell_stats(sel, max_time_s, rate, len(rates))
 
