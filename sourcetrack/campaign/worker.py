@@ -78,7 +78,11 @@ def plume_installer(cache_key: str, plume: Any) -> Any:
 _SCENARIOS: dict[str, Scenario] = {}
 INSTALLED: dict[str, Any] = {}  # dask: plumes installed by PlumeInstaller, by cache key
 _PLUMES: OrderedDict[tuple[str, int, int], Any] = OrderedDict()
-PLUME_CACHE_SIZE = 4  # plumes held per worker process (about 50 MB each at 2.5 m)
+PLUME_CACHE_SIZE = 4  # plumes loaded into a worker's own memory (about 50 MB each at 2.5 m)
+_MAPPED: OrderedDict[tuple[str, int, int], Any] = OrderedDict()
+#: shared plumes a worker keeps mapped: their pages are the page cache's, one copy for all
+#: workers, so a run of several studies (make reproduce: 6 plumes) need not map them again
+MAPPED_CACHE_SIZE = 16
 
 
 def _scenario(spec: TrialSpec) -> Scenario:
@@ -103,23 +107,26 @@ def _plume(ref: Any, plumes: PlumeProvider | None) -> Any:
     if isinstance(ref, SharedPlume):
         import joblib
 
-        return _cached((ref.path, 0, 0), lambda: joblib.load(ref.path, mmap_mode="c"))
+        return _cached((ref.path, 0, 0), lambda: joblib.load(ref.path, mmap_mode="c"),
+                       _MAPPED, MAPPED_CACHE_SIZE)
     if not isinstance(ref, PlumePath):
         return ref  # the plume itself
     assert plumes is not None
     st = os.stat(ref.path)
-    return _cached((ref.path, st.st_mtime_ns, st.st_size), lambda: plumes.load(Path(ref.path)))
+    return _cached((ref.path, st.st_mtime_ns, st.st_size), lambda: plumes.load(Path(ref.path)),
+                   _PLUMES, PLUME_CACHE_SIZE)
 
 
-def _cached(key: tuple[str, int, int], load: Any) -> Any:
-    """The worker's plume for ``key``, loaded on a miss; the least recently used go first."""
-    plume = _PLUMES.get(key)
+def _cached(key: tuple[str, int, int], load: Any, cache: OrderedDict, size: int) -> Any:
+    """The worker's plume for ``key`` in ``cache``, loaded on a miss; the least recently
+    used go first beyond ``size``."""
+    plume = cache.get(key)
     if plume is None:
-        plume = _PLUMES[key] = load()
-        while len(_PLUMES) > PLUME_CACHE_SIZE:
-            _PLUMES.popitem(last=False)
+        plume = cache[key] = load()
+        while len(cache) > size:
+            cache.popitem(last=False)
     else:
-        _PLUMES.move_to_end(key)
+        cache.move_to_end(key)
     return plume
 
 

@@ -158,3 +158,27 @@ def test_decoded_plumes_of_a_killed_process_are_removed(tmp_path, monkeypatch):
     assert not orphan.exists() and alive.exists() and mine.parent == tmp_path
     backends._remove_shared()
     assert not mine.exists()
+
+
+def test_a_worker_keeps_six_shared_plumes_mapped_while_their_trials_interleave(monkeypatch):
+    """make reproduce's one run holds six plumes (a, b, c and the paper's three): a worker maps
+    each shared plume once however its trials interleave, while plumes loaded into its own
+    memory stay bounded by PLUME_CACHE_SIZE."""
+    import joblib
+
+    from sourcetrack.campaign import worker
+
+    loads = Counter()
+
+    def fake_load(path, mmap_mode=None):
+        loads[path] += 1
+        return f"plume {path}"
+
+    monkeypatch.setattr(joblib, "load", fake_load)
+    monkeypatch.setattr(worker, "_MAPPED", worker.OrderedDict())
+    refs = [worker.SharedPlume(f"/shared/{k}.pkl", f"{k}.h5") for k in "abcdef"]
+    for _ in range(5):
+        for ref in refs:
+            assert worker._plume(ref, None) == f"plume {ref.path}"
+    assert loads == Counter({ref.path: 1 for ref in refs})
+    assert worker.PLUME_CACHE_SIZE < len(refs) <= worker.MAPPED_CACHE_SIZE
