@@ -1045,6 +1045,9 @@ def main() -> None:
     import warnings
 
     warnings.showwarning = _one_line_warning  # our warnings (and libraries') as one line each
+    from sourcetrack.interrupts import remember_interrupts
+
+    remember_interrupts()  # a Ctrl-C that Python swallows still stops a study
     usage_errors = _usage_error_types()
     try:
         # Without standalone mode click *returns* the code of an Exit raised in a command (and

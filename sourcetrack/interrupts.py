@@ -11,6 +11,7 @@ next ``check()`` or when the block ends, outside the compiler.
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -46,6 +47,43 @@ def held_interrupts(drop: bool = False) -> Iterator[HeldInterrupts]:
         signal.signal(signal.SIGINT, previous)
     if not drop:
         held.check()
+
+
+_REQUESTED = [False]  # a Ctrl-C arrived since remember_interrupts()
+
+
+def remember_interrupts() -> None:
+    """From now on a Ctrl-C raises KeyboardInterrupt as usual and is also remembered, so that
+    one Python swallows (raised inside a weakref callback or a ``__del__`` during garbage
+    collection, it is printed as "Exception ignored in ..." and the work goes on) is raised
+    again at the study's next safe point (``raise_if_interrupted``)."""
+    _REQUESTED[0] = False
+    if threading.current_thread() is not threading.main_thread():
+        return
+
+    def on_sigint(signum, frame) -> None:
+        _REQUESTED[0] = True
+        signal.default_int_handler(signum, frame)
+
+    signal.signal(signal.SIGINT, on_sigint)
+    previous = sys.unraisablehook
+    if getattr(previous, "_remembers_interrupts", False):
+        return
+
+    def quiet_interrupts(unraisable) -> None:
+        # remembered above and raised at the next safe point: no "Exception ignored" traceback
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            return
+        previous(unraisable)
+
+    quiet_interrupts._remembers_interrupts = True  # type: ignore[attr-defined]
+    sys.unraisablehook = quiet_interrupts
+
+
+def raise_if_interrupted() -> None:
+    """Raise KeyboardInterrupt if a Ctrl-C arrived (see ``remember_interrupts``)."""
+    if _REQUESTED[0]:
+        raise KeyboardInterrupt
 
 
 def ignore_interrupts_from_now() -> None:

@@ -72,7 +72,7 @@ from sourcetrack.campaign.store import (
 )
 from sourcetrack.config import Scenario
 from sourcetrack.errors import InputError
-from sourcetrack.interrupts import held_interrupts
+from sourcetrack.interrupts import held_interrupts, raise_if_interrupted
 from sourcetrack.manifest import FILE_NAME, build_manifest, read_manifest, write_manifest
 from sourcetrack.trackers import method_label
 
@@ -603,6 +603,7 @@ def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressB
     last_csv = time.perf_counter()
     dirty: set[int] = set()
     while pool.busy():
+        raise_if_interrupted()  # a Ctrl-C swallowed in a garbage collector's callback
         arrived = pool.results()
         for spec, out in arrived:
             waiting = [(t, c, j) for t, c, j in owners[spec.key] if j not in c.records

@@ -74,6 +74,7 @@ def _pids(seen: Path) -> set[int]:
 
 
 def test_jobs_2_writes_every_file_as_jobs_1(studies, tmp_path, monkeypatch) -> None:
+    before = set(multiprocessing.active_children())  # other tests' workers
     main, alt = studies
     rendered_in = tmp_path / "rendered"
     rendered_in.mkdir()
@@ -108,7 +109,7 @@ def test_jobs_2_writes_every_file_as_jobs_1(studies, tmp_path, monkeypatch) -> N
     if FORK:
         rendered = [int(p.suffix[1:]) for p in rendered_in.iterdir()]
         assert rendered.count(os.getpid()) == 4 == len(rendered) - 4  # 4 here, 4 in workers
-    assert not multiprocessing.active_children()  # the pool is gone
+    assert set(multiprocessing.active_children()) <= before  # the pool is gone
 
 
 def test_a_sweep_report_with_jobs_2_is_the_same_files(tmp_path, monkeypatch) -> None:
@@ -143,6 +144,7 @@ def test_a_strip_drawer_that_cannot_be_pickled_is_drawn_here(studies, tmp_path) 
 
 
 def test_an_error_in_a_worker_propagates_and_nothing_is_written(studies, tmp_path) -> None:
+    before = set(multiprocessing.active_children())  # other tests' workers
     main, _ = studies
     seen = tmp_path / "seen"
     seen.mkdir()
@@ -151,17 +153,18 @@ def test_an_error_in_a_worker_propagates_and_nothing_is_written(studies, tmp_pat
         with pytest.raises(ZeroDivisionError, match="a bug in the drawer"):
             build_report(main, tmp_path / f"out{jobs}", trial_strip=draw, jobs=jobs)
         assert not (tmp_path / f"out{jobs}").exists()
-    assert not multiprocessing.active_children()
+    assert set(multiprocessing.active_children()) <= before
 
 
 def test_a_worker_that_dies_is_a_work_error(studies, tmp_path) -> None:
+    before = set(multiprocessing.active_children())  # other tests' workers
     seen = tmp_path / "seen"
     seen.mkdir()
     with pytest.raises(WorkError, match="a report worker process died"):
         build_report(studies[0], tmp_path / "out", trial_strip=FakeStrips(seen, die_in_worker=True),
                      jobs=2)
     assert not (tmp_path / "out").exists()
-    assert not multiprocessing.active_children()
+    assert set(multiprocessing.active_children()) <= before
 
 
 def test_bad_jobs_is_refused(studies, tmp_path) -> None:
