@@ -485,22 +485,6 @@ def test_compare_alternative_scenarios_give_the_rows_of_their_own_studies(tmp_pa
     assert _rows(tmp_path / "s-other") != _rows(tmp_path / "s-other-arrival")
 
 
-@pytest.mark.parametrize(("option", "needle"), [
-    ("nolabel", "LABEL=FILE"),
-    ("x=", "LABEL=FILE"),
-    ("../up=a.yaml", "names a directory"),
-    ("x=missing.yaml", "missing.yaml"),
-])
-def test_compare_refuses_bad_alternative_scenarios_before_running_anything(tmp_path, option,
-                                                                          needle):
-    proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--out", str(tmp_path / "s"), "--plumes",
-                str(tmp_path / "p"), "--alternative-scenarios", option)
-    assert proc.returncode == 2, proc.stdout + proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr
-    assert not list(tmp_path.iterdir())
-
-
 def test_compare_refuses_alternative_scenarios_of_another_study_section(tmp_path):
     """Their trials would run with the study's seed and sampling rule, not their own."""
     other = tmp_path / "b.yaml"
@@ -536,15 +520,19 @@ def test_compare_alternative_sharing_trials_stores_each_log_in_each_study(tmp_pa
                             tmp_path / "s-r20" / "trials" / shared)
 
 
-@pytest.mark.parametrize(("alternative", "needle"), [
-    ("nolabel", "LABEL:METHODS:FIELD=VALUE"),
-    ("x:-:guidance.policy", "LABEL:METHODS:FIELD=VALUE"),
-    ("../up:-:guidance.policy=on_arrival", "names a directory"),
-    ("x:-:guidance.nope=1", "guidance.nope"),
+@pytest.mark.parametrize(("flag", "value", "needle"), [
+    ("--alternative", "nolabel", "LABEL:METHODS:FIELD=VALUE"),
+    ("--alternative", "x:-:guidance.policy", "LABEL:METHODS:FIELD=VALUE"),
+    ("--alternative", "../up:-:guidance.policy=on_arrival", "names a directory"),
+    ("--alternative", "x:-:guidance.nope=1", "guidance.nope"),
+    ("--alternative-scenarios", "nolabel", "LABEL=FILE"),
+    ("--alternative-scenarios", "x=", "LABEL=FILE"),
+    ("--alternative-scenarios", "../up=a.yaml", "names a directory"),
+    ("--alternative-scenarios", "x=missing.yaml", "missing.yaml"),
 ])
-def test_compare_refuses_a_bad_alternative_before_running_anything(tmp_path, alternative, needle):
+def test_compare_refuses_a_bad_alternative_before_running_anything(tmp_path, flag, value, needle):
     proc = _cli("compare", str(SCENARIOS / "a.yaml"), "--out", str(tmp_path / "s"), "--plumes",
-                str(tmp_path / "p"), "--alternative", alternative)
+                str(tmp_path / "p"), flag, value)
     assert proc.returncode == 2, proc.stdout + proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0] and "Traceback" not in proc.stderr
