@@ -70,7 +70,8 @@ site: $(STAMP)
 EMPTY :=
 SPACE := $(EMPTY) $(EMPTY)
 COMMA := ,
-PAPER_PLUME_FILES := $(subst $(SPACE),$(COMMA),$(strip $(PAPER_SCENARIOS)))
+commas = $(subst $(SPACE),$(COMMA),$(strip $(1)))
+PAPER_PLUME_FILES := $(call commas,$(PAPER_SCENARIOS))
 reproduce: $(STAMP)
 	$(BIN)/sourcetrack simulate $(SCENARIOS) --out $(PLUMES) --plot
 	alts=""; for alt in $(ALTERNATIVES); do \
@@ -95,9 +96,8 @@ reproduce: $(STAMP)
 TURBULENT_SCENARIOS := scenarios/turbulent/a.yaml scenarios/turbulent/b.yaml scenarios/turbulent/c.yaml
 
 extended: $(STAMP)
-	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS)
-	$(BIN)/sourcetrack compare $(TURBULENT_SCENARIOS) --out $(STUDY)-turbulent --plumes $(PLUMES) \
-		--jobs $(JOBS)
+	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS) \
+		--alternative-scenarios turbulent=$(call commas,$(TURBULENT_SCENARIOS))
 	$(BIN)/sourcetrack report $(STUDY) --jobs $(JOBS) --alternative turbulent=$(STUDY)-turbulent \
 		--out $(STUDY)-extended-report
 	@echo "extended: report at $(STUDY)-extended-report/report.html (and report.md)"
@@ -108,11 +108,9 @@ HARD_SCENARIOS := scenarios/hard/a.yaml scenarios/hard/b.yaml scenarios/hard/c.y
 
 methods: $(STAMP)
 	$(BIN)/sourcetrack compare $(SCENARIOS) --methods $(ALL_METHODS) --out $(STUDY)-methods \
-		--plumes $(PLUMES) --jobs $(JOBS)
-	$(BIN)/sourcetrack compare $(TURBULENT_SCENARIOS) --methods $(ALL_METHODS) \
-		--out $(STUDY)-methods-turbulent --plumes $(PLUMES) --jobs $(JOBS)
-	$(BIN)/sourcetrack compare $(HARD_SCENARIOS) --methods $(ALL_METHODS) \
-		--out $(STUDY)-methods-hard --plumes $(PLUMES) --jobs $(JOBS)
+		--plumes $(PLUMES) --jobs $(JOBS) \
+		--alternative-scenarios turbulent=$(call commas,$(TURBULENT_SCENARIOS)) \
+		--alternative-scenarios hard=$(call commas,$(HARD_SCENARIOS))
 	$(BIN)/sourcetrack report $(STUDY)-methods --jobs $(JOBS) \
 		--alternative turbulent=$(STUDY)-methods-turbulent
 	$(BIN)/python bench/methods_summary.py laminar=$(STUDY)-methods \

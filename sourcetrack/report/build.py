@@ -575,23 +575,28 @@ def example_trials(trials: pd.DataFrame, methods: Sequence[str],
     return first.sort_values("method", key=lambda c: c.map(order)).drop_duplicates("method")
 
 
+def _each_strip(draw: TrialStrip,
+                strips: Sequence[tuple[Path, Path, str | None]]) -> list[bytes | InputError]:
+    """Every strip's PNG, or the InputError that says why it cannot be drawn."""
+    out: list[bytes | InputError] = []
+    for log, study_dir, plume_file in strips:
+        try:
+            out.append(draw(log, study_dir, plume_file))
+        except InputError as exc:
+            out.append(exc)
+    return out
+
+
 def _draw_strips(draw: TrialStrip,
                  strips: Sequence[tuple[Path, Path, str | None]]) -> list[bytes | InputError]:
-    """A worker's task: every strip, by the worker's own copy of the drawer (so one plume
-    file open and one set of imports for them all, as in place), each PNG or the InputError
-    that says why it cannot be drawn; the drawer closed after."""
-    out: list[bytes | InputError] = []
+    """A worker's task: ``_each_strip`` by the worker's own copy of the drawer (so one plume
+    file open and one set of imports for them all, as in place), the drawer closed after."""
     try:
-        for log, study_dir, plume_file in strips:
-            try:
-                out.append(draw(log, study_dir, plume_file))
-            except InputError as exc:
-                out.append(exc)
+        return _each_strip(draw, strips)
     finally:
         close = getattr(draw, "close", None)
         if callable(close):
             close()
-    return out
 
 
 class StripDrawing:
@@ -624,20 +629,15 @@ class StripDrawing:
             pickle.dumps(self.draw)
         except (pickle.PicklingError, TypeError, AttributeError):
             return  # e.g. a closure: drawn here
-        self.pending = workers.submit(pool, _draw_strips, self.draw,
-                                      [(log, self.study_dir, plume) for _, log, plume, _ in
-                                       self.strips])
+        self.pending = workers.submit(pool, _draw_strips, self.draw, self._inputs())
+
+    def _inputs(self) -> list[tuple[Path, Path, str | None]]:
+        return [(log, self.study_dir, plume) for _, log, plume, _ in self.strips]
 
     def _drawn(self) -> list[bytes | InputError]:
         if self.pending is not None:
             return workers.result(self.pending)
-        out: list[bytes | InputError] = []
-        for _, log, plume, _ in self.strips:
-            try:
-                out.append(self.draw(log, self.study_dir, plume))
-            except InputError as exc:
-                out.append(exc)
-        return out
+        return _each_strip(self.draw, self._inputs())
 
     def blocks(self) -> tuple[list[d.Block], list[d.Image]]:
         """The section's blocks and its images (waiting for the strips drawn elsewhere)."""
