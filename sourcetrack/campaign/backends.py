@@ -12,12 +12,13 @@ rounds: no worker waits for a round's last trial). Each result is handed back (a
 moment it finishes. The same workers serve every study of the process (``compare
 --alternative``, sweeps) and its plume preparation. Each plume file is decoded once, on one
 worker, into a temporary copy that every worker memory-maps (``SharedPlume``: one copy in the
-page cache, no worker decompressing 50 MB of its own); workers write logs straight into
-``DIR/trials``. If a worker
-process dies (segfault, OOM kill) or a trial runs past the timeout (its clock starts when its
-marker file appears, so queueing and worker start-up do not count), the executor is killed;
-the trials that were running then (known from marker files) are rerun alone, so only a trial
-that kills its worker on its own becomes an error row, and the others are simply requeued.
+page cache, no worker decompressing 50 MB of its own; in RAM, ``/dev/shm``, while it has room
+for it, so no copy waits on the disk); workers write logs straight into ``DIR/trials``. If a
+worker process dies (segfault, OOM kill) or a trial runs past the timeout (its clock starts
+when its marker file appears, so queueing and worker start-up do not count), the executor is
+killed; the trials that were running then (known from marker files) are rerun alone, so only
+a trial that kills its worker on its own becomes an error row, and the others are simply
+requeued.
 
 dask. ``client.submit``/``distributed.wait`` directly, never joblib's dask backend (which hangs
 instead of raising when a worker dies or an argument does not pickle). A dead worker's task
@@ -166,20 +167,27 @@ def file_ident(path: str | Path) -> str:
 
 _STARTING: dict[str, tuple[Any, list[Any]]] = {}  # the executor and its start-up no-ops
 _SHARED: dict[str, SharedPlume] = {}  # plume file identity -> its decoded copy
-_SHARE_DIR: list[Path] = []
+_SHARE_DIRS: list[Path] = []  # this process's directories of decoded plumes: disk, then RAM
+#: A RAM filesystem for the decoded plumes, used when it exists and has room (``share_plume``).
+RAM_DIR = Path("/dev/shm")
 
 
-def _share_dir() -> Path:
-    """This process's directory of decoded plumes, removed when its workers stop or it
-    exits."""
-    if not _SHARE_DIR:
+def _share_dirs() -> tuple[Path | None, Path]:
+    """This process's directories of decoded plumes, in RAM (None: the machine has no RAM
+    filesystem we may write) and on disk; removed when its workers stop or it exits."""
+    if not _SHARE_DIRS:
         import atexit
         import tempfile
 
+        prefix = f"sourcetrack-plumes-{os.getpid()}-"
         _remove_orphans(Path(tempfile.gettempdir()))
-        _SHARE_DIR.append(Path(tempfile.mkdtemp(prefix=f"sourcetrack-plumes-{os.getpid()}-")))
+        _SHARE_DIRS.append(Path(tempfile.mkdtemp(prefix=prefix)))
+        if RAM_DIR.is_dir() and os.access(RAM_DIR, os.W_OK | os.X_OK):
+            _remove_orphans(RAM_DIR)
+            with contextlib.suppress(OSError):
+                _SHARE_DIRS.append(Path(tempfile.mkdtemp(prefix=prefix, dir=RAM_DIR)))
         atexit.register(_remove_shared)
-    return _SHARE_DIR[0]
+    return (_SHARE_DIRS[1] if len(_SHARE_DIRS) > 1 else None), _SHARE_DIRS[0]
 
 
 def _remove_orphans(tmp: Path) -> None:
@@ -202,8 +210,8 @@ def _remove_shared() -> None:
     import shutil
 
     _SHARED.clear()
-    while _SHARE_DIR:
-        shutil.rmtree(_SHARE_DIR.pop(), ignore_errors=True)
+    while _SHARE_DIRS:
+        shutil.rmtree(_SHARE_DIRS.pop(), ignore_errors=True)
 
 
 def start_loky_workers(jobs: int) -> Any:
@@ -293,9 +301,11 @@ class LokyRunner:
             if ident in _SHARED:
                 self._refs[key] = _SHARED[ident]
             elif ident not in todo:
-                dest = _share_dir() / (hashlib.sha256(ident.encode()).hexdigest()[:20] + ".pkl")
-                todo[ident] = (ref.path, submit_deaf(self._pool(), share_plume,
-                                                     self.runner.plumes, ref.path, str(dest)))
+                name = hashlib.sha256(ident.encode()).hexdigest()[:20] + ".pkl"
+                ram, disk = _share_dirs()
+                todo[ident] = (ref.path, submit_deaf(
+                    self._pool(), share_plume, self.runner.plumes, ref.path, name,
+                    None if ram is None else str(ram), str(disk)))
         for ident, (source, fut) in todo.items():
             with contextlib.suppress(Exception):
                 _SHARED[ident] = SharedPlume(fut.result(), source)

@@ -45,16 +45,50 @@ class SharedPlume:
     source: str  # the plume file it was decoded from
 
 
-def share_plume(plumes: PlumeProvider, source: str, dest: str) -> str:
-    """Decode the plume file ``source`` into ``dest`` (see ``SharedPlume``); run in a worker."""
+#: The decoded copies may fill at most this share of a RAM filesystem (``share_plume``).
+RAM_SHARE_FRACTION = 0.25
+
+
+def share_plume(plumes: PlumeProvider, source: str, name: str, ram_dir: str | None,
+                disk_dir: str) -> str:
+    """Decode the plume file ``source`` into ``name`` in ``ram_dir`` or ``disk_dir`` (see
+    ``SharedPlume``) and return the copy's path; run in a worker.
+
+    A RAM filesystem (``/dev/shm``) is preferred: a copy written to the disk's temporary
+    directory waits on its write-back (48 MB took 0.03–0.6 s there against 0.02–0.05 s in
+    RAM; docs/performance.md). The copy goes there only while the filesystem stays at most
+    ``RAM_SHARE_FRACTION`` full with it, so the copies (never evicted while the process runs)
+    cannot take the machine's memory; otherwise, or if writing there fails, to the disk."""
     import joblib
 
     from sourcetrack.atomic import atomic_path
 
     plume = plumes.load(Path(source))
+    if ram_dir is not None and _fits_in_ram(ram_dir, _array_bytes(plume)):
+        dest = os.path.join(ram_dir, name)
+        try:
+            with atomic_path(dest) as tmp:
+                joblib.dump(plume, tmp)
+            return dest
+        except OSError:
+            pass  # full after all (another process wrote there meanwhile): the disk
+    dest = os.path.join(disk_dir, name)
     with atomic_path(dest) as tmp:
         joblib.dump(plume, tmp)
     return dest
+
+
+def _array_bytes(plume: Any) -> int:
+    """The bytes of the numpy arrays among a plume's attributes: about its pickle's size."""
+    import numpy as np
+
+    return sum(v.nbytes for v in vars(plume).values() if isinstance(v, np.ndarray)) \
+        if hasattr(plume, "__dict__") else 0
+
+
+def _fits_in_ram(ram_dir: str, nbytes: int) -> bool:
+    usage = shutil.disk_usage(ram_dir)
+    return usage.free - nbytes >= (1.0 - RAM_SHARE_FRACTION) * usage.total
 
 
 @dataclass(frozen=True)

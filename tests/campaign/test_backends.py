@@ -138,26 +138,106 @@ def test_ctrl_c_between_two_results_says_nothing_of_joblib(tmp_path, monkeypatch
 
 def test_decoded_plumes_of_a_killed_process_are_removed(tmp_path, monkeypatch):
     """A process killed before its exit handler leaves its decoded plumes in the temporary
-    directory; the next process that shares plumes removes them (a live one's stay)."""
+    directory and in RAM; the next process that shares plumes removes them (a live one's
+    stay)."""
     import subprocess
     import sys
     import tempfile
 
     from sourcetrack.campaign import backends
 
-    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
-    monkeypatch.setattr(backends, "_SHARE_DIR", [])
+    disk, ram = tmp_path / "tmp", tmp_path / "shm"
+    disk.mkdir(), ram.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(disk))
+    monkeypatch.setattr(backends, "RAM_DIR", ram)
+    monkeypatch.setattr(backends, "_SHARE_DIRS", [])
     dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
                           capture_output=True, text=True, check=True).stdout.strip()
-    orphan = tmp_path / f"sourcetrack-plumes-{dead}-abc"
-    alive = tmp_path / f"sourcetrack-plumes-{os.getppid()}-abc"
-    for d in (orphan, alive):
-        d.mkdir()
-        (d / "x.pkl").write_bytes(b"0")
-    mine = backends._share_dir()
-    assert not orphan.exists() and alive.exists() and mine.parent == tmp_path
+    left = []
+    for parent in (disk, ram):
+        orphan = parent / f"sourcetrack-plumes-{dead}-abc"
+        alive = parent / f"sourcetrack-plumes-{os.getppid()}-abc"
+        for d in (orphan, alive):
+            d.mkdir()
+            (d / "x.pkl").write_bytes(b"0")
+        left.append((orphan, alive))
+    mine_ram, mine_disk = backends._share_dirs()
+    for orphan, alive in left:
+        assert not orphan.exists() and alive.exists()
+    assert mine_disk.parent == disk and mine_ram.parent == ram
     backends._remove_shared()
-    assert not mine.exists()
+    assert not mine_disk.exists() and not mine_ram.exists()
+
+
+def test_without_a_ram_filesystem_plumes_are_shared_on_disk(tmp_path, monkeypatch):
+    import tempfile
+
+    from sourcetrack.campaign import backends
+
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(backends, "RAM_DIR", tmp_path / "no-such-dir")
+    monkeypatch.setattr(backends, "_SHARE_DIRS", [])
+    ram, disk = backends._share_dirs()
+    assert ram is None and disk.parent == tmp_path
+    backends._remove_shared()
+
+
+class _OnePlume:
+    """A plume provider whose every file is the same small field."""
+
+    def load(self, path):
+        import numpy as np
+
+        from sourcetrack.sim.plume import PlumeField
+
+        return PlumeField(np.ones((2, 3, 4), np.float32), np.arange(2.0), np.arange(4.0),
+                          np.arange(3.0))
+
+
+@pytest.mark.parametrize(("free", "where"), [(1000, "ram"), (800, "disk")])
+def test_a_decoded_plume_goes_to_ram_only_while_ram_stays_three_quarters_free(
+        tmp_path, monkeypatch, free, where):
+    """The copies are kept while the process runs, so they may fill at most a quarter of the
+    RAM filesystem; past that they go to the disk (the 96-byte field leaves 1000 − 96 ≥ 750
+    bytes free, but not 800 − 96)."""
+    import shutil
+    from collections import namedtuple
+
+    import joblib
+    import numpy as np
+
+    from sourcetrack.campaign import worker
+
+    real = shutil.disk_usage
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda p: usage(1000, 1000 - free, free)
+                        if str(p).startswith(str(tmp_path / "ram")) else real(p))
+    (tmp_path / "ram").mkdir(), (tmp_path / "disk").mkdir()
+    dest = worker.share_plume(_OnePlume(), "a.h5", "a.pkl", str(tmp_path / "ram"),
+                              str(tmp_path / "disk"))
+    assert dest == str(tmp_path / where / "a.pkl")
+    assert sorted(p.name for p in tmp_path.rglob("*.pkl")) == ["a.pkl"]
+    assert np.array_equal(joblib.load(dest, mmap_mode="c").concentration, np.ones((2, 3, 4)))
+
+
+def test_a_decoded_plume_that_cannot_be_written_to_ram_goes_to_disk(tmp_path, monkeypatch):
+    import joblib
+
+    from sourcetrack.campaign import worker
+
+    real = joblib.dump
+
+    def full_in_ram(value, filename, *args, **kwargs):
+        if str(filename).startswith(str(tmp_path / "ram")):
+            raise OSError(28, "No space left on device")
+        return real(value, filename, *args, **kwargs)
+
+    monkeypatch.setattr(joblib, "dump", full_in_ram)
+    (tmp_path / "ram").mkdir(), (tmp_path / "disk").mkdir()
+    dest = worker.share_plume(_OnePlume(), "a.h5", "a.pkl", str(tmp_path / "ram"),
+                              str(tmp_path / "disk"))
+    assert dest == str(tmp_path / "disk" / "a.pkl")
+    assert not list((tmp_path / "ram").iterdir())  # no half-written copy left behind
 
 
 def test_a_worker_keeps_six_shared_plumes_mapped_while_their_trials_interleave(monkeypatch):
