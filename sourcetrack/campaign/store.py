@@ -20,6 +20,7 @@ of the process) one may be empty, which ``get`` reads as missing, so the trial i
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import datetime as _dt
 import io
@@ -186,6 +187,17 @@ def write_trials_csv(path: Path, records: Iterable[dict[str, Any]], parquet: boo
 #: The type of each ``trials.csv`` column in ``trials.parquet`` (the others are strings).
 PARQUET_TYPES: dict[str, type] = {"start": int, "trial": int, "seed": int,
                                   **dict(MEASUREMENT_FIELDS)}
+
+
+def import_parquet_writer() -> None:
+    """Import pyarrow's parquet writer now, if installed, with what its first write imports
+    (pandas: 0.3 s in all): a study does it while its workers start, instead of after its
+    last trial, when nothing else runs."""
+    with contextlib.suppress(ImportError):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+
+        pq.write_table(pa.table({"x": pa.array([0])}), pa.BufferOutputStream())
 
 
 def write_trials_parquet(path: Path, records: list[dict[str, Any]]) -> bool:

@@ -66,6 +66,7 @@ from sourcetrack.campaign.sampling import SamplingRule
 from sourcetrack.campaign.store import (
     RECORD_SCHEMA,
     TrialStore,
+    import_parquet_writer,
     make_record,
     utc_now,
     write_trials_csv,
@@ -472,6 +473,7 @@ def run_studies(
             def prepare() -> None:  # e.g. JIT kernels compiled once, not per worker
                 t0 = time.perf_counter()
                 runner.prepare(list(methods))
+                import_parquet_writer()  # needed at the end, when the workers are idle
                 prepare_s.append(time.perf_counter() - t0)
 
             by_key = _ensure_plumes(todo, plumes, jobs, meanwhile=prepare)
