@@ -193,7 +193,7 @@ def import_parquet_writer() -> None:
     """Import pyarrow's parquet writer now, if installed, with what its first write imports
     (pandas: 0.3 s in all): a study does it while its workers start, instead of after its
     last trial, when nothing else runs."""
-    with contextlib.suppress(ImportError):
+    with contextlib.suppress(Exception):  # only a warm-up: the real write says what failed
         import pyarrow as pa
         import pyarrow.parquet as pq
 

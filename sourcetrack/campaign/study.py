@@ -560,24 +560,20 @@ def _place_log(source: Path, dest: Path, move: bool) -> None:
             shutil.copyfile(source, tmp)
 
 
-def _import_in_background(name: str) -> None:
-    """Import ``name`` in a thread while this process mostly waits for results, so that the
-    study's final writes (trials.parquet: pyarrow, about 0.3 s to import) do not pay it."""
-    import importlib
+def _warm_parquet_writer_in_background() -> None:
+    """``import_parquet_writer`` in a thread while this process mostly waits for results, for
+    a run whose plume check (where it is done in turn, which measured faster) was skipped."""
     import threading
 
-    def load() -> None:
-        with contextlib.suppress(Exception):
-            importlib.import_module(name)
-
-    threading.Thread(target=load, name=f"import {name}", daemon=True).start()
+    threading.Thread(target=import_parquet_writer, daemon=True,
+                     name="import the parquet writer").start()
 
 
 def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressBar,
              runner_name: str, t_start: float) -> None:
     """Dispatch what is due in every study, store each result (in every study that has its
     key) as it arrives, re-plan."""
-    _import_in_background("pyarrow.parquet")
+    _warm_parquet_writer_in_background()
     inflight: set[str] = set()
     owners: dict[str, list[tuple[_Target, Any, int]]] = {}
     for t in targets:
