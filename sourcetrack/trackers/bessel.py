@@ -36,7 +36,6 @@ from typing import ClassVar, Literal
 import numpy as np
 from numba import njit
 from pydantic import Field
-from scipy.special import k0e
 
 from sourcetrack.config import PositiveFloat, Section
 from sourcetrack.errors import InputError
@@ -126,6 +125,8 @@ class BesselModel:
         (v·d − V a)/(2D) − (|d| − a)/λ is ≤ 0 for |d| ≥ a because V/(2D) < 1/λ, so nothing
         overflows. Inside the sensor radius (the source cell) the rate is R.
         """
+        from scipy.special import k0e  # here: importing scipy.special takes 0.15-0.2 s
+
         dx = np.asarray(dx_m, dtype=np.float64)
         dy = np.asarray(dy_m, dtype=np.float64)
         lam = self.correlation_length_m
