@@ -176,7 +176,21 @@ def _rate(rows: list[dict], wall: float) -> float:
     return sum(float(r["runtime_s"]) for r in rows) / wall
 
 
+def _codec(plumes: Path) -> str:
+    """How the plume files of scenario a are compressed: files written before the Blosc
+    codec stay gzip (the content key does not name the codec), and decode 3-4x slower."""
+    import h5py
+
+    try:
+        with h5py.File(plumes / "a.h5", "r") as h5:
+            return str(h5.attrs.get("compression", h5["concentration"].compression))
+    except OSError:
+        return "no a.h5 yet (the study writes it)"
+
+
 def part_study(plumes: Path, reps: int) -> None:
+    say("paper's study: the plume files' codec (a fresh clone writes Blosc-LZ4)",
+        _codec(plumes), "reported", None)
     tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
     try:
         one, two = [], []
