@@ -63,6 +63,13 @@ class StudyPlan:
                             for j, s in enumerate(seeds, start=1)]
                     self.cells.append(Cell(sc, k, m, variant, sc_key, seeds, keys))
         self._resolved: dict[str, dict[str, Any]] = {}  # scenario key -> resolved data
+        # ``due``'s running state: the cells a record changed since (all at first), each cell's
+        # share of the status, the sums, and the cells (by index) with trials to run
+        self._changed: set[int] = set(range(len(self.cells)))
+        self._share: list[tuple[int, int, int, int]] = [(0, 0, 0, 0)] * len(self.cells)
+        self._sums = (0, 0, 0, 0)
+        self._open: set[int] = set()
+        self._index = {id(c): i for i, c in enumerate(self.cells)}
 
     def attach_stored(self, store: TrialStore, retry_errors: bool) -> None:
         """Take every stored record of these trials (errored ones only if not retried)."""
@@ -77,6 +84,7 @@ class StudyPlan:
         cell.known[j] = outcome_of(record)
         cell.records[j] = record
         cell.planned = None
+        self._changed.add(self._index[id(cell)])
 
     def _planned(self, cell: Cell) -> tuple[CellPlan, int]:
         """The cell's plan and the successes among its needed trials: re-planned only after
@@ -108,16 +116,32 @@ class StudyPlan:
                          method=cell.method, trial=j, seed=cell.seeds[j - 1])
 
     def due(self, inflight: set[str]) -> tuple[list[TrialSpec], PlanStatus]:
-        """Specs of the needed trials not yet run nor in flight, and where the study stands;
-        one pass over the cells (it runs after every batch of results)."""
-        new: list[TrialSpec] = []
-        total = done = successes = at_most = 0
-        for c in self.cells:
+        """Specs of the needed trials not yet run nor in flight, and where the study stands.
+
+        It runs after every batch of results (a run of 16 studies: 18,000 times), so only the
+        cells a record changed are planned again; the others keep their share of the status,
+        and only the cells with trials to run are visited, in the cells' order."""
+        total, done, successes, at_most = self._sums
+        for i in self._changed:
+            c = self.cells[i]
             p, wins = self._planned(c)
-            total += len(p.needed)
-            done += len(p.needed) - len(p.todo)
-            successes += wins
-            at_most += len(p.needed) if p.complete else self.rule.max_trials
-            if p.todo:  # most cells are complete, or have all their trials in flight
-                new.extend(self.spec(c, j) for j in p.todo if c.keys[j - 1] not in inflight)
+            share = (len(p.needed), len(p.needed) - len(p.todo), wins,
+                     len(p.needed) if p.complete else self.rule.max_trials)
+            old = self._share[i]
+            self._share[i] = share
+            total += share[0] - old[0]
+            done += share[1] - old[1]
+            successes += share[2] - old[2]
+            at_most += share[3] - old[3]
+            if p.todo:
+                self._open.add(i)
+            else:
+                self._open.discard(i)
+        self._changed.clear()
+        self._sums = (total, done, successes, at_most)
+        new: list[TrialSpec] = []
+        for i in sorted(self._open):
+            c = self.cells[i]
+            new.extend(self.spec(c, j) for j in self._planned(c)[0].todo
+                       if c.keys[j - 1] not in inflight)
         return new, PlanStatus(done, total, successes, at_most)
