@@ -36,6 +36,7 @@ would fetch 50 MB again and again, and a restarted worker can take the last copy
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import hashlib
 import os
@@ -234,6 +235,10 @@ def ready_loky_executor(jobs: int) -> Any:
     return executor
 
 
+def _later_first(spec: TrialSpec) -> int:
+    return -spec.trial
+
+
 #: Trials handed to the executor beyond one per worker, so that a worker that finishes takes
 #: its next trial at once instead of waiting for the parent to store the result first.
 PREFETCH = 1
@@ -272,9 +277,11 @@ class LokyRunner:
         self.write_log = write_log
         self.timeout_s = timeout_s
         self._refs: dict[str, PlumePath | None] = {}
-        self._queue: list[TrialSpec] = []
+        self._queue: list[TrialSpec] = []  # the highest trial index first (see submit)
+        self._requeued = False  # trials put back at the queue's head, which is then unsorted
         self._suspects: list[TrialSpec] = []
         self._running: dict[Any, TrialSpec] = {}  # future -> its trial
+        self._marked: dict[str, float] = {}  # running trial's key -> its marker's time
         self._progress_t = time.time()  # the last result, or the first trial into an idle pool
         self._blind_aborts = 0
         self._executor: Any = None
@@ -314,8 +321,13 @@ class LokyRunner:
                 self._refs[key] = _SHARED[ident]
 
     def submit(self, specs: Sequence[TrialSpec]) -> None:
-        self._queue.extend(specs)
-        self._queue.sort(key=lambda s: -s.trial)  # stable: equal indices keep the cell order
+        if self._requeued:
+            self._queue.extend(specs)
+            self._queue.sort(key=_later_first)  # stable: equal indices keep the cell order
+            self._requeued = False
+        else:  # the same order, without sorting the whole queue at every submit
+            for spec in specs:
+                bisect.insort_right(self._queue, spec, key=_later_first)
         self._fill()
 
     def busy(self) -> bool:
@@ -376,7 +388,9 @@ class LokyRunner:
             except Exception:  # the executor broke (a worker died): loky failed every trial
                 broken = True
                 continue
-            out.append((self._running.pop(fut), result))
+            spec = self._running.pop(fut)
+            self._marked.pop(spec.key, None)
+            out.append((spec, result))
         if broken:
             self._abort()
             return out
@@ -390,8 +404,13 @@ class LokyRunner:
         that did: a trial still queued in the executor has no clock yet."""
         out = []
         for spec in self._running.values():
-            with contextlib.suppress(FileNotFoundError):
-                out.append((self.trials_dir / f".{spec.key}.running").stat().st_mtime)
+            started = self._marked.get(spec.key)  # a marker, once there, keeps its time
+            if started is None:
+                with contextlib.suppress(FileNotFoundError):
+                    marker = self.trials_dir / f".{spec.key}.running"
+                    started = self._marked[spec.key] = marker.stat().st_mtime
+            if started is not None:
+                out.append(started)
         return out
 
     def _clock_start(self) -> float:
@@ -412,6 +431,7 @@ class LokyRunner:
         return time.time() - self._clock_start() >= self.timeout_s
 
     def _kill_workers(self, futures: Sequence[Any] = ()) -> None:
+        self._marked.clear()  # what ran is killed: a rerun makes a new marker
         executor, self._executor = self._executor, None
         if executor is not None:
             kill_loky_workers(executor, futures)
@@ -434,6 +454,7 @@ class LokyRunner:
                 markers[spec.key].unlink()
         self._suspects.extend(suspects)
         self._queue[:0] = [s for s in pending if s not in suspects]
+        self._requeued = True
 
     def _run_alone(self, spec: TrialSpec) -> Result:
         """One suspect trial with nothing else running: if it kills its worker or stalls now,
@@ -452,6 +473,7 @@ class LokyRunner:
             else:
                 result = fut.result()
                 self._running.clear()
+                self._marked.pop(spec.key, None)
                 self._progress_t = time.time()
                 return spec, result
         except Exception as exc:

@@ -262,3 +262,40 @@ def test_a_worker_keeps_six_shared_plumes_mapped_while_their_trials_interleave(m
             assert worker._plume(ref, None) == f"plume {ref.path}"
     assert loads == Counter({ref.path: 1 for ref in refs})
     assert worker.PLUME_CACHE_SIZE < len(refs) <= worker.MAPPED_CACHE_SIZE
+
+
+def test_queued_trials_go_highest_index_first_in_the_order_they_came(tmp_path, monkeypatch):
+    """The queue's order (the highest trial index first, equal indices in the order the study
+    asked for them) against the plain rule: a stable sort of everything queued so far, after
+    every batch, also after trials were put back at its head."""
+    import random
+
+    from sourcetrack.campaign import backends
+    from sourcetrack.campaign.runner import TrialSpec
+
+    monkeypatch.setattr(backends, "execute_trial", lambda spec, *rest: spec.key)
+    rng = random.Random(3)
+    pool = backends.LokyRunner(1, None, tmp_path, write_log=False, timeout_s=None)
+    reference: list[TrialSpec] = []
+    ran, expected = [], []
+    for batch in range(40):
+        specs = [TrialSpec(f"{batch}-{i}", {}, "", "s", "v", "s", 1, "m", rng.randint(1, 10), 0)
+                 for i in range(rng.randint(0, 6))]
+        pool.add_plume("s", None)
+        if batch == 20:  # as after a killed executor: two trials put back at the head
+            assert len(reference) >= 2 and pool._queue == reference
+            back = [pool._queue.pop(), pool._queue.pop()]
+            del reference[-2:]
+            pool._queue[:0] = back
+            pool._requeued = True
+            reference[:0] = back
+        pool.submit(specs)
+        reference = sorted(reference + specs, key=lambda s: -s.trial)
+        for _ in range(rng.randint(0, 3)):
+            if reference:
+                expected.append(reference.pop(0).key)
+                ran += [spec.key for spec, _ in pool.results()]
+    expected += [spec.key for spec in reference]
+    while pool.busy():
+        ran += [spec.key for spec, _ in pool.results()]
+    assert ran == expected and len(ran) > 50
