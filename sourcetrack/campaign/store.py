@@ -168,18 +168,21 @@ def row_sort_key(record: dict[str, Any]) -> tuple[str, int, str, int]:
     )
 
 
-def write_trials_csv(path: Path, records: Iterable[dict[str, Any]], parquet: bool = True) -> None:
+def write_trials_csv(path: Path, records: Iterable[dict[str, Any]], parquet: bool = True,
+                     durable: bool = True) -> None:
     """Write ``trials.csv`` atomically, rows sorted by (scenario, start, method, trial), and
     (``parquet``) the same table as ``trials.parquet`` beside it when pyarrow is installed.
     A study refreshes trials.csv while it runs without the parquet file (about 40 ms a
-    write, taken from the workers), which it writes when the run stops."""
+    write, taken from the workers), which it writes when the run stops; the refreshes are
+    not fsynced (``durable=False``: the records are the truth, and a rerun writes the table
+    again), the table of a finished run is."""
     rows = sorted(records, key=row_sort_key)
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
     writer.writerow(CSV_COLUMNS)
     for record in rows:
         writer.writerow(csv_row(record))
-    write_text_atomic(path, buf.getvalue())  # the main file first: parquet is optional
+    write_text_atomic(path, buf.getvalue(), durable)  # the main file first: parquet is optional
     if parquet:
         write_trials_parquet(Path(path).with_suffix(".parquet"), rows)
 

@@ -549,8 +549,11 @@ def _place_log(source: Path, dest: Path, move: bool) -> None:
     if source == dest:
         return
     if move:
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        os.replace(source, dest)
+        try:
+            os.replace(source, dest)
+        except FileNotFoundError:  # the study's first log (its trials/ is made on demand)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(source, dest)
         return
     with atomic_path(dest) as tmp:
         tmp.unlink()
@@ -625,7 +628,8 @@ def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressB
             if time.perf_counter() - last_csv > CSV_INTERVAL_S:
                 for t in targets:
                     if id(t) in dirty:
-                        write_trials_csv(t.trials_csv, t.plan.rows(), parquet=False)
+                        write_trials_csv(t.trials_csv, t.plan.rows(), parquet=False,
+                                         durable=False)
                 dirty.clear()
                 last_csv = time.perf_counter()
             status = dispatch()

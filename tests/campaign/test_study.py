@@ -409,3 +409,26 @@ def test_a_bad_plume_input_leaves_a_stored_study_as_it_was(tmp_path):
     with pytest.raises(InputError):  # into a new directory: nothing written at all
         study(tmp_path, methods=["all"], out="fresh", plumes=RefusingPlumes())
     assert not (tmp_path / "fresh").exists()
+
+
+def test_trials_csv_refreshed_mid_run_without_fsync_and_fsynced_when_the_run_ends(
+        tmp_path, monkeypatch):
+    """The refreshes while a study runs are not fsynced (the records are the truth, and a
+    rerun writes the table again); the table a finished run leaves is."""
+    import sourcetrack.campaign.study as study_module
+    from sourcetrack.campaign import store
+
+    monkeypatch.setattr(study_module, "CSV_INTERVAL_S", -1.0)  # refresh after every result
+    writes: list[bool] = []
+    real_write = store.write_text_atomic
+
+    def noting(target, text, durable=True):
+        if Path(target).name == "trials.csv":
+            writes.append(durable)
+        return real_write(target, text, durable)
+
+    monkeypatch.setattr(store, "write_text_atomic", noting)
+    summary = study(tmp_path)
+    assert summary.rows > 2 and len(writes) > 3
+    assert writes[0] and writes[-1] and not any(writes[1:-1])
+    assert len(read(summary.trials_csv)) == summary.rows
