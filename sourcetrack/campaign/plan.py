@@ -120,7 +120,9 @@ class StudyPlan:
 
         It runs after every batch of results (a run of 16 studies: 18,000 times), so only the
         cells a record changed are planned again; the others keep their share of the status,
-        and only the cells with trials to run are visited, in the cells' order."""
+        and only the cells with trials to run are visited, in the cells' order. A cell whose
+        trials are all in flight is not visited again until one of them is recorded: the
+        caller takes a key out of ``inflight`` only with its record."""
         total, done, successes, at_most = self._sums
         for i in self._changed:
             c = self.cells[i]
@@ -140,8 +142,13 @@ class StudyPlan:
         self._changed.clear()
         self._sums = (total, done, successes, at_most)
         new: list[TrialSpec] = []
+        waiting = []
         for i in sorted(self._open):
             c = self.cells[i]
-            new.extend(self.spec(c, j) for j in self._planned(c)[0].todo
-                       if c.keys[j - 1] not in inflight)
+            ready = [j for j in self._planned(c)[0].todo if c.keys[j - 1] not in inflight]
+            if ready:
+                new.extend(self.spec(c, j) for j in ready)
+            else:  # all in flight: nothing to give until one of them is recorded
+                waiting.append(i)
+        self._open.difference_update(waiting)
         return new, PlanStatus(done, total, successes, at_most)
