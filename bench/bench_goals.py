@@ -17,7 +17,9 @@ Parts (all by default; each prints `figure | measured | goal | met | load`):
   directories with ``--jobs 1`` and ``--jobs 2``, alternating, whole-process wall time; the
   ratio (goal ≤ 0.6×), the study's rate (Σ simulated s / wall; goal ≥ 15,000×), the parallel
   efficiency (Σ trial wall / (2 × wall)) and the study's rate against the slowest method's own
-  rate (Σ runtime / Σ trial wall of that method; goal ≥ 1.6×).
+  rate (Σ runtime / Σ trial wall of that method in the ``--jobs 1`` run; goal ≥ 1.6×). The
+  two ratios are the medians of the pairs' own ratios (a drifting host moves both runs of a
+  pair alike).
 - ``cores``: this machine's ceiling for the study goals: one fixed batch of trials (no study
   machinery) in one process alone, then in two processes at once; 2 × alone / together is the
   most two workers can give on these cores (1.0× per process on two real cores).
@@ -197,26 +199,37 @@ def part_study(plumes: Path, reps: int) -> None:
         for _ in range(reps):
             one.append(_study(tmp / "j1", plumes, ["--jobs", "1"]))
             two.append(_study(tmp / "j2", plumes, ["--jobs", "2"]))
+        # Each figure is taken per rep from the pair run one after the other, then the median:
+        # the host's speed drifts (by 25 % within half an hour here), and a ratio of two
+        # medians from different minutes would carry that drift.
         w1 = statistics.median(w for w, _ in one)
         w2 = statistics.median(w for w, _ in two)
-        say(f"paper's study, --jobs 2 / --jobs 1 (whole command, median of {reps})",
-            f"{w2:.2f} / {w1:.2f} s = {w2 / w1:.2f}×", "≤ 0.6×", w2 / w1 <= 0.6)
+        ratios = [b[0] / a[0] for a, b in zip(one, two, strict=True)]
+        ratio = statistics.median(ratios)
+        say(f"paper's study, --jobs 2 / --jobs 1 (whole command, median of {reps} pairs)",
+            f"{ratio:.2f}× (pairs {min(ratios):.2f}–{max(ratios):.2f}; medians {w2:.2f} / "
+            f"{w1:.2f} s)", "≤ 0.6×", ratio <= 0.6)
         rate2 = statistics.median(_rate(r, w) for w, r in two)
         say("paper's study, --jobs 2: Σ simulated s / wall", f"{rate2:,.0f}×", "≥ 15,000×",
             rate2 >= 15_000)
         eff = statistics.median(sum(float(x["wall_s"]) for x in r) / (2 * w) for w, r in two)
         say("paper's study, --jobs 2: parallel efficiency Σ trial wall / (2 × wall)",
             f"{100 * eff:.0f} %", "≥ 80 %", eff >= 0.8)
-        rows1 = one[-1][1]
-        per_method = {}
-        for m in sorted({r["method"] for r in rows1}):
-            mine = [r for r in rows1 if r["method"] == m]
-            per_method[m] = (sum(float(r["runtime_s"]) for r in mine)
-                             / sum(float(r["wall_s"]) for r in mine))
-        slowest = min(per_method, key=per_method.get)
-        say(f"paper's study, --jobs 2 rate / slowest method's own rate ({slowest}, "
-            f"{per_method[slowest]:,.0f}×)", f"{rate2 / per_method[slowest]:.2f}×", "≥ 1.6×",
-            rate2 / per_method[slowest] >= 1.6)
+        against = []  # per pair: the --jobs 2 rate over the slowest method's own (--jobs 1)
+        for (_, rows1), (wall2, rows2) in zip(one, two, strict=True):
+            own = {}
+            for m in sorted({r["method"] for r in rows1}):
+                mine = [r for r in rows1 if r["method"] == m]
+                own[m] = (sum(float(r["runtime_s"]) for r in mine)
+                          / sum(float(r["wall_s"]) for r in mine))
+            slowest = min(own, key=own.get)
+            against.append((_rate(rows2, wall2) / own[slowest], slowest, own[slowest]))
+        mid = statistics.median(a for a, _, _ in against)
+        names = sorted({m for _, m, _ in against})
+        say(f"paper's study, --jobs 2 rate / slowest method's own rate ({', '.join(names)}: "
+            f"{min(r for *_, r in against):,.0f}–{max(r for *_, r in against):,.0f}×)",
+            f"{mid:.2f}× (pairs {min(a for a, *_ in against):.2f}–"
+            f"{max(a for a, *_ in against):.2f})", "≥ 1.6×", mid >= 1.6)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
