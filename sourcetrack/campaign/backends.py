@@ -116,6 +116,27 @@ def _worker_env(jobs: int) -> dict[str, str]:
     return env
 
 
+#: The warnings a resource tracker prints when it exits after this process: "leaked" locks of
+#: workers that were killed (a study stopped, bad input while they started), which it then
+#: removes itself. Not the user's concern, and they would follow a command's one-line error.
+TRACKER_WARNINGS = "ignore:resource_tracker:UserWarning"
+
+
+@contextlib.contextmanager
+def _quiet_resource_trackers() -> Iterator[None]:
+    """Start the resource trackers (separate processes, reading ``PYTHONWARNINGS`` when they
+    start) with ``TRACKER_WARNINGS``; this process's own warnings are untouched."""
+    before = os.environ.get("PYTHONWARNINGS")
+    os.environ["PYTHONWARNINGS"] = ",".join(filter(None, [before, TRACKER_WARNINGS]))
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ["PYTHONWARNINGS"]
+        else:
+            os.environ["PYTHONWARNINGS"] = before
+
+
 def loky_executor(jobs: int) -> Any:
     """The process's reusable loky executor of ``jobs`` workers, started deaf to Ctrl-C: a
     Ctrl-C at the terminal then reaches only this process, which stops the study and its
@@ -130,8 +151,9 @@ def loky_executor(jobs: int) -> Any:
 
     # Both trackers unblock SIGINT after starting their process (SIG_UNBLOCK, not a restore):
     # start them first, so that nothing lifts the block while the workers are started.
-    stdlib_tracker.ensure_running()
-    loky_tracker.ensure_running()
+    with _quiet_resource_trackers():
+        stdlib_tracker.ensure_running()
+        loky_tracker.ensure_running()
     with workers_deaf_to_ctrl_c():
         return get_reusable_executor(max_workers=jobs, timeout=IDLE_WORKER_S,
                                      env=_worker_env(jobs))

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from tests.campaign import fakes
-from tests.campaign.test_study import read, study
+from tests.campaign.test_study import REPO, read, study
 
 METHODS = ["recover", "late", "explode", "coin"]
 SCENARIOS = [fakes.scenario("t"), fakes.scenario("v", flow={"velocity": [-1.0, 1.0]})]
@@ -299,3 +299,28 @@ def test_queued_trials_go_highest_index_first_in_the_order_they_came(tmp_path, m
     while pool.busy():
         ran += [spec.key for spec, _ in pool.results()]
     assert ran == expected and len(ran) > 50
+
+
+def test_the_resource_trackers_say_nothing_after_the_command(tmp_path):
+    """A worker killed while it starts (bad input, a stopped study) can leave a lock its
+    resource tracker removes when it exits, after the command, with two warnings that would
+    follow the command's one-line error; they are not the user's concern."""
+    import subprocess
+    import sys
+
+    script = (
+        "from joblib.externals.loky.backend import resource_tracker\n"
+        "from sourcetrack.campaign.backends import loky_executor, stop_loky_workers\n"
+        "import warnings\n"
+        "loky_executor(1)\n"
+        "resource_tracker.register('/sourcetrack-test-no-such-lock', 'semlock')\n"
+        "stop_loky_workers()\n"
+        "warnings.warn('the command keeps its own warnings')\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env.pop("PYTHONWARNINGS", None)
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "resource_tracker" not in proc.stderr, proc.stderr  # its pipe closes after it
+    assert "the command keeps its own warnings" in proc.stderr
