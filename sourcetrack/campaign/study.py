@@ -473,7 +473,9 @@ def run_studies(
             def prepare() -> None:  # e.g. JIT kernels compiled once, not per worker
                 t0 = time.perf_counter()
                 runner.prepare(list(methods))
-                import_parquet_writer()  # needed at the end, when the workers are idle
+                # needed by the final writes, when the workers are idle (a run with nothing
+                # to run has no plume check and no trials to overlap it with)
+                import_parquet_writer()
                 prepare_s.append(time.perf_counter() - t0)
 
             by_key = _ensure_plumes(todo, plumes, jobs, meanwhile=prepare)
@@ -563,20 +565,10 @@ def _place_log(source: Path, dest: Path, move: bool) -> None:
             shutil.copyfile(source, tmp)
 
 
-def _warm_parquet_writer_in_background() -> None:
-    """``import_parquet_writer`` in a thread while this process mostly waits for results, for
-    a run whose plume check (where it is done in turn, which measured faster) was skipped."""
-    import threading
-
-    threading.Thread(target=import_parquet_writer, daemon=True,
-                     name="import the parquet writer").start()
-
-
 def _execute(targets: list[_Target], pool: Runner, staging: Path, bar: ProgressBar,
              runner_name: str, t_start: float) -> None:
     """Dispatch what is due in every study, store each result (in every study that has its
     key) as it arrives, re-plan."""
-    _warm_parquet_writer_in_background()
     inflight: set[str] = set()
     owners: dict[str, list[tuple[_Target, Any, int]]] = {}
     for t in targets:
