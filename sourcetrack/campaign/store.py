@@ -32,6 +32,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from sourcetrack.atomic import atomic_path, write_text_atomic
 from sourcetrack.config import Scenario
 from sourcetrack.hashing import content_hash
@@ -193,14 +195,34 @@ PARQUET_TYPES: dict[str, type] = {"start": int, "trial": int, "seed": int,
 
 
 def import_parquet_writer() -> None:
-    """Import pyarrow's parquet writer now, if installed, with what its first write imports
-    (pandas: 0.3 s in all): a study does it while its workers start, instead of after its
-    last trial, when nothing else runs."""
+    """Import pyarrow's parquet writer now, if installed (0.13 s): a study does it while its
+    workers check the plumes, instead of after its last trial, when nothing else runs."""
     with contextlib.suppress(Exception):  # only a warm-up: the real write says what failed
-        import pyarrow as pa
-        import pyarrow.parquet as pq
+        import pyarrow  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
 
-        pq.write_table(pa.table({"x": pa.array([0])}), pa.BufferOutputStream())
+
+def arrow_array(pa: Any, values: list[Any], typ: type) -> Any:
+    """A pyarrow array of ``values`` (``typ`` bool, int, float or str; None: null) built from
+    its buffers. Equal to ``pa.array(values, type=...)``, which imports pandas on its first
+    call (0.3 s, before a study's first trial or after its last) to test for pandas objects."""
+    n = len(values)
+    valid = np.fromiter((v is not None for v in values), dtype=bool, count=n)
+    nulls = n - int(valid.sum())
+    bitmap = pa.py_buffer(np.packbits(valid, bitorder="little")) if nulls else None
+    if typ is str:
+        data = [b"" if v is None else str(v).encode() for v in values]
+        offsets = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum([len(b) for b in data], out=offsets[1:])
+        return pa.Array.from_buffers(pa.string(), n, [bitmap, pa.py_buffer(offsets),
+                                                       pa.py_buffer(b"".join(data))], nulls)
+    if typ is bool:
+        bits = np.fromiter((bool(v) for v in values), dtype=bool, count=n)
+        return pa.Array.from_buffers(pa.bool_(), n, [
+            bitmap, pa.py_buffer(np.packbits(bits, bitorder="little"))], nulls)
+    dtype, arrow_type = (np.int64, pa.int64()) if typ is int else (np.float64, pa.float64())
+    numbers = np.fromiter((0 if v is None else typ(v) for v in values), dtype=dtype, count=n)
+    return pa.Array.from_buffers(arrow_type, n, [bitmap, pa.py_buffer(numbers)], nulls)
 
 
 def write_trials_parquet(path: Path, records: list[dict[str, Any]]) -> bool:
@@ -214,15 +236,10 @@ def write_trials_parquet(path: Path, records: list[dict[str, Any]]) -> bool:
     except ImportError:
         Path(path).unlink(missing_ok=True)
         return False
-    arrow = {bool: pa.bool_(), int: pa.int64(), float: pa.float64(), str: pa.string()}
     values = [row_values(r) for r in records]
-    columns = {}
-    for c in CSV_COLUMNS:
-        typ = PARQUET_TYPES.get(c, str)
-        columns[c] = pa.array([None if v[c] is None else (str(v[c]) if typ is str
-                                                          else typ(v[c])) for v in values],
-                              type=arrow[typ])
-    table = pa.table(columns)
+    table = pa.Table.from_arrays(
+        [arrow_array(pa, [v[c] for v in values], PARQUET_TYPES.get(c, str))
+         for c in CSV_COLUMNS], names=list(CSV_COLUMNS))
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp)
     return True

@@ -90,3 +90,45 @@ def test_a_record_emptied_by_a_machine_crash_reads_as_missing(tmp_path):
     s.record_path("k1").write_bytes(b"")
     with pytest.warns(UserWarning, match="unreadable trial record"):
         assert s.get("k1") is None
+
+
+@pytest.mark.parametrize("typ, values", [
+    (bool, [True, None, False, True, None, False, False, True, True]),
+    (int, [3, None, -2**62, 0, None]),
+    (float, [1.5, None, float("nan"), -0.0, float("inf"), None]),
+    (str, ["a", None, "", "ümlaut ✓", "x" * 300, None]),
+    (float, []),
+    (str, [None, None]),
+    (int, [1, 2, 3]),
+])
+def test_arrow_array_equals_pyarrows_own_conversion(typ, values):
+    pa = pytest.importorskip("pyarrow")
+    arrow_type = {bool: pa.bool_(), int: pa.int64(), float: pa.float64(), str: pa.string()}
+    got = store.arrow_array(pa, values, typ)
+    got.validate(full=True)
+    want = pa.array(values, type=arrow_type[typ])
+    assert got.type == want.type and got.null_count == want.null_count
+    assert got.equals(want) or all(  # NaN != NaN in equals(): compare the Python values
+        _same(g, w) for g, w in zip(got.to_pylist(), want.to_pylist(), strict=True))
+
+
+def test_writing_trials_parquet_does_not_import_pandas(tmp_path):
+    """pyarrow's ``pa.array`` imports pandas (0.3 s) to test its argument: the study writes
+    trials.parquet without it, so that no run waits for pandas before or after its trials."""
+    pytest.importorskip("pyarrow")
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from sourcetrack.campaign import store\n"
+        "rec = {'variant': 'a-1', 'scenario': 'a', 'start': 1, 'method': 'm', 'trial': 1,\n"
+        "       'seed': 5, 'status': 'ok', 'success': True, 'error_m': 1.5, 'key': 'k'}\n"
+        "store.import_parquet_writer()\n"
+        f"store.write_trials_csv({str(tmp_path / 'trials.csv')!r}, [rec])\n"
+        "print('pandas' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert (tmp_path / "trials.parquet").is_file()
+    assert out.stdout.strip() == "False"
