@@ -24,6 +24,7 @@ from sourcetrack.sim.backends import backend_for, realise
 from sourcetrack.sim.env import SurveyEnv
 from sourcetrack.sim.plume import PlumeField
 from sourcetrack.sim.store import ensure_plume, load_plume, plume_key
+from sourcetrack.sim.store import reusable as store_reusable
 from sourcetrack.trackers import TrackerContext, make_tracker
 from sourcetrack.triallog import TrialLogRecorder
 
@@ -193,6 +194,9 @@ class StorePlumes:
         if backend_for(scenario).stochastic:
             return None  # realised per trial, from the trial's seed, in run_trial
         return Path(ensure_plume(scenario, plumes_dir))
+
+    def reusable(self, scenario: Scenario, plumes_dir: Path) -> bool:
+        return backend_for(scenario).stochastic or store_reusable(scenario, plumes_dir)
 
     def load(self, path: Path) -> PlumeField:
         return load_plume(Path(path))

@@ -43,6 +43,10 @@ class PlumeProvider(Protocol):
 
     def load(self, path: Path) -> Any: ...
 
+    # Optional: ``reusable(scenario, plumes_dir) -> bool``, whether ``ensure`` would return
+    # at once (nothing to make or verify): a study then calls it here instead of on a worker
+    # that may still be starting (without it, every plume is ensured on the workers).
+
 
 class TrialRunner(Protocol):
     """What a campaign runs, and all it knows of it (picklable; workers receive it).

@@ -189,22 +189,25 @@ def _ensure_plumes(
     by_key: dict[str, tuple[Scenario, Path]] = {}
     for s, directory, k in todo:
         by_key.setdefault(k, (s, directory))
-    work = list(by_key.items())
+    reusable = getattr(plumes, "reusable", None)  # optional (see PlumeProvider)
+    here = {k for k, (s, d) in by_key.items() if reusable is not None and reusable(s, d)}
+    work = [(k, sd) for k, sd in by_key.items() if k not in here]
+    paths: dict[str, Path | None] = {}
     if len(work) > 1 and jobs > 1:
         executor = loky_executor(jobs)  # the study's own workers, kept for its trials
         futures = [submit_deaf(executor, _ensure_noting_warnings, plumes, s, d)
                    for _, (s, d) in work]
         meanwhile()
-        paths = []
-        for future in futures:  # a worker's warnings would be lost with it: say them here
-            path, notes = future.result()
+        for (k, _), future in zip(work, futures, strict=True):
+            path, notes = future.result()  # a worker's warnings would be lost: say them here
             for note in notes:
                 warnings.warn(note, stacklevel=2)
-            paths.append(path)
+            paths[k] = path
     else:
-        paths = [plumes.ensure(s, d) for _, (s, d) in work]
+        paths.update((k, plumes.ensure(s, d)) for k, (s, d) in work)
         meanwhile()
-    return {k: None if p is None else Path(p) for (k, _), p in zip(work, paths, strict=True)}
+    paths.update((k, plumes.ensure(*by_key[k])) for k in here)  # cached: a few ms each
+    return {k: None if paths[k] is None else Path(paths[k]) for k in by_key}
 
 
 def _ensure_noting_warnings(plumes: PlumeProvider, scenario: Scenario,

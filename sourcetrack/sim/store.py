@@ -250,16 +250,23 @@ def intact_peak_cached(path: Path) -> float | None:
     ctime) is the one recorded with its peak when it last verified is not read and hashed
     again (about 0.2 s per 48 MB plume, paid by every study before). Any rewrite, copy or touch
     changes the identity and the file is verified in full again."""
-    stamp = verified_stamp(path)
-    with contextlib.suppress(OSError, ValueError):
-        identity, peak_text = stamp.read_text(encoding="utf-8").split("\n")
-        if identity == _identity(path):
-            return float(peak_text)
+    peak = _stamped_peak(path)
+    if peak is not None:
+        return peak
     peak = intact_peak(path)
     if peak is not None:
         with contextlib.suppress(OSError):  # only a speed-up: a read-only cache still works
-            write_text_atomic(stamp, f"{_identity(path)}\n{peak!r}")
+            write_text_atomic(verified_stamp(path), f"{_identity(path)}\n{peak!r}")
     return peak
+
+
+def _stamped_peak(path: Path) -> float | None:
+    """The peak recorded when the file last verified intact, if it has not changed since."""
+    with contextlib.suppress(OSError, ValueError):
+        identity, peak_text = verified_stamp(path).read_text(encoding="utf-8").split("\n")
+        if identity == _identity(path):
+            return float(peak_text)
+    return None
 
 
 def read_key(path: Path) -> str | None:
@@ -300,6 +307,15 @@ def is_cached(scenario: Scenario, plumes_dir: str | os.PathLike[str]) -> bool:
     """True when ``plumes_dir/<name>.h5`` exists and its content key matches the scenario."""
     path = plume_path(scenario, plumes_dir)
     return path.exists() and read_key(path) == plume_key(scenario)
+
+
+def reusable(scenario: Scenario, plumes_dir: str | os.PathLike[str]) -> bool:
+    """Whether ``ensure_plume`` would return the cached file at once: its key is the
+    scenario's and it verified intact since it last changed (a few ms: its frames are not
+    read). A study checks these itself and leaves only the others to its workers."""
+    path = plume_path(scenario, plumes_dir)
+    return (path.exists() and read_key(path) == plume_key(scenario)
+            and _stamped_peak(path) is not None)
 
 
 def ensure_plume_status(

@@ -367,6 +367,33 @@ def test_warnings_of_plumes_made_in_parallel_reach_the_parent(tmp_path):
     assert {"plume of t looks odd", "plume of v looks odd"} <= said
 
 
+class PidPlumes(fakes.FakePlumes):
+    """Logs which process ensures each plume; plumes of scenario ``cached`` are reusable."""
+
+    def reusable(self, scenario, plumes_dir):
+        return scenario.name == "cached"
+
+    def ensure(self, scenario, plumes_dir):
+        Path(plumes_dir).mkdir(parents=True, exist_ok=True)
+        with open(Path(plumes_dir) / "ensured_by.log", "a") as fh:
+            fh.write(f"{scenario.name} {os.getpid()}\n")
+        return super().ensure(scenario, plumes_dir)
+
+
+def test_reusable_plumes_are_ensured_here_and_the_others_on_the_workers(tmp_path):
+    """A cached plume costs a few ms to check: the parent does it rather than wait for workers
+    that may still be importing; the plumes to make still go to the workers, in parallel."""
+    scenarios = [fakes.scenario("cached"), fakes.scenario("v", flow={"velocity": [-1.0, 1.0]}),
+                 fakes.scenario("w", flow={"velocity": [1.0, -1.0]})]
+    summary = study(tmp_path, scenarios=scenarios, methods=["all"], jobs=2, plumes=PidPlumes())
+    assert summary.errors == 0
+    by = dict(line.split() for line in (tmp_path / "plumes" / "ensured_by.log").read_text()
+              .splitlines())
+    assert set(by) == {"cached", "v", "w"}
+    assert by["cached"] == str(os.getpid())
+    assert by["v"] != str(os.getpid()) and by["w"] != str(os.getpid())
+
+
 def test_the_progress_line_says_successes_errors_and_what_may_still_come():
     from sourcetrack.campaign.progress import describe
 

@@ -85,6 +85,25 @@ def test_cache_reused_and_invalidated(tmp_path):
     assert path.stat().st_mtime_ns != mtime
 
 
+def test_reusable_only_when_the_key_matches_and_the_file_verified_since_it_changed(tmp_path):
+    """``reusable``: what a study checks itself (a few ms) instead of on a worker; a file that
+    would be verified in full (0.2 s) or made is not."""
+    sc = _sc()
+    assert not store.reusable(sc, tmp_path)  # no file
+    path = store.ensure_plume(sc, tmp_path)
+    assert not store.reusable(sc, tmp_path)  # made: its first reuse verifies it in full
+    store.ensure_plume(sc, tmp_path)
+    assert store.reusable(sc, tmp_path)
+    assert not store.reusable(_sc(plume__depth=2.0), tmp_path)  # another key
+    stamp = store.verified_stamp(path)
+    stamp.unlink()
+    assert not store.reusable(sc, tmp_path)  # never verified: ensure reads it in full
+    store.ensure_plume(sc, tmp_path)
+    assert stamp.exists() and store.reusable(sc, tmp_path)
+    path.touch()  # changed since: verified again, in full, by ensure
+    assert not store.reusable(sc, tmp_path)
+
+
 def test_killed_write_leaves_no_file(tmp_path, monkeypatch):
     sc = _sc()
     old = store.ensure_plume(sc, tmp_path)
