@@ -215,6 +215,11 @@ class SimulatedTrials:
         self.plumes = StorePlumes()
         self.on_compile = on_compile
 
+    def __getstate__(self) -> dict:
+        # ``on_compile`` serves ``prepare``, in the parent: sent to every worker with each
+        # trial, it made each import the module that defined it (the CLI: typer, click).
+        return {**self.__dict__, "on_compile": None}
+
     def run(self, scenario: Scenario, start: int, method: str, seed: int,
             plume: PlumeField | None, log_path: Path | None = None) -> TrialResult:
         return run_trial(scenario, start, method, seed, plume, log_path=log_path)

@@ -375,3 +375,22 @@ def test_a_trial_records_its_path_and_first_hit(plume_a, tmp_path):
     assert r.path_m > 50.0
     hits = np.flatnonzero(ts["hit"][:n] > 0)
     assert r.first_hit_s == pytest.approx(float(ts["probe_t"][hits[0]]))
+
+
+def test_the_simulated_runner_reaches_workers_without_the_parents_callback():
+    """``on_compile`` (the CLI's note) serves the parent's ``prepare``: pickled for a worker
+    it made the worker import the CLI, with typer and click, before its first trial."""
+    import pickle
+
+    from sourcetrack.cli import note
+    from sourcetrack.trial import SimulatedTrials
+
+    runner = SimulatedTrials(on_compile=note)
+    assert runner.on_compile is note  # the parent keeps it
+    code = ("import pickle, sys\n"
+            f"r = pickle.loads(bytes.fromhex({pickle.dumps(runner).hex()!r}))\n"
+            "print('sourcetrack.cli' in sys.modules, 'typer' in sys.modules, r.on_compile,"
+            " type(r.plumes).__name__)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=REPO)
+    assert out.stdout.split() == ["False", "False", "None", "StorePlumes"]
