@@ -13,6 +13,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+from sourcetrack.atomic import write_text_atomic
 from sourcetrack.config import Scenario
 from sourcetrack.grid import Grid
 from sourcetrack.hashing import content_hash
@@ -137,20 +138,43 @@ def _compiled_markers(names: list[str]) -> list[Path]:
     return [root / "compiled" / f"{version}-{n}" for n in names]
 
 
+def _numba_indexes() -> list[Path]:
+    """numba's cache indexes (``*.nbi``) of this package's kernels, where numba keeps them:
+    under NUMBA_CACHE_DIR when it is set, else in ``__pycache__`` beside each source file."""
+    import os
+
+    import sourcetrack
+
+    package = Path(sourcetrack.__file__).parent
+    cache = os.environ.get("NUMBA_CACHE_DIR")
+    if cache:
+        return sorted(p for p in Path(cache).rglob("*.nbi") if package.name in p.parts)
+    return sorted(package.rglob("__pycache__/*.nbi"))
+
+
 def kernels_compiled(names: list[str]) -> bool:
     """Whether the kernels of ``names`` (methods, or "solver") were compiled for this source
-    version: numba's cache then holds them (False on a first run, or after an upgrade)."""
+    version and numba's cache still holds them: False on a first run, after an upgrade, and
+    once an index the marker lists is gone (a deleted ``__pycache__``: the workers would
+    each compile them again, unannounced, inside their first trials)."""
     try:
-        return all(m.exists() for m in _compiled_markers(names))
-    except OSError:
+        for marker in _compiled_markers(names):
+            listed = marker.read_text(encoding="utf-8").splitlines()
+            if not all(Path(p).exists() for p in listed):
+                return False
+        return True
+    except FileNotFoundError:
+        return False
+    except (OSError, UnicodeDecodeError):
         return True  # nothing to say then
 
 
 def mark_compiled(names: list[str]) -> None:
+    """Mark ``names`` compiled, listing numba's cache indexes as they are now."""
     try:
+        listing = "".join(f"{p}\n" for p in _numba_indexes())
         for marker in _compiled_markers(names):
-            marker.parent.mkdir(parents=True, exist_ok=True)
-            marker.touch()
+            write_text_atomic(marker, listing, durable=False)
     except OSError:
         pass  # only a message depends on it
 

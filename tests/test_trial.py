@@ -394,3 +394,25 @@ def test_the_simulated_runner_reaches_workers_without_the_parents_callback():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, cwd=REPO)
     assert out.stdout.split() == ["False", "False", "None", "StorePlumes"]
+
+
+def test_kernels_count_as_compiled_only_while_numbas_cache_holds_them(tmp_path, monkeypatch):
+    """A marker alone is not enough: with numba's cache deleted (``__pycache__`` removed, the
+    marker kept) the parent must warm up again, or each worker compiles inside its trials."""
+    from sourcetrack.trial import kernels_compiled, mark_compiled
+
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))  # markers and indexes both there
+    index = tmp_path / "work" / "sourcetrack" / "trackers" / "k.f-1.py311.nbi"
+    index.parent.mkdir(parents=True)
+    index.write_bytes(b"")
+    (tmp_path / "other" / "pkg").mkdir(parents=True)
+    (tmp_path / "other" / "pkg" / "x.nbi").write_bytes(b"")  # not this package's
+    assert not kernels_compiled(["m"])
+    mark_compiled(["m"])
+    assert kernels_compiled(["m"]) and not kernels_compiled(["m", "n"])
+    (tmp_path / "other" / "pkg" / "x.nbi").unlink()
+    assert kernels_compiled(["m"])
+    index.unlink()
+    assert not kernels_compiled(["m"])
+    index.write_bytes(b"")
+    assert kernels_compiled(["m"])
