@@ -375,14 +375,14 @@ def run_studies(
         raise InputError("no study to run")
     if len({d.out_dir.resolve() for d in dirs}) != len(dirs):
         raise ValueError("two studies of one run share a directory")
-    methods = list(dict.fromkeys(m for d in dirs for m in d.methods or ()))
+    methods = list(dict.fromkeys(m for d in dirs for m in d.methods))
     rule = SamplingRule(min_trials, min_successes, max_trials)
     for d in dirs:
-        validate_arguments(d.scenarios, list(d.methods or ()), starts, backend, scheduler, jobs,
+        validate_arguments(d.scenarios, list(d.methods), starts, backend, scheduler, jobs,
                            seed, known_methods, trial_timeout_s, d.out_dir)
     if not replace:
         for d in dirs:
-            own = list(d.methods or ())
+            own = list(d.methods)
             refuse_narrowing(d.out_dir / FILE_NAME, d.scenarios, own, starts)
             refuse_changed_content(d.out_dir / FILE_NAME, d.scenarios, own, starts)
     if runner is None:
@@ -412,7 +412,7 @@ def run_studies(
                 key_memo[ck] = plumes.key(sc)
             keys[sc.name] = key_memo[ck]
         plume_keys_of.append(keys)
-        plan = StudyPlan(d.scenarios, list(d.methods or ()), starts, seed, rule, runner.name,
+        plan = StudyPlan(d.scenarios, list(d.methods), starts, seed, rule, runner.name,
                          keys)
         targets.append(_Target(d, plan, TrialStore(d.out_dir), retry_errors))
     if dry_run:
@@ -438,8 +438,8 @@ def run_studies(
             "schema": RECORD_SCHEMA,
             "status": "running",
             "seed": seed,
-            "methods": list(t.where.methods or ()),
-            "method_labels": {m: method_label(m) for m in t.where.methods or ()},
+            "methods": list(t.where.methods),
+            "method_labels": {m: method_label(m) for m in t.where.methods},
             "starts": list(starts) if starts is not None else None,
             "sampling": asdict(rule),
             "retry_errors": retry_errors,
