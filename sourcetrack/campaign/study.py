@@ -193,7 +193,7 @@ def _ensure_plumes(
     here = {k for k, (s, d) in by_key.items() if reusable is not None and reusable(s, d)}
     work = [(k, sd) for k, sd in by_key.items() if k not in here]
     paths: dict[str, Path | None] = {}
-    if len(work) > 1 and jobs > 1:
+    if work and len(by_key) > 1 and jobs > 1:  # on the workers, while ``meanwhile`` runs
         executor = loky_executor(jobs)  # the study's own workers, kept for its trials
         futures = [submit_deaf(executor, _ensure_noting_warnings, plumes, s, d)
                    for _, (s, d) in work]

@@ -392,6 +392,14 @@ def test_reusable_plumes_are_ensured_here_and_the_others_on_the_workers(tmp_path
     assert set(by) == {"cached", "v", "w"}
     assert by["cached"] == str(os.getpid())
     assert by["v"] != str(os.getpid()) and by["w"] != str(os.getpid())
+    # one plume left to make beside a reusable one: still made on a worker (the parent's
+    # warm-up runs meanwhile), as when both were made there
+    (tmp_path / "plumes" / "ensured_by.log").unlink()
+    study(tmp_path, scenarios=scenarios[:2], methods=["all"], jobs=2, plumes=PidPlumes(),
+          out="two")
+    by = dict(line.split() for line in (tmp_path / "plumes" / "ensured_by.log").read_text()
+              .splitlines())
+    assert by["cached"] == str(os.getpid()) and by["v"] != str(os.getpid())
 
 
 def test_the_progress_line_says_successes_errors_and_what_may_still_come():
