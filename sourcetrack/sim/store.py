@@ -313,9 +313,8 @@ def reusable(scenario: Scenario, plumes_dir: str | os.PathLike[str]) -> bool:
     """Whether ``ensure_plume`` would return the cached file at once: its key is the
     scenario's and it verified intact since it last changed (a few ms: its frames are not
     read). A study checks these itself and leaves only the others to its workers."""
-    path = plume_path(scenario, plumes_dir)
-    return (path.exists() and read_key(path) == plume_key(scenario)
-            and _stamped_peak(path) is not None)
+    return (is_cached(scenario, plumes_dir)
+            and _stamped_peak(plume_path(scenario, plumes_dir)) is not None)
 
 
 def ensure_plume_status(
