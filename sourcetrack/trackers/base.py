@@ -93,6 +93,9 @@ class Tracker(Protocol):
     def sci(self) -> SCI:
         """Smallest credible intervals of the current belief."""
 
+    # Optional: ``summary() -> (SCI, estimate)``, the same as ``(sci(), estimate())`` in one
+    # call; a logged trial reads both after every update (``GridBelief`` has it).
+
     @property
     def belief(self) -> np.ndarray:
         """Current belief over the grid, shape ``(ny, nx)``, sums to 1 (read-only view)."""

@@ -8,17 +8,20 @@ every method.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import numpy as np
 
 from sourcetrack.grid import Grid
 from sourcetrack.trackers.base import SCI, TrackerContext, is_hit
-from sourcetrack.trackers.sci import credible_intervals, posterior_mean
+from sourcetrack.trackers.sci import credible_intervals, posterior_mean, sci_and_mean
 
 
 class GridBelief:
     context: TrackerContext
     grid: Grid
     _belief: np.ndarray
+    _own_summaries: ClassVar[bool] = True  # sci and estimate are this class's (see summary)
 
     def is_hit(self, concentration: float) -> bool:
         return is_hit(concentration, self.context.threshold)
@@ -30,6 +33,17 @@ class GridBelief:
     def sci(self) -> SCI:
         """Smallest credible intervals of the belief's x and y marginals."""
         return credible_intervals(self._belief, self.grid, self.context.sci_mass)
+
+    def summary(self) -> tuple[SCI, tuple[float, float]]:
+        """``(sci(), estimate())``, the marginals summed once for both when the class keeps
+        this module's two (a logged trial reads both after every update)."""
+        if type(self)._own_summaries:
+            return sci_and_mean(self._belief, self.grid, self.context.sci_mass)
+        return self.sci(), self.estimate()
+
+    def __init_subclass__(cls, **kwargs: object) -> None:
+        super().__init_subclass__(**kwargs)
+        cls._own_summaries = cls.sci is GridBelief.sci and cls.estimate is GridBelief.estimate
 
     @property
     def belief(self) -> np.ndarray:

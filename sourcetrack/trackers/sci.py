@@ -131,8 +131,8 @@ def _shortest_run_fast(mass: np.ndarray, gamma: float, csum: np.ndarray) -> tupl
 
 
 @njit(cache=True)
-def _sci_bins(belief: np.ndarray, gamma: float) -> tuple[int, int, int, int]:
-    """(x_lo, x_hi, y_lo, y_hi) bin indices of the γ-SCI; -1 entries ask for the numpy path."""
+def _marginals(belief: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(belief.sum(axis=0), belief.sum(axis=1)), each summed in numpy's order."""
     ny, nx = belief.shape
     mx = np.empty(nx)
     my = np.empty(ny)
@@ -144,10 +144,44 @@ def _sci_bins(belief: np.ndarray, gamma: float) -> tuple[int, int, int, int]:
     flat = belief.ravel()
     for r in range(ny):  # belief.sum(axis=1): pairwise within each row
         my[r] = 0.0 + _pairwise_sum(flat, r * nx, nx)
-    csum = np.empty(max(nx, ny) + 1)
+    return mx, my
+
+
+@njit(cache=True)
+def _mean_sums(belief: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """(belief.sum(), belief.sum(axis=0), belief.sum(axis=1)) in numpy's order: one compiled
+    call instead of three reductions (the posterior mean is logged at every update)."""
+    mx, my = _marginals(belief)
+    flat = belief.ravel()
+    return 0.0 + _pairwise_sum(flat, 0, flat.size), mx, my
+
+
+@njit(cache=True)
+def _bins_of(mx: np.ndarray, my: np.ndarray, gamma: float) -> tuple[int, int, int, int]:
+    """(x_lo, x_hi, y_lo, y_hi) bin indices of the γ-SCI of the marginals; -1 entries ask for
+    the numpy path."""
+    csum = np.empty(max(mx.size, my.size) + 1)
     xl, xh = _shortest_run_fast(mx, gamma, csum)
     yl, yh = _shortest_run_fast(my, gamma, csum)
     return xl, xh, yl, yh
+
+
+@njit(cache=True)
+def _sci_bins(belief: np.ndarray, gamma: float) -> tuple[int, int, int, int]:
+    """(x_lo, x_hi, y_lo, y_hi) bin indices of the γ-SCI; -1 entries ask for the numpy path."""
+    mx, my = _marginals(belief)
+    return _bins_of(mx, my, gamma)
+
+
+@njit(cache=True)
+def _summary_sums(
+    belief: np.ndarray, gamma: float
+) -> tuple[int, int, int, int, float, np.ndarray, np.ndarray]:
+    """``_sci_bins`` and ``_mean_sums`` from one computation of the marginals."""
+    mx, my = _marginals(belief)
+    xl, xh, yl, yh = _bins_of(mx, my, gamma)
+    flat = belief.ravel()
+    return xl, xh, yl, yh, 0.0 + _pairwise_sum(flat, 0, flat.size), mx, my
 
 
 def shortest_run_numpy(mass: np.ndarray, gamma: float) -> tuple[int, int]:
@@ -186,11 +220,16 @@ def shortest_run(mass: np.ndarray, gamma: float) -> tuple[int, int]:
     return shortest_run_numpy(mass, gamma)
 
 
+def _compiled_ok(belief: object) -> bool:
+    """Whether the compiled summaries take ``belief`` (else numpy's formulation does)."""
+    return (isinstance(belief, np.ndarray) and belief.ndim == 2 and belief.dtype == np.float64
+            and belief.flags.c_contiguous and belief.size > 0)
+
+
 def credible_intervals(belief: np.ndarray, grid: Grid, gamma: float) -> SCI:
     """γ-SCI of the x and y marginals; widths are distances between the end bin centres."""
     xs, ys = grid.x, grid.y
-    if (isinstance(belief, np.ndarray) and belief.ndim == 2 and belief.dtype == np.float64
-            and belief.flags.c_contiguous and belief.size > 0):  # _fast_ok(belief, 2)
+    if _compiled_ok(belief):
         xl, xh, yl, yh = _sci_bins(belief, float(gamma))
         if xl >= 0 and yl >= 0:
             return SCI(xs.item(xl), xs.item(xh), ys.item(yl), ys.item(yh))
@@ -202,8 +241,24 @@ def credible_intervals(belief: np.ndarray, grid: Grid, gamma: float) -> SCI:
 
 
 def posterior_mean(belief: np.ndarray, grid: Grid) -> tuple[float, float]:
-    total = float(belief.sum())
-    return (
-        float(belief.sum(axis=0) @ grid.x) / total,
-        float(belief.sum(axis=1) @ grid.y) / total,
-    )
+    """Σ belief·centre / Σ belief per axis, from the marginals (the same sums, in the same
+    order, compiled or not; the dot products are numpy's BLAS call, as ``@`` makes it)."""
+    if _compiled_ok(belief):
+        total, mx, my = _mean_sums(belief)
+    else:
+        total, mx, my = float(belief.sum()), belief.sum(axis=0), belief.sum(axis=1)
+    return float(mx.dot(grid.x)) / total, float(my.dot(grid.y)) / total
+
+
+def sci_and_mean(
+    belief: np.ndarray, grid: Grid, gamma: float
+) -> tuple[SCI, tuple[float, float]]:
+    """``(credible_intervals(...), posterior_mean(...))``, the same values, with the marginals
+    summed once for both (a logged trial needs both after every update)."""
+    if _compiled_ok(belief):
+        xl, xh, yl, yh, total, mx, my = _summary_sums(belief, float(gamma))
+        if xl >= 0 and yl >= 0:
+            xs, ys = grid.x, grid.y
+            sci = SCI(xs.item(xl), xs.item(xh), ys.item(yl), ys.item(yh))
+            return sci, (float(mx.dot(xs)) / total, float(my.dot(ys)) / total)
+    return credible_intervals(belief, grid, gamma), posterior_mean(belief, grid)

@@ -109,6 +109,25 @@ def test_protocol_promises(method, scenario_file):
         np.testing.assert_array_equal(b1, b2)
 
 
+@pytest.mark.parametrize("scenario_file", ["a.yaml", "hard/b.yaml"])
+@pytest.mark.parametrize("method", METHODS)
+def test_summary_and_decision_leave_the_reports_as_they_are(method, scenario_file):
+    """``summary()``, where a method has it, is ``(sci(), estimate())`` to the bit; and choosing
+    a waypoint changes neither (a session reads them after the update, a log after the
+    decision: the same values)."""
+    sc = load_scenario(SCENARIOS / scenario_file)
+    start = sc.start(1)
+    tracker = make_tracker(method, tracker_context(sc, start), sc.tracker.params_for(method))
+    tracker.reset(start)
+    for xy, c in _probes(sc):
+        tracker.update(xy, c)
+        sci, estimate = tracker.sci(), tracker.estimate()
+        if hasattr(tracker, "summary"):
+            assert tracker.summary() == (sci, estimate)
+        tracker.next_waypoint()
+        assert tracker.sci() == sci and tracker.estimate() == estimate
+
+
 @pytest.mark.parametrize("method", METHODS)
 def test_reset_forgets(method):
     sc = load_scenario(SCENARIOS / "a.yaml")

@@ -132,3 +132,46 @@ def test_compiled_intervals_equal_numpy_marginals() -> None:
         yl, yh = shortest_run_numpy(belief.sum(axis=1), 0.99)
         assert (got.x_lo, got.x_hi, got.y_lo, got.y_hi) == (
             grid.x[xl], grid.x[xh], grid.y[yl], grid.y[yh])
+
+
+def _numpy_mean(belief: np.ndarray, grid: Grid) -> tuple[float, float]:
+    """The posterior mean as numpy's reductions give it (the formula the compiled sums keep)."""
+    total = float(belief.sum())
+    return (float(belief.sum(axis=0) @ grid.x) / total,
+            float(belief.sum(axis=1) @ grid.y) / total)
+
+
+def _beliefs(rng: np.random.Generator, shape: tuple[int, int], n: int):
+    """Spread, peaked, sparse and tiny-valued beliefs (the sums' rounding differs with each)."""
+    for k in range(n):
+        b = rng.dirichlet(np.full(shape[0] * shape[1], [0.05, 1.0, 20.0][k % 3])).reshape(shape)
+        if k % 4 == 1:
+            b[rng.random(shape) < 0.5] = 0.0
+        if k % 4 == 2:
+            b = b ** 7 + 1e-300
+        yield b / b.sum() if k % 5 else b * 3.0  # also unnormalised
+
+
+@pytest.mark.parametrize(
+    "size", [(500, 250, 5.0), (100, 50, 5.0), (65, 35, 5.0), (2000, 1000, 5.0)])
+def test_compiled_mean_equals_numpy_reductions_to_the_bit(size):
+    grid = Grid(*size)
+    rng = np.random.default_rng(11)
+    for b in _beliefs(rng, grid.shape, 12 if grid.nx < 400 else 3):
+        assert posterior_mean(b, grid) == _numpy_mean(b, grid)
+
+
+def test_sci_and_mean_equal_the_two_calls_to_the_bit():
+    from sourcetrack.trackers.sci import sci_and_mean
+
+    grid = Grid(500, 250, 5.0)
+    rng = np.random.default_rng(12)
+    for b in _beliefs(rng, grid.shape, 30):
+        gamma = float(rng.choice([0.5, 0.9, 0.99]))
+        assert sci_and_mean(b, grid, gamma) == (
+            credible_intervals(b, grid, gamma), _numpy_mean(b, grid))
+    # What the compiled path does not take goes the numpy way, with the same answers.
+    b = next(_beliefs(rng, grid.shape, 1))
+    for other in (np.asfortranarray(b), b.astype(np.float32)):
+        assert sci_and_mean(other, grid, 0.99) == (
+            credible_intervals(other, grid, 0.99), _numpy_mean(other, grid))
