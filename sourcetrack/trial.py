@@ -58,6 +58,7 @@ def run_trial(
         raise ValueError("a precomputed plume backend needs its field (sim.store.load_plume)")
     env = SurveyEnv(scenario, plume, step_s)
     session = build_session(scenario, start_xy, method)
+    session.report_estimate = log_path is not None
     recorder = None
     grid = Grid.for_workspace(scenario.workspace.size, scenario.workspace.cell)
     if log_path is not None:
@@ -75,7 +76,7 @@ def run_trial(
         decision = session.observe(obs)
         if recorder is not None:
             recorder.record(obs, session.is_hit(obs.concentration), session.waypoint,
-                            session.estimate(), decision.sci, session.belief,
+                            session.estimate_after_update, decision.sci, session.belief,
                             session.behaviour)
         if decision.stop is not None:
             break

@@ -62,10 +62,15 @@ class SearchSession:
         threshold: float,
         behaviours: BehaviourSwitch | None = None,
         navigator: Navigator | None = None,
+        report_estimate: bool = False,
     ) -> None:
         """``behaviours``: exploration and re-acquisition around the tracker (None: the
         paper's search, the tracker steers throughout); ``navigator``: routes around land
-        (None: open water, every goal is commanded as it is)."""
+        (None: open water, every goal is commanded as it is); ``report_estimate``: keep the
+        tracker's estimate after each update in ``estimate_after_update`` (for a log or a
+        display), read with the SCI in one call when the tracker offers ``summary()``."""
+        self.report_estimate = report_estimate
+        self.estimate_after_update: tuple[float, float] | None = None
         self.navigator = navigator
         self._tell_flow = takes_measured_flow(tracker)
         self.tracker = tracker
@@ -86,6 +91,7 @@ class SearchSession:
         """Begin a search; the last hit starts at the *configured* start (docs/method.md §4)."""
         self.tracker.reset((float(start_xy[0]), float(start_xy[1])))
         self.updates = self.hits = 0
+        self.estimate_after_update = None
         self.first_hit_s = None
         self.waypoint = None
         self.goal = None
@@ -119,7 +125,12 @@ class SearchSession:
         handover = False
         if self.behaviours is not None:
             handover = self.behaviours.after(obs, hit)
-        sci = self.tracker.sci()
+        if not self.report_estimate:
+            sci = self.tracker.sci()
+        elif hasattr(self.tracker, "summary"):
+            sci, self.estimate_after_update = self.tracker.summary()
+        else:
+            sci, self.estimate_after_update = self.tracker.sci(), self.tracker.estimate()
         progress = Progress(self.updates, self.hits, obs.t_s, sci)
         for rule in self.stop_rules:
             stop = rule.check(progress)

@@ -69,3 +69,35 @@ def test_max_time_stops_without_a_waypoint():
     assert s.observe(o(1.0)).stop is None
     d = s.observe(o(2.0))
     assert d.stop is not None and not d.stop.success and d.waypoint is None
+
+
+class Summarising(Script):
+    """A scripted tracker that also offers ``summary()`` (counted), with a moving estimate."""
+
+    summaries = 0
+
+    def estimate(self):
+        return (float(len(self.updates)), 1.0)
+
+    def summary(self):
+        self.summaries += 1
+        return self.sci(), self.estimate()
+
+
+def test_the_estimate_after_each_update_is_kept_only_when_asked_for():
+    for tracker in (Script([100]), Summarising([100])):
+        s = SearchSession(tracker, OnArrival(60.0), [MaxTime(10.0, 1.0)], 0.1,
+                          report_estimate=True)
+        s.start((0.0, 0.0))
+        assert s.estimate_after_update is None
+        for t in range(3):
+            s.observe(o(float(t)))
+            assert s.estimate_after_update == tracker.estimate()
+        s.start((0.0, 0.0))
+        assert s.estimate_after_update is None
+    assert tracker.summaries == 3  # one call for the SCI and the estimate
+    quiet = Summarising([100])
+    s = SearchSession(quiet, OnArrival(60.0), [MaxTime(10.0, 1.0)], 0.1)
+    s.start((0.0, 0.0))
+    s.observe(o(0.0))
+    assert s.estimate_after_update is None and quiet.summaries == 0
