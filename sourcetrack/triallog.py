@@ -15,6 +15,7 @@ the belief after every N-th update and after the last) with ``belief_frame_updat
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,8 @@ FIELDS = (
     "t", "probe_t", "x", "y", "concentration", "hit", "waypoint_x", "waypoint_y", "estimate_x",
     "estimate_y", "sci_x_lo", "sci_x_hi", "sci_y_lo", "sci_y_hi", "sci_width_x", "sci_width_y",
 )
+#: gzip level of the belief snapshots and frames.
+LOG_GZIP_LEVEL = 4
 #: Most bytes of belief frames one log may hold in memory (and on disk before compression).
 MAX_BELIEF_FRAME_BYTES = 1_000_000_000
 
@@ -71,7 +74,8 @@ class TrialLogRecorder:
         self.belief_every = int(belief_every)
         self.belief_frames: list[np.ndarray] = []
         self.belief_frame_update: list[int] = []
-        self.data = {k: np.full(max_updates, np.nan) for k in FIELDS}
+        self.max_updates = int(max_updates)
+        self._rows: list[tuple[float, ...]] = []  # one per update, FIELDS' order
         self.behaviour: list[str] | None = [] if behaviours else None
         self.n = 0
         self.snapshots: list[np.ndarray] = []
@@ -83,18 +87,17 @@ class TrialLogRecorder:
                estimate: tuple[float, float], sci: SCI, belief: np.ndarray,
                behaviour: str = "track") -> None:
         i = self.n
+        if i >= self.max_updates:
+            raise IndexError(f"the log holds {self.max_updates} updates")
         if self.behaviour is not None:
             self.behaviour.append(behaviour)
-        d = self.data
-        d["t"][i], d["probe_t"][i] = obs.t_s, obs.probe_t_s
-        d["x"][i], d["y"][i] = obs.position_xy
-        d["concentration"][i], d["hit"][i] = obs.concentration, float(hit)
-        if waypoint is not None:
-            d["waypoint_x"][i], d["waypoint_y"][i] = waypoint
-        d["estimate_x"][i], d["estimate_y"][i] = estimate
-        d["sci_x_lo"][i], d["sci_x_hi"][i] = sci.x_lo, sci.x_hi
-        d["sci_y_lo"][i], d["sci_y_hi"][i] = sci.y_lo, sci.y_hi
-        d["sci_width_x"][i], d["sci_width_y"][i] = sci.width_x_m, sci.width_y_m
+        x, y = obs.position_xy
+        wx, wy = (math.nan, math.nan) if waypoint is None else waypoint
+        ex, ey = estimate
+        x_lo, x_hi, y_lo, y_hi = sci.x_lo, sci.x_hi, sci.y_lo, sci.y_hi
+        # A tuple per update (one append); the columns are made when the log is written.
+        self._rows.append((obs.t_s, obs.probe_t_s, x, y, obs.concentration, float(hit), wx, wy,
+                           ex, ey, x_lo, x_hi, y_lo, y_hi, x_hi - x_lo, y_hi - y_lo))
         if self.belief_every and i % self.belief_every == 0:
             self.belief_frames.append(np.array(belief, dtype=np.float32))
             self.belief_frame_update.append(i)
@@ -112,12 +115,13 @@ class TrialLogRecorder:
         """Write the log atomically (temp file, then rename)."""
         with atomic_path(Path(path)) as tmp, h5py.File(tmp, "w") as h5:
             ts = h5.create_group("timeseries")
-            for k, arr in self.data.items():
-                ts.create_dataset(k, data=arr[: self.n])
+            table = np.array(self._rows, dtype=np.float64).reshape(len(self._rows), len(FIELDS))
+            for j, k in enumerate(FIELDS):
+                ts.create_dataset(k, data=np.ascontiguousarray(table[:, j]))
             if self.behaviour is not None:
                 ts.create_dataset("behaviour", data=np.array(self.behaviour, dtype="S"))
             h5.create_dataset("belief_snapshots", data=np.stack(self.snapshots),
-                              compression="gzip", compression_opts=4, shuffle=True)
+                              compression="gzip", compression_opts=LOG_GZIP_LEVEL, shuffle=True)
             h5.create_dataset("belief_snapshot_t", data=np.asarray(self.snapshot_t))
             if self.belief_every:
                 self._write_belief_frames(h5)
@@ -140,8 +144,9 @@ class TrialLogRecorder:
             updates.append(self.n - 1)
         shape = self.snapshots[-1].shape
         data = np.stack(frames) if frames else np.zeros((0, *shape), np.float32)
-        h5.create_dataset("belief_frames", data=data, compression="gzip", compression_opts=4,
-                          shuffle=True, chunks=(1, *shape) if frames else None)
+        h5.create_dataset("belief_frames", data=data, compression="gzip",
+                          compression_opts=LOG_GZIP_LEVEL, shuffle=True,
+                          chunks=(1, *shape) if frames else None)
         h5.create_dataset("belief_frame_update", data=np.asarray(updates, dtype=np.int64))
         h5["belief_frames"].attrs["every"] = self.belief_every
 
