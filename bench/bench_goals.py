@@ -10,6 +10,10 @@ Parts (all by default; each prints `figure | measured | goal | met | load`):
   methods library).
 - ``fixed``: a trial's fixed cost, ``run_trial`` with ``tracker.max_time`` = one sonde interval
   (one update), median of 15, without and with its log. Goal ≤ 5 ms.
+- ``log``: what a trial's log costs, per method: the same trials (a, b, c × both starts ×
+  seeds 0, 1) run with and without a log, alternating trial by trial; printed per update
+  beyond the file (the estimate and the record) and per file (``TrialLogRecorder.write``,
+  timed around the call). The issue measured 3.5–4.8 ms per file + 14 µs per update; reported.
 - ``bessel``: Bessel's decision (``next_waypoint``) after 40 updates with hits against a fresh
   decision (uniform prior), median of 200 calls each, on the model-consistent plume of
   ``bench_bessel.py``. Goal ≤ 1.2×.
@@ -119,6 +123,48 @@ def part_fixed(plumes: Path) -> None:
                 say(f"{method}: fixed cost of a trial (one update){' + its log' if log else ''}",
                     f"{ms:.2f} ms ({cpu_ms:.2f} ms CPU)", "≤ 5 ms", ms <= 5.0)
     finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def part_log(plumes: Path) -> None:
+    import sourcetrack.triallog as triallog
+    from sourcetrack.trial import run_trial
+
+    scenarios = _scenarios(plumes)
+    tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
+    write = triallog.TrialLogRecorder.write
+    spent = [0.0]
+
+    def timed_write(self, *args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return write(self, *args, **kwargs)
+        finally:
+            spent[0] += time.perf_counter() - t0
+
+    triallog.TrialLogRecorder.write = timed_write
+    try:
+        for method in MAIN:
+            run_trial(scenarios[0][0], 1, method, 99, scenarios[0][1], log_path=tmp / "w.h5")
+            wall = {False: 0.0, True: 0.0}
+            updates = files = 0
+            spent[0] = 0.0
+            for sc, field in scenarios:
+                for start in (1, 2):
+                    for seed in (0, 1):
+                        for log in ((False, True) if seed % 2 else (True, False)):
+                            t0 = time.perf_counter()
+                            r = run_trial(sc, start, method, seed, field,
+                                          log_path=tmp / "x.h5" if log else None)
+                            wall[log] += time.perf_counter() - t0
+                        updates += r.updates
+                        files += 1
+            per_update = (wall[True] - spent[0] - wall[False]) / updates
+            say(f"{method}: a trial's log, per update beyond the file / per file",
+                f"{per_update * 1e6:.1f} µs / {spent[0] / files * 1e3:.2f} ms "
+                f"({updates} updates, {files} trials)", "reported", None)
+    finally:
+        triallog.TrialLogRecorder.write = write
         shutil.rmtree(tmp, ignore_errors=True)
 
 
@@ -300,8 +346,8 @@ def part_dask(plumes: Path) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--parts", nargs="+",
-                    default=["methods", "fixed", "bessel", "cores", "study", "dask"],
-                    choices=["methods", "fixed", "bessel", "cores", "study", "dask"])
+                    default=["methods", "fixed", "log", "bessel", "cores", "study", "dask"],
+                    choices=["methods", "fixed", "log", "bessel", "cores", "study", "dask"])
     ap.add_argument("--plumes", type=Path, default=ROOT / "results" / "plumes")
     ap.add_argument("--seeds", type=int, default=2, help="seeds per variant (methods)")
     ap.add_argument("--reps", type=int, default=3, help="study runs per --jobs value")
@@ -314,6 +360,8 @@ def main() -> int:
             part_methods(args.plumes, args.seeds, args.methods.split(","))
         elif part == "fixed":
             part_fixed(args.plumes)
+        elif part == "log":
+            part_log(args.plumes)
         elif part == "bessel":
             part_bessel()
         elif part == "cores":

@@ -2,7 +2,7 @@
 
     OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 .venv/bin/python bench/bench_update_cost.py \
         [--methods bessel,proposed,cimb] [--variants b-2,a-1] [--seeds 0,1,2] [--rounds 5] \
-        [--vs OTHER_CHECKOUT] [--parts] [--plumes DIR]
+        [--vs OTHER_CHECKOUT] [--parts] [--log] [--plumes DIR]
 
 Each round starts one fresh process per checkout (this one, then ``--vs``'s: A B A B …, so a
 drifting machine speed hits both alike). A process runs one warm-up trial per method (numba's
@@ -14,7 +14,8 @@ the real-time factor of a 600 s trial at the wall and at the CPU rate (600 s ove
 time); with ``--vs`` the ratio A/B of the wall figures, pair by pair. ``--parts`` (this
 checkout only) splits one round into env.step, tracker.update, tracker.sci,
 tracker.next_waypoint and the rest of the loop, with timers wrapped around those calls (a few
-tenths of a µs each).
+tenths of a µs each). ``--log``: every timed trial writes its log (to a temporary file), as a
+study's trials do; the times then include the log's per-update record and its file.
 """
 
 from __future__ import annotations
@@ -22,9 +23,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from collections import defaultdict
 from pathlib import Path
@@ -44,21 +47,26 @@ def _worker(args: argparse.Namespace) -> None:
         sc = load_scenario(REPO / "scenarios" / f"{name}.yaml")
         variants.append((sc, int(start), load_plume(Path(ensure_plume(sc, args.plumes)))))
     seeds = [int(s) for s in args.seeds.split(",")]
+    log_dir = Path(tempfile.mkdtemp(prefix="bench-update-cost-")) if args.log else None
+    log_path = None if log_dir is None else log_dir / "trial.h5"
     out = {}
     for method in args.methods.split(","):
-        run_trial(variants[0][0], variants[0][1], method, 99, variants[0][2])  # warm-up
+        run_trial(variants[0][0], variants[0][1], method, 99, variants[0][2],
+                  log_path=log_path)  # warm-up
         wall = cpu = 0.0
         updates = 0
         sim_s = 0.0
         for sc, start, field in variants:
             for seed in seeds:
                 w0, c0 = time.perf_counter(), time.process_time()
-                r = run_trial(sc, start, method, seed, field)
+                r = run_trial(sc, start, method, seed, field, log_path=log_path)
                 wall += time.perf_counter() - w0
                 cpu += time.process_time() - c0
                 updates += r.updates
                 sim_s += r.runtime_s
         out[method] = {"wall_s": wall, "cpu_s": cpu, "updates": updates, "sim_s": sim_s}
+    if log_dir is not None:
+        shutil.rmtree(log_dir, ignore_errors=True)
     print(json.dumps(out))
 
 
@@ -127,7 +135,8 @@ def _run(checkout: Path, args: argparse.Namespace) -> dict:
     env = {**os.environ, "PYTHONPATH": str(checkout), "OMP_NUM_THREADS": "1",
            "NUMBA_NUM_THREADS": "1"}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--methods", args.methods,
-           "--variants", args.variants, "--seeds", args.seeds, "--plumes", str(args.plumes)]
+           "--variants", args.variants, "--seeds", args.seeds, "--plumes", str(args.plumes),
+           *(["--log"] if args.log else [])]
     done = subprocess.run(cmd, env=env, cwd=REPO, capture_output=True, text=True, check=True)
     return json.loads(done.stdout.strip().splitlines()[-1])
 
@@ -140,6 +149,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--vs", type=Path, default=None, help="another checkout to compare with")
     ap.add_argument("--parts", action="store_true")
+    ap.add_argument("--log", action="store_true", help="the timed trials write their logs")
     ap.add_argument("--plumes", type=Path, default=REPO / "results" / "plumes")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
