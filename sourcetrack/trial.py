@@ -204,6 +204,8 @@ def _warm_up_one(method: str, grid: Grid) -> None:
             tracker.next_waypoint()
             tracker.sci()
             tracker.estimate()
+            if hasattr(tracker, "sci_and_estimate"):  # what a logged trial calls
+                tracker.sci_and_estimate()
     except Exception:  # noqa: BLE001 - only a speed-up: the trials report the error
         return
 

@@ -46,6 +46,9 @@ def test_seeded_trials_are_bit_identical(plume_a, tmp_path, method):
         np.testing.assert_array_equal(ta[k], tb[k], err_msg=k)
     c = run_trial(sc, 1, method, 12, plume)
     assert c.to_dict()["estimate"] != da["estimate"] or c.updates != a.updates
+    unlogged = run_trial(sc, 1, method, 11, plume).to_dict()  # the log only reads the session
+    unlogged.pop("wall_s")
+    assert unlogged == da
 
 
 def test_trial_log_contents(plume_a, tmp_path):
@@ -62,9 +65,10 @@ def test_trial_log_contents(plume_a, tmp_path):
         np.testing.assert_allclose(h5["belief_snapshots"][-1].sum(), 1.0, rtol=1e-5)
         assert json.loads(h5.attrs["result"])["seed"] == 3
         assert json.loads(h5.attrs["config"])["name"] == "a"
-        # The last logged SCI width is the reported one.
+        # The last logged SCI width and estimate are the reported ones.
         last = max(ts["sci_width_x"][-1], ts["sci_width_y"][-1])
         assert last == pytest.approx(res.sci_m)
+        assert (ts["estimate_x"][-1], ts["estimate_y"][-1]) == res.estimate
         hits = ts["hit"][...] > 0.5
         np.testing.assert_array_equal(hits, ts["concentration"][...] >= sc.sonde.threshold)
 

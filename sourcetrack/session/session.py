@@ -68,7 +68,7 @@ class SearchSession:
         paper's search, the tracker steers throughout); ``navigator``: routes around land
         (None: open water, every goal is commanded as it is); ``report_estimate``: keep the
         tracker's estimate after each update in ``estimate_after_update`` (for a log or a
-        display), read with the SCI in one call when the tracker offers ``summary()``."""
+        display), read with the SCI in one call when the tracker offers ``sci_and_estimate()``."""
         self.report_estimate = report_estimate
         self.estimate_after_update: tuple[float, float] | None = None
         self.navigator = navigator
@@ -127,8 +127,8 @@ class SearchSession:
             handover = self.behaviours.after(obs, hit)
         if not self.report_estimate:
             sci = self.tracker.sci()
-        elif hasattr(self.tracker, "summary"):
-            sci, self.estimate_after_update = self.tracker.summary()
+        elif hasattr(self.tracker, "sci_and_estimate"):
+            sci, self.estimate_after_update = self.tracker.sci_and_estimate()
         else:
             sci, self.estimate_after_update = self.tracker.sci(), self.tracker.estimate()
         progress = Progress(self.updates, self.hits, obs.t_s, sci)

@@ -93,8 +93,9 @@ class Tracker(Protocol):
     def sci(self) -> SCI:
         """Smallest credible intervals of the current belief."""
 
-    # Optional: ``summary() -> (SCI, estimate)``, the same as ``(sci(), estimate())`` in one
-    # call; a logged trial reads both after every update (``GridBelief`` has it).
+    # Optional: ``sci_and_estimate() -> (SCI, estimate)``, the same as ``(sci(), estimate())``
+    # in one call; a logged trial reads both after every update (``GridBelief`` has it).
+    # ``next_waypoint`` changes neither (the conformance test checks every method).
 
     @property
     def belief(self) -> np.ndarray:

@@ -8,8 +8,6 @@ every method.
 
 from __future__ import annotations
 
-from typing import ClassVar
-
 import numpy as np
 
 from sourcetrack.grid import Grid
@@ -21,7 +19,6 @@ class GridBelief:
     context: TrackerContext
     grid: Grid
     _belief: np.ndarray
-    _own_summaries: ClassVar[bool] = True  # sci and estimate are this class's (see summary)
 
     def is_hit(self, concentration: float) -> bool:
         return is_hit(concentration, self.context.threshold)
@@ -34,16 +31,15 @@ class GridBelief:
         """Smallest credible intervals of the belief's x and y marginals."""
         return credible_intervals(self._belief, self.grid, self.context.sci_mass)
 
-    def summary(self) -> tuple[SCI, tuple[float, float]]:
-        """``(sci(), estimate())``, the marginals summed once for both when the class keeps
-        this module's two (a logged trial reads both after every update)."""
-        if type(self)._own_summaries:
+    def sci_and_estimate(self) -> tuple[SCI, tuple[float, float]]:
+        """``(sci(), estimate())``: one pass over the belief for both when neither is replaced
+        (in a subclass, on the instance, or here), else the two calls (a logged trial reads
+        both after every update)."""
+        cls = type(self)
+        if (cls.sci is _GRID_SCI and cls.estimate is _GRID_ESTIMATE
+                and "sci" not in self.__dict__ and "estimate" not in self.__dict__):
             return sci_and_mean(self._belief, self.grid, self.context.sci_mass)
         return self.sci(), self.estimate()
-
-    def __init_subclass__(cls, **kwargs: object) -> None:
-        super().__init_subclass__(**kwargs)
-        cls._own_summaries = cls.sci is GridBelief.sci and cls.estimate is GridBelief.estimate
 
     @property
     def belief(self) -> np.ndarray:
@@ -51,3 +47,7 @@ class GridBelief:
         view = self._belief.view()
         view.flags.writeable = False
         return view
+
+
+_GRID_SCI = GridBelief.sci  # what sci_and_estimate's one pass stands for
+_GRID_ESTIMATE = GridBelief.estimate

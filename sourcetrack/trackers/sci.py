@@ -136,12 +136,15 @@ def _marginals(belief: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ny, nx = belief.shape
     mx = np.empty(nx)
     my = np.empty(ny)
-    for c in range(nx):  # belief.sum(axis=0): rows added one after another
-        mx[c] = belief[0, c]
-    for r in range(1, ny):
-        for c in range(nx):
-            mx[c] += belief[r, c]
     flat = belief.ravel()
+    if nx == 1:  # one contiguous column: numpy sums it pairwise
+        mx[0] = 0.0 + _pairwise_sum(flat, 0, ny)
+    else:
+        for c in range(nx):  # belief.sum(axis=0): rows added one after another, from 0.0
+            mx[c] = 0.0 + belief[0, c]
+        for r in range(1, ny):
+            for c in range(nx):
+                mx[c] += belief[r, c]
     for r in range(ny):  # belief.sum(axis=1): pairwise within each row
         my[r] = 0.0 + _pairwise_sum(flat, r * nx, nx)
     return mx, my

@@ -72,20 +72,23 @@ def test_max_time_stops_without_a_waypoint():
 
 
 class Summarising(Script):
-    """A scripted tracker that also offers ``summary()`` (counted), with a moving estimate."""
+    """A scripted tracker that also offers ``sci_and_estimate()`` (counted), with a moving
+    estimate."""
 
-    summaries = 0
+    def __init__(self, widths):
+        super().__init__(widths)
+        self.summaries = 0
 
     def estimate(self):
         return (float(len(self.updates)), 1.0)
 
-    def summary(self):
+    def sci_and_estimate(self):
         self.summaries += 1
         return self.sci(), self.estimate()
 
 
 def test_the_estimate_after_each_update_is_kept_only_when_asked_for():
-    for tracker in (Script([100]), Summarising([100])):
+    for tracker, summaries in ((Script([100]), None), (Summarising([100]), 3)):
         s = SearchSession(tracker, OnArrival(60.0), [MaxTime(10.0, 1.0)], 0.1,
                           report_estimate=True)
         s.start((0.0, 0.0))
@@ -93,9 +96,9 @@ def test_the_estimate_after_each_update_is_kept_only_when_asked_for():
         for t in range(3):
             s.observe(o(float(t)))
             assert s.estimate_after_update == tracker.estimate()
+        assert getattr(tracker, "summaries", None) == summaries  # one call for both
         s.start((0.0, 0.0))
         assert s.estimate_after_update is None
-    assert tracker.summaries == 3  # one call for the SCI and the estimate
     quiet = Summarising([100])
     s = SearchSession(quiet, OnArrival(60.0), [MaxTime(10.0, 1.0)], 0.1)
     s.start((0.0, 0.0))

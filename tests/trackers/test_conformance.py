@@ -112,9 +112,9 @@ def test_protocol_promises(method, scenario_file):
 @pytest.mark.parametrize("scenario_file", ["a.yaml", "hard/b.yaml"])
 @pytest.mark.parametrize("method", METHODS)
 def test_summary_and_decision_leave_the_reports_as_they_are(method, scenario_file):
-    """``summary()``, where a method has it, is ``(sci(), estimate())`` to the bit; and choosing
-    a waypoint changes neither (a session reads them after the update, a log after the
-    decision: the same values)."""
+    """``sci_and_estimate()``, where a method has it, is ``(sci(), estimate())`` to the bit; and
+    choosing a waypoint changes neither (the protocol's promise: a session reads them after the
+    update, a caller may read them after the decision, and both must see the same values)."""
     sc = load_scenario(SCENARIOS / scenario_file)
     start = sc.start(1)
     tracker = make_tracker(method, tracker_context(sc, start), sc.tracker.params_for(method))
@@ -122,8 +122,8 @@ def test_summary_and_decision_leave_the_reports_as_they_are(method, scenario_fil
     for xy, c in _probes(sc):
         tracker.update(xy, c)
         sci, estimate = tracker.sci(), tracker.estimate()
-        if hasattr(tracker, "summary"):
-            assert tracker.summary() == (sci, estimate)
+        if hasattr(tracker, "sci_and_estimate"):
+            assert tracker.sci_and_estimate() == (sci, estimate)
         tracker.next_waypoint()
         assert tracker.sci() == sci and tracker.estimate() == estimate
 

@@ -141,6 +141,10 @@ def _numpy_mean(belief: np.ndarray, grid: Grid) -> tuple[float, float]:
             float(belief.sum(axis=1) @ grid.y) / total)
 
 
+def _bits(values) -> bytes:
+    return np.asarray(values, dtype=np.float64).tobytes()  # -0.0 and NaN compared too
+
+
 def _beliefs(rng: np.random.Generator, shape: tuple[int, int], n: int):
     """Spread, peaked, sparse and tiny-valued beliefs (the sums' rounding differs with each)."""
     for k in range(n):
@@ -158,7 +162,25 @@ def test_compiled_mean_equals_numpy_reductions_to_the_bit(size):
     grid = Grid(*size)
     rng = np.random.default_rng(11)
     for b in _beliefs(rng, grid.shape, 12 if grid.nx < 400 else 3):
-        assert posterior_mean(b, grid) == _numpy_mean(b, grid)
+        assert _bits(posterior_mean(b, grid)) == _bits(_numpy_mean(b, grid))
+
+
+def test_compiled_sums_equal_numpy_on_every_shape():
+    """One column (numpy sums it pairwise), one row, columns of -0.0, read-only input, and
+    more cells than numpy's reduction buffer (8,192)."""
+    from sourcetrack.trackers.sci import _mean_sums
+
+    rng = np.random.default_rng(13)
+    for k, (ny, nx) in enumerate([(1, 1), (1, 9), (9, 1), (300, 1), (1, 300), (7, 3),
+                                  (129, 2), (50, 100), (91, 137), (200, 400)]):
+        b = rng.random((ny, nx)) ** (1 + k)
+        if k % 3 == 0:
+            b[:, 0] = -0.0
+        if k % 2:
+            b.flags.writeable = False
+        total, mx, my = _mean_sums(b)
+        assert _bits(total) == _bits(b.sum())
+        assert _bits(mx) == _bits(b.sum(axis=0)) and _bits(my) == _bits(b.sum(axis=1))
 
 
 def test_sci_and_mean_equal_the_two_calls_to_the_bit():
@@ -168,10 +190,39 @@ def test_sci_and_mean_equal_the_two_calls_to_the_bit():
     rng = np.random.default_rng(12)
     for b in _beliefs(rng, grid.shape, 30):
         gamma = float(rng.choice([0.5, 0.9, 0.99]))
-        assert sci_and_mean(b, grid, gamma) == (
-            credible_intervals(b, grid, gamma), _numpy_mean(b, grid))
+        sci, mean = sci_and_mean(b, grid, gamma)
+        assert sci == credible_intervals(b, grid, gamma)
+        assert _bits(mean) == _bits(_numpy_mean(b, grid))
     # What the compiled path does not take goes the numpy way, with the same answers.
     b = next(_beliefs(rng, grid.shape, 1))
     for other in (np.asfortranarray(b), b.astype(np.float32)):
         assert sci_and_mean(other, grid, 0.99) == (
             credible_intervals(other, grid, 0.99), _numpy_mean(other, grid))
+
+
+def test_sci_and_estimate_follows_a_replaced_sci_or_estimate():
+    """A grid method whose estimate or SCI is replaced (in a subclass, on the instance, on the
+    class after the fact) gets that one from ``sci_and_estimate``, not the shared pass."""
+    from sourcetrack.trackers.base import TrackerContext
+    from sourcetrack.trackers.belief import GridBelief
+
+    grid = Grid(100, 50, 5.0)
+    context = TrackerContext(grid, (1.0, 0.0), (0.0, 0.0), 0.1, 1.0)
+
+    class Plain(GridBelief):
+        def __init__(self):
+            self.context, self.grid = context, grid
+            self._belief = np.full(grid.shape, 1.0 / grid.ny / grid.nx)
+
+    class Peak(Plain):
+        def estimate(self):
+            return (1.0, 2.0)
+
+    plain = Plain()
+    assert plain.sci_and_estimate() == (plain.sci(), plain.estimate())
+    assert Peak().sci_and_estimate()[1] == (1.0, 2.0)
+    plain.estimate = lambda: (3.0, 4.0)
+    assert plain.sci_and_estimate()[1] == (3.0, 4.0)
+    other = Plain()
+    Plain.estimate = lambda self: (5.0, 6.0)
+    assert other.sci_and_estimate()[1] == (5.0, 6.0)
