@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 JOBS ?= $(shell nproc 2>/dev/null || echo 2)
 
-.PHONY: install test lint bench reproduce extended methods sweep site clean
+.PHONY: install bytecode test lint bench reproduce extended methods sweep site clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -15,13 +15,20 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-test: $(STAMP)
+# Byte-compile the package (only what changed; ≈ 0.07 s when current). Python reads .pyc files
+# even where PYTHONDONTWRITEBYTECODE forbids writing them (many containers, this machine), so
+# each process (a command, every worker, each test's subprocess) does not compile the package's
+# modules again (≈ 0.2-0.4 s each).
+bytecode: $(STAMP)
+	$(BIN)/python -m compileall -q sourcetrack
+
+test: $(STAMP) bytecode
 	$(BIN)/python -m pytest
 
 lint: $(STAMP)
 	$(BIN)/ruff check sourcetrack tests bench
 
-bench: $(STAMP)
+bench: $(STAMP) bytecode
 	$(BIN)/python bench/run_all.py
 
 STUDY ?= results/study
@@ -56,7 +63,7 @@ ALTERNATIVES := \
 # with a fixed number of trials per cell, and the table. Not part of `make reproduce`.
 SITE ?= results/site
 SITE_TRIALS ?= 6
-site: $(STAMP)
+site: $(STAMP) bytecode
 	$(BIN)/sourcetrack scenario check scenarios/site/harbour.yaml --out $(SITE)/harbour.png
 	$(BIN)/sourcetrack simulate scenarios/site/harbour.yaml --out $(PLUMES) --plot
 	$(BIN)/python bench/harbour_study.py --out $(SITE)/study --plumes $(PLUMES) \
@@ -72,7 +79,7 @@ SPACE := $(EMPTY) $(EMPTY)
 COMMA := ,
 commas = $(subst $(SPACE),$(COMMA),$(strip $(1)))
 PAPER_PLUME_FILES := $(call commas,$(PAPER_SCENARIOS))
-reproduce: $(STAMP)
+reproduce: $(STAMP) bytecode
 	$(BIN)/sourcetrack simulate $(SCENARIOS) --out $(PLUMES) --plot
 	alts=""; for alt in $(ALTERNATIVES); do \
 		label=$${alt%%:*}; alts="$$alts --alternative $$label=$(STUDY)-$$label"; \
@@ -95,7 +102,7 @@ reproduce: $(STAMP)
 # trial from its seed, common to all methods), reported beside the laminar main study.
 TURBULENT_SCENARIOS := scenarios/turbulent/a.yaml scenarios/turbulent/b.yaml scenarios/turbulent/c.yaml
 
-extended: $(STAMP)
+extended: $(STAMP) bytecode
 	$(BIN)/sourcetrack compare $(SCENARIOS) --out $(STUDY) --plumes $(PLUMES) --jobs $(JOBS) \
 		--alternative-scenarios turbulent=$(call commas,$(TURBULENT_SCENARIOS))
 	$(BIN)/sourcetrack report $(STUDY) --jobs $(JOBS) --alternative turbulent=$(STUDY)-turbulent \
@@ -106,7 +113,7 @@ extended: $(STAMP)
 ALL_METHODS := proposed,cimb,bessel,proposed_predictive,surge_cast,spiral,surge_spiral,space_aware_infotaxis,entrotaxis,particle_filter
 HARD_SCENARIOS := scenarios/hard/a.yaml scenarios/hard/b.yaml scenarios/hard/c.yaml
 
-methods: $(STAMP)
+methods: $(STAMP) bytecode
 	$(BIN)/sourcetrack compare $(SCENARIOS) --methods $(ALL_METHODS) --out $(STUDY)-methods \
 		--plumes $(PLUMES) --jobs $(JOBS) \
 		--alternative-scenarios turbulent=$(call commas,$(TURBULENT_SCENARIOS)) \
@@ -123,7 +130,7 @@ methods: $(STAMP)
 SWEEP ?= results/sweep
 SWEEP_GRID := --grid sonde.threshold=0.01,0.1,1 --grid sonde.interval=0.5,1,2
 
-sweep: $(STAMP)
+sweep: $(STAMP) bytecode
 	$(BIN)/sourcetrack sweep $(SCENARIOS) $(SWEEP_GRID) --out $(SWEEP) --plumes $(PLUMES) \
 		--jobs $(JOBS)
 	$(BIN)/sourcetrack report $(SWEEP) --jobs $(JOBS)
