@@ -77,16 +77,20 @@ class TrialLogRecorder:
         self.max_updates = int(max_updates)
         self._rows: list[tuple[float, ...]] = []  # one per update, FIELDS' order
         self.behaviour: list[str] | None = [] if behaviours else None
-        self.n = 0
         self.snapshots: list[np.ndarray] = []
         self.snapshot_t: list[float] = []
         self._next_snap = iter(SNAPSHOT_TIMES_S)
         self._snap_at = next(self._next_snap, None)
 
+    @property
+    def n(self) -> int:
+        """Updates recorded so far."""
+        return len(self._rows)
+
     def record(self, obs: Observation, hit: bool, waypoint: tuple[float, float] | None,
                estimate: tuple[float, float], sci: SCI, belief: np.ndarray,
                behaviour: str = "track") -> None:
-        i = self.n
+        i = len(self._rows)
         if i >= self.max_updates:
             raise IndexError(f"the log holds {self.max_updates} updates")
         if self.behaviour is not None:
@@ -101,7 +105,6 @@ class TrialLogRecorder:
         if self.belief_every and i % self.belief_every == 0:
             self.belief_frames.append(np.array(belief, dtype=np.float32))
             self.belief_frame_update.append(i)
-        self.n += 1
         if self._snap_at is not None and obs.t_s >= self._snap_at:
             self.snapshot(obs.t_s, belief)
             self._snap_at = next(self._next_snap, None)

@@ -74,6 +74,7 @@ class SearchSession:
         self.navigator = navigator
         self._tell_flow = takes_measured_flow(tracker)
         self.tracker = tracker
+        self._sci_and_estimate = getattr(tracker, "sci_and_estimate", None)  # optional, one call
         self.behaviours = behaviours
         self.guidance = guidance
         self.stop_rules = list(stop_rules)
@@ -127,8 +128,8 @@ class SearchSession:
             handover = self.behaviours.after(obs, hit)
         if not self.report_estimate:
             sci = self.tracker.sci()
-        elif hasattr(self.tracker, "sci_and_estimate"):
-            sci, self.estimate_after_update = self.tracker.sci_and_estimate()
+        elif self._sci_and_estimate is not None:
+            sci, self.estimate_after_update = self._sci_and_estimate()
         else:
             sci, self.estimate_after_update = self.tracker.sci(), self.tracker.estimate()
         progress = Progress(self.updates, self.hits, obs.t_s, sci)

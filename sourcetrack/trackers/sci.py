@@ -181,10 +181,9 @@ def _summary_sums(
     belief: np.ndarray, gamma: float
 ) -> tuple[int, int, int, int, float, np.ndarray, np.ndarray]:
     """``_sci_bins`` and ``_mean_sums`` from one computation of the marginals."""
-    mx, my = _marginals(belief)
+    total, mx, my = _mean_sums(belief)
     xl, xh, yl, yh = _bins_of(mx, my, gamma)
-    flat = belief.ravel()
-    return xl, xh, yl, yh, 0.0 + _pairwise_sum(flat, 0, flat.size), mx, my
+    return xl, xh, yl, yh, total, mx, my
 
 
 def shortest_run_numpy(mass: np.ndarray, gamma: float) -> tuple[int, int]:
@@ -225,8 +224,7 @@ def shortest_run(mass: np.ndarray, gamma: float) -> tuple[int, int]:
 
 def _compiled_ok(belief: object) -> bool:
     """Whether the compiled summaries take ``belief`` (else numpy's formulation does)."""
-    return (isinstance(belief, np.ndarray) and belief.ndim == 2 and belief.dtype == np.float64
-            and belief.flags.c_contiguous and belief.size > 0)
+    return isinstance(belief, np.ndarray) and _fast_ok(belief, 2)
 
 
 def credible_intervals(belief: np.ndarray, grid: Grid, gamma: float) -> SCI:
