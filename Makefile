@@ -18,9 +18,9 @@ install: $(STAMP)
 # Byte-compile the package (only what changed; ≈ 0.07 s when current). Python reads .pyc files
 # even where PYTHONDONTWRITEBYTECODE forbids writing them (many containers, this machine), so
 # each process (a command, every worker, each test's subprocess) does not compile the package's
-# modules again (≈ 0.2-0.4 s each).
+# modules again (≈ 0.2-0.4 s each). Only a speed-up: a tree it cannot write to is no failure.
 bytecode: $(STAMP)
-	$(BIN)/python -m compileall -q sourcetrack
+	$(BIN)/python -m compileall -q sourcetrack >/dev/null 2>&1 || true
 
 test: $(STAMP) bytecode
 	$(BIN)/python -m pytest
