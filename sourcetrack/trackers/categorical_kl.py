@@ -56,6 +56,49 @@ def mass_defect(q: np.ndarray) -> float:
     return (1.0 - s) - comp
 
 
+@njit(cache=True, inline="always")
+def phi_small(u: float) -> float:
+    """``phi(u)`` for |u| < 0.1, to the bit: its three Horner series (6, 10 and 15 terms)
+    evaluated side by side, and the one ``phi`` would use taken. Without a branch, a loop
+    over many u runs in SIMD lanes (``categorical_kl_regions``). Each series starts from its
+    top coefficient, as ``phi``'s from 0.0 does (0·u + c = c exactly)."""
+    c = PHI_COEF
+    h15 = c[14]
+    h15 = h15 * u + c[13]
+    h15 = h15 * u + c[12]
+    h15 = h15 * u + c[11]
+    h15 = h15 * u + c[10]
+    h10 = c[9]
+    h15 = h15 * u + c[9]
+    h10 = h10 * u + c[8]
+    h15 = h15 * u + c[8]
+    h10 = h10 * u + c[7]
+    h15 = h15 * u + c[7]
+    h10 = h10 * u + c[6]
+    h15 = h15 * u + c[6]
+    h6 = c[5]
+    h10 = h10 * u + c[5]
+    h15 = h15 * u + c[5]
+    h6 = h6 * u + c[4]
+    h10 = h10 * u + c[4]
+    h15 = h15 * u + c[4]
+    h6 = h6 * u + c[3]
+    h10 = h10 * u + c[3]
+    h15 = h15 * u + c[3]
+    h6 = h6 * u + c[2]
+    h10 = h10 * u + c[2]
+    h15 = h15 * u + c[2]
+    h6 = h6 * u + c[1]
+    h10 = h10 * u + c[1]
+    h15 = h15 * u + c[1]
+    h6 = h6 * u + c[0]
+    h10 = h10 * u + c[0]
+    h15 = h15 * u + c[0]
+    a = abs(u)
+    h = h6 if a < 1e-3 else (h10 if a < 0.02 else h15)
+    return u * u * h
+
+
 @njit(cache=True)
 def categorical_kl_regions(
     regular: np.ndarray,
@@ -70,19 +113,28 @@ def categorical_kl_regions(
 
     KL = Σ_R M_R·s_R·log s_R = Σ_R M_R·φ(1 − s_R) + (Σp − Σq), with Σp = 1 exactly, so
     ``offset`` = 1 − Σq. Every φ term is ≥ 0: no cancellation even when KL → 0.
+
+    The 25 terms of a candidate's outcome are computed first, without branches (SIMD lanes:
+    ``phi_small``, or s·log s − s + 1 from ``LS`` where |1 − s| ≥ 0.1), a region without mass
+    giving +0.0, then added in region order: the same sum, to the bit, as adding only the
+    regions with mass, because the sum is never −0.0 (``offset`` is not: 1 − x is +0.0 when
+    it is 0, and so is (1 − x) − y; a sum of two floats is −0.0 only if both are) and
+    x + 0.0 = x for every other x, NaN and ±inf included.
     """
+    terms = np.empty(N_REGIONS)
     for k in range(n):
         for o in range(2):
-            acc = offset
             for r in range(N_REGIONS):
                 m = M[k, r]
-                if m > 0.0:
-                    s = S[k, o, r]
-                    u = 1.0 - s
-                    if -0.1 < u < 0.1:
-                        acc += m * phi(u)
-                    else:
-                        acc += m * (s * LS[k, o, r] - s + 1.0)
+                s = S[k, o, r]
+                u = 1.0 - s
+                small = phi_small(u)
+                big = s * LS[k, o, r] - s + 1.0
+                t = m * (small if (-0.1 < u and u < 0.1) else big)
+                terms[r] = t if m > 0.0 else 0.0
+            acc = offset
+            for r in range(N_REGIONS):
+                acc += terms[r]
             out[k, o] = acc
 
 

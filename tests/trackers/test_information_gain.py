@@ -22,7 +22,12 @@ from scipy.stats import entropy
 from sourcetrack.grid import Grid
 from sourcetrack.trackers import cimb as C
 from sourcetrack.trackers.base import TrackerContext, make_tracker
-from sourcetrack.trackers.categorical_kl import categorical_kl_direct, phi
+from sourcetrack.trackers.categorical_kl import (
+    categorical_kl_direct,
+    categorical_kl_regions,
+    phi,
+    phi_small,
+)
 from sourcetrack.trackers.kernel_work import KernelWork
 from tests.trackers.test_kernel import axis_window, bfs_reference
 
@@ -331,6 +336,60 @@ def test_phi_against_decimal() -> None:
             exact = float((1 - d) * (1 - d).ln() + d)
             assert phi(float(u)) == pytest.approx(exact, rel=5e-14, abs=0)
     assert phi(0.0) == 0.0 and phi(1.0) == 1.0
+
+
+def test_phi_small_is_phi_to_the_bit() -> None:
+    """The branch-free series equals ``phi`` bit for bit wherever it is used (|u| < 0.1),
+    across each switch between 6, 10 and 15 terms, both signs, zeros and subnormals."""
+    rng = np.random.default_rng(11)
+    mags = np.concatenate([10.0 ** rng.uniform(-320, -1.0001, 20_000), rng.uniform(0, 0.1, 5000),
+                           [0.0, 5e-324, 1e-3, np.nextafter(1e-3, 0), np.nextafter(1e-3, 1),
+                            0.02, np.nextafter(0.02, 0), np.nextafter(0.02, 1),
+                            np.nextafter(0.1, 0)]])
+    for u in np.concatenate([mags, -mags]):
+        if abs(u) < 0.1:
+            a, b = phi_small(float(u)), phi(float(u))
+            assert np.float64(a).view(np.int64) == np.float64(b).view(np.int64), u
+
+
+def _kl_regions_reference(M, S, LS, n, offset):
+    """categorical_kl_regions term by term, as it was written first: skip the regions
+    without mass, φ for |1 − s| < 0.1, s·log s − s + 1 otherwise."""
+    out = np.zeros((n, 2))
+    with np.errstate(invalid="ignore"):  # s·log s at s = 0 (a region without mass)
+        for k, o in np.ndindex(n, 2):
+            acc = offset
+            for r in range(M.shape[1]):
+                m = M[k, r]
+                if m > 0.0:
+                    s = S[k, o, r]
+                    u = 1.0 - s
+                    acc += m * (phi(u) if -0.1 < u < 0.1 else s * LS[k, o, r] - s + 1.0)
+            out[k, o] = acc
+    return out
+
+
+@pytest.mark.parametrize("offset", [0.0, 3e-17, -2e-16])
+def test_categorical_kl_regions_against_term_by_term(offset: float) -> None:
+    """Every candidate's KL equals the term-by-term sum to the bit, with regions of no mass
+    (zero, negative, NaN: skipped even where their ratio or log is not finite) and ratios on
+    both sides of each of phi's switches."""
+    rng = np.random.default_rng(int(offset * 1e18) % 97)
+    n, nr = 60, 25
+    M = rng.random((n, nr)) * 10.0 ** rng.uniform(-9, 0, (n, nr))
+    M[rng.random((n, nr)) < 0.15] = 0.0
+    M[rng.random((n, nr)) < 0.03] = -1e-19
+    M[rng.random((n, nr)) < 0.02] = np.nan
+    u = rng.choice([-1, 1], (n, 2, nr)) * 10.0 ** rng.uniform(-7, 0.2, (n, 2, nr))
+    S = np.clip(1.0 - u, 0.0, None)
+    with np.errstate(divide="ignore"):
+        LS = np.log(S)
+    S[:, 0][M != M] = np.inf  # a NaN-mass region with a non-finite ratio
+    out = np.zeros((n + 1, 2))
+    categorical_kl_regions(np.ones(n, dtype=np.bool_), M, S, LS, n, offset, out)
+    ref = _kl_regions_reference(M, S, LS, n, offset)
+    assert np.array_equal(out[:n].view(np.int64), ref.view(np.int64))
+    assert np.all(out[n] == 0.0)  # rows beyond n untouched
 
 
 def test_bernoulli_direct_matches_direct_formula() -> None:
