@@ -44,7 +44,7 @@ from sourcetrack.trackers.kernel_regions import (
 from sourcetrack.trackers.kernel_tracker import KernelTracker
 from sourcetrack.trackers.region_sums import outer_bounds, row_bin_runs, table_shape
 
-N_MAX = 12  # highest power of the series
+N_MAX = 12  # highest power of the series (series_orders spells out its 11 thresholds)
 TOL = 1e-15  # relative truncation bound of the series
 
 
@@ -62,6 +62,7 @@ def _u_max_table() -> np.ndarray:
 
 
 U_MAX = _u_max_table()
+assert N_MAX == 12 and np.all(np.diff(U_MAX[2:]) > 0)  # what series_orders relies on
 COEF = np.array([0.0, 0.0] + [1.0 / (n * (n - 1)) for n in range(2, N_MAX + 1)])
 
 
@@ -89,6 +90,61 @@ def bernoulli_direct(q: np.ndarray, kernel: np.ndarray) -> float:
         for c in range(nx):
             acc += cell_term(q[r, c], kernel[r, c] / z)
     return acc
+
+
+@njit(cache=True, error_model="numpy")
+def series_orders(
+    q: np.ndarray, sigma: float, need: np.ndarray, ratio: np.ndarray, above: np.ndarray
+) -> None:
+    """need[r, c] = the series order cell (r, c) needs: the smallest N ≥ 2 with
+    |u| ≤ q·σ/(1 − q) ≤ u_max(N) (N_MAX + 1: more than the series has; 0: an empty cell, or
+    one holding all the mass, whose term is 0); ``ratio`` = q/(1 − q) (read only where
+    need > 0); ``above[m]`` = the number of cells that need more than m (m = 2..N_MAX).
+
+    U_MAX increases with N, so the order is 2 plus the number of thresholds u exceeds (a
+    NaN exceeds none: order 2). Written without branches, with one counter per threshold, so
+    that the pass over the grid runs in SIMD lanes (numpy's error model: the division of an
+    empty or full cell gives a value that is never read instead of raising).
+    """
+    n = q.size
+    qf = q.reshape(-1)
+    nf = need.reshape(-1)
+    rf = ratio.reshape(-1)
+    l2, l3, l4, l5, l6, l7 = U_MAX[2], U_MAX[3], U_MAX[4], U_MAX[5], U_MAX[6], U_MAX[7]
+    l8, l9, l10, l11, l12 = U_MAX[8], U_MAX[9], U_MAX[10], U_MAX[11], U_MAX[12]
+    c2 = c3 = c4 = c5 = c6 = c7 = c8 = c9 = c10 = c11 = c12 = 0
+    for i in range(n):
+        v = qf[i]
+        rt = v / (1.0 - v)
+        u = rt * sigma
+        ok = not (v <= 0.0 or v >= 1.0)
+        b2 = ok and u > l2
+        b3 = ok and u > l3
+        b4 = ok and u > l4
+        b5 = ok and u > l5
+        b6 = ok and u > l6
+        b7 = ok and u > l7
+        b8 = ok and u > l8
+        b9 = ok and u > l9
+        b10 = ok and u > l10
+        b11 = ok and u > l11
+        b12 = ok and u > l12
+        c2 += b2
+        c3 += b3
+        c4 += b4
+        c5 += b5
+        c6 += b6
+        c7 += b7
+        c8 += b8
+        c9 += b9
+        c10 += b10
+        c11 += b11
+        c12 += b12
+        rf[i] = rt
+        nf[i] = (2 + b2 + b3 + b4 + b5 + b6 + b7 + b8 + b9 + b10 + b11 + b12) if ok else 0
+    above[0] = above[1] = 0
+    above[2], above[3], above[4], above[5], above[6], above[7] = c2, c3, c4, c5, c6, c7
+    above[8], above[9], above[10], above[11], above[12] = c8, c9, c10, c11, c12
 
 
 @njit(cache=True)
@@ -218,32 +274,9 @@ def bernoulli_second_term(
                         sigma = d
     if n_reg == 0:
         return 0, 0
-    # Series order each cell needs: the smallest N with |u| ≤ q·σ/(1 − q) ≤ u_max(N).
-    # Cells needing more than 2 (the heavy candidates) are listed in row-major order.
-    hist = np.zeros(N_MAX + 2, dtype=np.int64)
-    n_two = 0
-    n_more = 0
-    for r in range(ny):
-        for c in range(nx):
-            v = q[r, c]
-            if v <= 0.0 or v >= 1.0:  # empty, or all the mass (term 0)
-                need[r, c] = 0
-                continue
-            rt = v / (1.0 - v)
-            ratio[r, c] = rt
-            u = rt * sigma
-            if not u > U_MAX[2]:  # (as the loop below: NaN stays at 2)
-                need[r, c] = 2
-                n_two += 1
-                continue
-            nd = 3
-            while nd <= N_MAX and u > U_MAX[nd]:
-                nd += 1
-            need[r, c] = nd
-            hist[nd] += 1
-            heavy[n_more] = (r * nx + c) * 16 + nd  # its order in the low 4 bits
-            n_more += 1
-    hist[2] = n_two
+    # Series order each cell needs (and how many cells need more than each order).
+    above = np.zeros(N_MAX + 1, dtype=np.int64)
+    series_orders(q, sigma, need, ratio, above)
     # Order N minimising (N − 1) power tables + heavy cells (need > N) × candidates × 2.
     nb = T.shape[0] - 1
     table_cost = ny * nx + nb * nb + n_reg * 16.0 * 6.0
@@ -251,17 +284,16 @@ def bernoulli_second_term(
     order = 2
     best = np.inf
     for m in range(2, N_MAX + 1):
-        h = 0
-        for j in range(m + 1, N_MAX + 2):
-            h += hist[j]
-        cost = (m - 1) * table_cost + h * heavy_cost
+        cost = (m - 1) * table_cost + above[m] * heavy_cost
         if cost < best:
             best = cost
             order = m
+    # The heavy cells (need > N), done exactly per candidate: flat indices, row-major.
     nh = 0
-    for i in range(n_more):
-        if heavy[i] & 15 > order:
-            heavy[nh] = heavy[i] >> 4
+    need_flat = need.reshape(-1)
+    for i in range(ny * nx):
+        if need_flat[i] > order:
+            heavy[nh] = i
             nh += 1
     binned_powers(q, need, ratio, order, a_lo, b_lo, T)
     m = order - 1

@@ -415,6 +415,49 @@ def test_series_bound_table() -> None:
     assert np.all(np.diff(C.U_MAX[2:]) > 0)
 
 
+def _orders_reference(q: np.ndarray, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Each cell's series order by its definition, cell by cell: the smallest N ≥ 2 with
+    q·σ/(1 − q) ≤ u_max(N), N_MAX + 1 beyond the table, 0 for an empty or full cell."""
+    need = np.zeros(q.shape, dtype=np.int64)
+    ratio = np.zeros(q.shape)
+    for idx, v in np.ndenumerate(q):
+        if v <= 0.0 or v >= 1.0:
+            continue
+        ratio[idx] = v / (1.0 - v)
+        u = ratio[idx] * sigma
+        nd = 2
+        while nd <= C.N_MAX and u > C.U_MAX[nd]:
+            nd += 1
+        need[idx] = nd
+    return need, ratio
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_series_orders_against_cell_by_cell_reference(seed: int) -> None:
+    """The branch-free orders pass: each cell's order and ratio, and the count of cells
+    needing more than each order, as the definition gives them, on beliefs spanning every
+    order (empty, full and NaN cells included: a NaN needs order 2, as before)."""
+    rng = np.random.default_rng(seed)
+    q = 10.0 ** rng.uniform(-12, -0.05, (23, 37))
+    q[rng.random(q.shape) < 0.05] = 0.0
+    q[0, 0], q[1, 1] = 1.0, 1.5
+    if seed % 2:
+        q[2, 2] = np.nan
+    sigma = [0.3, 1.0, 4.0, 25.0, 1e3, np.inf][seed]
+    need = np.full(q.shape, -1, dtype=np.int8)
+    ratio = np.full(q.shape, -1.0)
+    above = np.full(C.N_MAX + 1, -1, dtype=np.int64)
+    C.series_orders(q, sigma, need, ratio, above)
+    ref_need, ref_ratio = _orders_reference(q, sigma)
+    assert np.array_equal(need, ref_need)
+    used = ref_need > 0
+    assert np.array_equal(ratio[used], ref_ratio[used], equal_nan=True)
+    for m in range(2, C.N_MAX + 1):
+        assert above[m] == np.count_nonzero(ref_need > m)
+    if np.isfinite(sigma):
+        assert len(np.unique(ref_need)) >= 5  # the belief reaches several orders
+
+
 def test_naive_float64_bernoulli_formula_is_the_inaccurate_one() -> None:
     """Why the brute force runs in long double: the naive float64 sum cancels badly."""
     grid = Grid(100, 50, 5.0)
