@@ -29,6 +29,10 @@ from sourcetrack.registry import Registry
 from sourcetrack.sim.vehicle_kernels import advance_open_water, drift_open_water
 
 _NO_NORMALS = np.empty(0)
+_NO_NORMALS.flags.writeable = False  # as the blocks of normals are: one compiled type
+#: wave-motion normals drawn ahead at a time (``BlueBoat._normals_array``): 64 intervals of
+#: 10 sub-steps
+NORMALS_BLOCK = 1280
 
 
 @dataclass
@@ -131,6 +135,9 @@ class BlueBoat:
         self.arrived = False
         self.groundings = 0  # sub-steps stopped or deflected by land
         self._settings: dict[float, np.ndarray] = {}  # compiled path's constants, by sub-step
+        self._traces: dict[int, np.ndarray] = {}  # compiled path's sub-step positions, by count
+        self._z_block = _NO_NORMALS  # wave-motion normals drawn ahead, from _z_pos on
+        self._z_pos = 0
 
     def place(self, x_m: float, y_m: float) -> None:
         fx, fy = self.flow
@@ -175,11 +182,23 @@ class BlueBoat:
         """All wave-motion draws of ``n_steps`` substeps at once (None without noise).
 
         One ``standard_normal(2n)`` call yields the same stream as n calls of
-        ``standard_normal(2)`` on the same Generator, so results do not depend on batching.
+        ``standard_normal(2)`` on the same Generator, so results do not depend on batching:
+        the draws come from a block of ``NORMALS_BLOCK`` or more drawn ahead (a Generator
+        call costs ≈ 1 µs, about as much as the compiled sub-steps of an interval), the
+        next 2n of the stream each time, as a read-only view. Only this method draws from
+        ``rng``, so the stream is the same.
         """
         if self.cfg.drift_noise == 0.0:
             return None
-        return self.rng.standard_normal(2 * n_steps)
+        need = 2 * n_steps
+        block, pos = self._z_block, self._z_pos
+        if pos + need > len(block):
+            block = np.concatenate((block[pos:], self.rng.standard_normal(
+                max(NORMALS_BLOCK, need - (len(block) - pos)))))
+            block.flags.writeable = False
+            self._z_block, pos = block, 0
+        self._z_pos = pos + need
+        return block[pos:pos + need]
 
     def _normals(self, n_steps: int) -> list[float] | None:
         """``_normals_array`` as a list (the Python loops read it item by item)."""
@@ -350,18 +369,21 @@ class BlueBoat:
                 cfg.cruise_speed, cfg.max_acceleration, cfg.max_turn_rate,
                 cfg.drift_fraction * self.flow[0], cfg.drift_fraction * self.flow[1],
                 self.half[0], self.half[1], a, b), dtype=np.float64)
-        noise = self._noise
-        state = np.array((s.x_m, s.y_m, s.heading_rad, s.speed_m_s, noise[0], noise[1]),
-                         dtype=np.float64)
+        noise_x, noise_y = self._noise
         if waypoint is None:
             wx = wy = 0.0
         else:
             wx, wy = float(waypoint[0]), float(waypoint[1])
-        path = np.empty((n, 2))
-        self.arrived = advance_open_water(
-            state, settings, wx, wy, waypoint is not None, n, dt, float(acceptance_radius_m),
-            bool(self.arrived), _NO_NORMALS if z is None else z, z is not None, path)
-        s.x_m, s.y_m, s.heading_rad, s.speed_m_s, noise_x, noise_y = state.tolist()
+        path = self._traces.get(n)
+        if path is None:
+            if len(self._traces) >= 8:  # a few interval lengths per trial; bounded anyway
+                self._traces.clear()
+            path = self._traces[n] = np.empty((n, 2))
+        s.x_m, s.y_m, s.heading_rad, s.speed_m_s, noise_x, noise_y, self.arrived = (
+            advance_open_water(
+                s.x_m, s.y_m, s.heading_rad, s.speed_m_s, noise_x, noise_y, settings, wx, wy,
+                waypoint is not None, n, dt, float(acceptance_radius_m), bool(self.arrived),
+                _NO_NORMALS if z is None else z, z is not None, path))
         self.t_s += duration_s
         if z is not None:
             self._noise = [noise_x, noise_y]

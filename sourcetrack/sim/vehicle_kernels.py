@@ -88,22 +88,18 @@ def py_hypot(x: float, y: float) -> float:
 
 
 @njit(cache=True)
-def advance_open_water(state: np.ndarray, settings: np.ndarray, waypoint_x: float,
+def advance_open_water(x: float, y: float, heading: float, speed: float, noise_x: float,
+                       noise_y: float, settings: np.ndarray, waypoint_x: float,
                        waypoint_y: float, has_waypoint: bool, n: int, dt: float,
                        acceptance_radius_m: float, arrived: bool, z: np.ndarray,
-                       has_noise: bool, trace: np.ndarray) -> bool:
-    """``BlueBoat.advance`` in open water with a uniform flow, in place; returns ``arrived``.
-
-    ``state``: x, y, heading, speed, noise x, noise y (written back). ``settings``: cruise
-    speed, max acceleration, max turn rate, mean drift x and y (drift fraction × flow), half
-    sizes x and y, the OU coefficients a and b. ``z``: the 2n wave-motion normals (read only
-    with ``has_noise``). ``trace`` (n × 2): the position after each sub-step."""
-    x = state[0]
-    y = state[1]
-    heading = state[2]
-    speed = state[3]
-    noise_x = state[4]
-    noise_y = state[5]
+                       has_noise: bool, trace: np.ndarray
+                       ) -> tuple[float, float, float, float, float, float, bool]:
+    """``BlueBoat.advance`` in open water with a uniform flow: from the state (x, y, heading,
+    speed, noise x, noise y), the state after n sub-steps and ``arrived``. ``settings``:
+    cruise speed, max acceleration, max turn rate, mean drift x and y (drift fraction ×
+    flow), half sizes x and y, the OU coefficients a and b. ``z``: the 2n wave-motion normals
+    (read only with ``has_noise``). ``trace`` (≥ n × 2): the position after each sub-step.
+    Floats in and a tuple out: no array to build or read per call."""
     cruise = settings[0]
     max_acceleration = settings[1]
     mean_x = settings[3]
@@ -170,13 +166,7 @@ def advance_open_water(state: np.ndarray, settings: np.ndarray, waypoint_x: floa
         y = hy if hy < y else y
         trace[k, 0] = x
         trace[k, 1] = y
-    state[0] = x
-    state[1] = y
-    state[2] = heading
-    state[3] = speed
-    state[4] = noise_x
-    state[5] = noise_y
-    return arrived
+    return x, y, heading, speed, noise_x, noise_y, arrived
 
 
 @njit(cache=True)

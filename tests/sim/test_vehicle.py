@@ -85,3 +85,21 @@ def test_noise_reproducible_by_seed():
 
     assert run(3) == run(3)
     assert run(3) != run(4)
+
+
+def test_wave_motion_normals_are_the_generators_stream_whatever_the_blocks():
+    """The normals drawn ahead in blocks are the stream call-by-call draws give: across block
+    refills, for requests larger than a block (a long arming drift), read-only."""
+    from sourcetrack.sim.vehicle import NORMALS_BLOCK
+
+    boat = _boat(drift_noise=0.15)
+    sizes = [37, 10, 10, NORMALS_BLOCK // 2 - 3, 10, 2 * NORMALS_BLOCK + 5, 1, 10, 600, 10]
+    got = []
+    for n in sizes:
+        z = boat._normals_array(n)
+        assert z.shape == (2 * n,) and not z.flags.writeable
+        got.append(z.copy())
+    rng = np.random.default_rng(0)
+    expected = [rng.standard_normal(2 * n) for n in sizes]
+    assert all(np.array_equal(a, b) for a, b in zip(got, expected, strict=True))
+    assert _boat(drift_noise=0.0)._normals_array(10) is None
