@@ -204,27 +204,6 @@ def binned_powers(
 
 
 @njit(cache=True)
-def outer_power_sums(
-    T: np.ndarray, m: int, a_lo: int, b_lo: int, iy: int, ix: int, nx: int, tq: np.ndarray
-) -> None:
-    """tq[:m, R] = the light cells' power sums over the 16 outer regions (cf. region_sums),
-    the queries written out in one loop (a compiled call per region costs more than it)."""
-    last = T.shape[0] - 2
-    ia = iy - ix + nx - 1 - a_lo + 1
-    ib = iy + ix - b_lo + 1
-    for r in range(N_WINDOW, N_REGIONS):
-        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
-        if ia0 > ia1 or ib0 > ib1:
-            for p in range(m):
-                tq[p, r] = 0.0
-            continue
-        for p in range(m):
-            tq[p, r] = (T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p]) - (
-                T[ia1 + 1, ib0, p] - T[ia0, ib0, p]
-            )
-
-
-@njit(cache=True)
 def bernoulli_second_term(
     q: np.ndarray,
     a_lo: int,
@@ -246,7 +225,6 @@ def bernoulli_second_term(
     need: np.ndarray,
     ratio: np.ndarray,
     heavy: np.ndarray,
-    tsum: np.ndarray,
     band_tsum: np.ndarray,
     band_acc: np.ndarray,
     band_cur: np.ndarray,
@@ -297,30 +275,37 @@ def bernoulli_second_term(
             nh += 1
     binned_powers(q, need, ratio, order, a_lo, b_lo, T)
     m = order - 1
-    # Series of the outer regions, powers outermost so that the 2 × 16 independent sums of a
-    # power are one vectorised step (each sum still adds its terms in power order).
-    tq = tsum  # work array (N_MAX − 1, N_REGIONS): powers × regions
-    d_or = np.empty((2, N_REGIONS))
-    dn_or = np.empty((2, N_REGIONS))
+    # Series of the 16 outer regions, region by region: the region's power sums read from the
+    # tables as the series needs them, the two outcomes' sums side by side in registers, each
+    # adding its terms in power order from 0.0 (an empty region adds cf·dⁿ·0.0, as before).
+    last = T.shape[0] - 2  # the tables' upper open bin
     part_or = np.empty((2, N_REGIONS))
     for k in range(n):
         if not regular[k]:
             continue
         iy = cand_iy[k]
         ix = cand_ix[k]
-        outer_power_sums(T, m, a_lo, b_lo, iy, ix, nx, tq)
-        for o in range(2):
-            for r in range(N_WINDOW, N_REGIONS):
-                d = S[k, o, r] - 1.0
-                d_or[o, r] = d
-                dn_or[o, r] = d * d
-                part_or[o, r] = 0.0
-        for p in range(m):
-            cf = COEF[p + 2]
-            for o in range(2):
-                for r in range(N_WINDOW, N_REGIONS):
-                    part_or[o, r] += cf * dn_or[o, r] * tq[p, r]
-                    dn_or[o, r] *= d_or[o, r]
+        ia = iy - ix + nx - 1 - a_lo + 1
+        ib = iy + ix - b_lo + 1
+        for r in range(N_WINDOW, N_REGIONS):
+            ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+            empty = ia0 > ia1 or ib0 > ib1
+            d0 = S[k, 0, r] - 1.0
+            d1 = S[k, 1, r] - 1.0
+            dn0 = d0 * d0
+            dn1 = d1 * d1
+            part0 = 0.0
+            part1 = 0.0
+            for p in range(m):
+                t = 0.0 if empty else ((T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p])
+                                       - (T[ia1 + 1, ib0, p] - T[ia0, ib0, p]))
+                cf = COEF[p + 2]
+                part0 += cf * dn0 * t
+                dn0 *= d0
+                part1 += cf * dn1 * t
+                dn1 *= d1
+            part_or[0, r] = part0
+            part_or[1, r] = part1
         for o in range(2):
             acc = 0.0
             for r in range(N_WINDOW, N_REGIONS):
@@ -437,7 +422,6 @@ class BernoulliKL(CategoricalKL):
         self._heavy = np.zeros(ny * nx, dtype=np.int64)
         self._need = np.zeros(grid_shape, dtype=np.int8)
         self._ratio = np.zeros(grid_shape)
-        self._tsum = np.zeros((N_MAX - 1, N_REGIONS))
         self._band_tsum = np.zeros((n_candidates, N_REGIONS, N_MAX - 1))
         self._band_acc = np.zeros((N_MAX - 1, n_candidates))
         self._band_cur = np.zeros(n_candidates, dtype=np.int64)
@@ -458,7 +442,7 @@ class BernoulliKL(CategoricalKL):
         self.last_order, self.last_heavy = bernoulli_second_term(
             job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n, job.regular, job.M,
             job.S, job.band_slot, job.band_labels, *runs, self._T, self._need, self._ratio,
-            self._heavy, self._tsum, self._band_tsum, self._band_acc, self._band_cur, out,
+            self._heavy, self._band_tsum, self._band_acc, self._band_cur, out,
         )  # fmt: skip
 
 
