@@ -64,36 +64,20 @@ def phi_small(u: float) -> float:
     top coefficient, as ``phi``'s from 0.0 does (0·u + c = c exactly)."""
     c = PHI_COEF
     h15 = c[14]
-    h15 = h15 * u + c[13]
-    h15 = h15 * u + c[12]
-    h15 = h15 * u + c[11]
-    h15 = h15 * u + c[10]
+    for k in range(13, 9, -1):
+        h15 = h15 * u + c[k]
     h10 = c[9]
     h15 = h15 * u + c[9]
-    h10 = h10 * u + c[8]
-    h15 = h15 * u + c[8]
-    h10 = h10 * u + c[7]
-    h15 = h15 * u + c[7]
-    h10 = h10 * u + c[6]
-    h15 = h15 * u + c[6]
+    for k in range(8, 5, -1):
+        h10 = h10 * u + c[k]
+        h15 = h15 * u + c[k]
     h6 = c[5]
     h10 = h10 * u + c[5]
     h15 = h15 * u + c[5]
-    h6 = h6 * u + c[4]
-    h10 = h10 * u + c[4]
-    h15 = h15 * u + c[4]
-    h6 = h6 * u + c[3]
-    h10 = h10 * u + c[3]
-    h15 = h15 * u + c[3]
-    h6 = h6 * u + c[2]
-    h10 = h10 * u + c[2]
-    h15 = h15 * u + c[2]
-    h6 = h6 * u + c[1]
-    h10 = h10 * u + c[1]
-    h15 = h15 * u + c[1]
-    h6 = h6 * u + c[0]
-    h10 = h10 * u + c[0]
-    h15 = h15 * u + c[0]
+    for k in range(4, -1, -1):
+        h6 = h6 * u + c[k]
+        h10 = h10 * u + c[k]
+        h15 = h15 * u + c[k]
     a = abs(u)
     h = h6 if a < 1e-3 else (h10 if a < 0.02 else h15)
     return u * u * h
