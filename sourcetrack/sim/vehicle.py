@@ -144,7 +144,7 @@ class BlueBoat:
         if self.flow_at is not None:
             fx, fy = self.flow_at(self.t0_s, x_m, y_m)
         heading = math.atan2(-fy, -fx)  # a moored boat faces the flow
-        self.state = VehicleState(x_m, y_m, heading, 0.0)
+        self.state = VehicleState(float(x_m), float(y_m), heading, 0.0)  # floats: one compiled type
         self._noise = [0.0, 0.0]
         self.arrived = False
         self.t_s = 0.0
