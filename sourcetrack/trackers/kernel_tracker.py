@@ -341,9 +341,8 @@ class KernelTracker(GridBelief):
             # Authors' edge band: the cached exact flood fills of this boat cell's band
             # candidates (the candidates depend only on the cell, given _band_key).
             band = self._work.band_set(
-                (*self._band_key, iy0, ix0), self._cand_iy, self._cand_ix,
-                np.flatnonzero(~self._regular[:n]),
-            )  # fmt: skip
+                (*self._band_key, iy0, ix0), self._cand_iy, self._cand_ix, self._regular[:n]
+            )
             nb = len(band.cand)
             self._band_slot[band.cand] = self._slots[:nb]
             job.band_labels = band.labels

@@ -118,20 +118,21 @@ class KernelWork:
         return hit
 
     def band_set(
-        self, key: tuple, cand_iy: np.ndarray, cand_ix: np.ndarray, band_k: np.ndarray
+        self, key: tuple, cand_iy: np.ndarray, cand_ix: np.ndarray, regular: np.ndarray
     ) -> BandSet:
-        """The ``BandSet`` of the edge-band candidates ``band_k`` (indices into
-        ``cand_iy``/``cand_ix``).
+        """The ``BandSet`` of the edge-band candidates: those whose ``regular`` flag (one per
+        candidate in ``cand_iy``/``cand_ix``) is False.
 
         ``key`` must determine the candidates (the caller's grid, rule, window, land and boat
         cell); a later call with the same key returns the cached set and ignores the other
-        arguments.
+        arguments (so the band's indices are found only on a miss: ≈ 3 µs per decision).
         """
         global _band_set_bytes
         hit = _BAND_SETS.get(key)
         if hit is not None:
             _BAND_SETS.move_to_end(key)
             return hit
+        band_k = np.flatnonzero(~np.asarray(regular, dtype=np.bool_))
         g = self.grid
         maps, changes = [], []
         for k in band_k:

@@ -286,8 +286,7 @@ def test_band_sums_from_label_runs_equal_the_cell_by_cell_sums() -> None:
     work = KernelWork(grid, True)
     cand_iy = np.array([49, 49, 48, 49, 30, 48], dtype=np.int64)
     cand_ix = np.array([10, 11, 11, 99, 98, 0], dtype=np.int64)
-    band_k = np.arange(len(cand_iy))
-    band = work.band_set(("test", 1), cand_iy, cand_ix, band_k)
+    band = work.band_set(("test", 1), cand_iy, cand_ix, np.zeros(len(cand_iy), dtype=np.bool_))
     labels = band.labels
     nb, ny, nx = labels.shape
     expected_events = [(r, c, j, labels[j, r, c]) for r in range(ny) for c in range(1, nx)
