@@ -22,6 +22,7 @@ import argparse
 import importlib
 import io
 import re
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -36,14 +37,20 @@ _IMPORTS = re.compile(r"\bsourcetrack(?=[.\s])|\bsourcetrack$", re.MULTILINE)
 
 def export_base(ref: str) -> Path:
     """A directory holding the package of commit ``ref`` as ``sourcetrack_base`` (cached)."""
-    sha = subprocess.run(["git", "-C", str(REPO), "rev-parse", ref], check=True,
-                         capture_output=True, text=True).stdout.strip()
+    found = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--verify", f"{ref}^{{commit}}"],
+                           capture_output=True, text=True)
+    if found.returncode != 0:
+        print(f"bench_ab: --base {ref!r} is not a commit of {REPO}", file=sys.stderr)
+        sys.exit(2)
+    sha = found.stdout.strip()
     root = CACHE / sha
     pkg = root / "sourcetrack_base"
     if not (pkg / "__init__.py").is_file():
         blob = subprocess.run(["git", "-C", str(REPO), "archive", sha, "sourcetrack"],
                               check=True, capture_output=True).stdout
         tmp = root / "sourcetrack_base.partial"
+        shutil.rmtree(tmp, ignore_errors=True)  # what an interrupted export left
+        shutil.rmtree(pkg, ignore_errors=True)
         with tarfile.open(fileobj=io.BytesIO(blob)) as tar:
             for member in tar.getmembers():
                 if member.isfile() and member.name.startswith("sourcetrack/"):
