@@ -11,8 +11,10 @@ a shared machine), best of ``--reps`` per trial, printed per trial and as the me
 decision, with the share of decisions that have edge-band candidates (the authors' rule; their
 region data come from cached flood fills). ``--save FILE`` writes the winner, the information
 gains and the divergences of every replayed decision; ``--check FILE`` compares them, bit for
-bit, with a saved run (of an earlier version, say) and prints how many differ: a speed-up of the
-decision should print 0. Not a test: nothing is asserted.
+bit, with a saved run (of an earlier version, say) and prints how many decisions differ, how
+many winners differ, and the largest change of a gain relative to its decision's largest gain:
+a speed-up that keeps every sum's operations prints 0 differing decisions, one that reorders
+sums should print 0 differing winners. Not a test: nothing is asserted.
 """
 
 from __future__ import annotations
@@ -92,7 +94,8 @@ def main() -> None:
     args = ap.parse_args()
     saved = {}
     reference = dict(np.load(args.check)) if args.check else None
-    differ = 0
+    differ = winners = 0
+    worst = 0.0  # largest |Δ IG| / max IG of one decision
     print("| method | trial | decisions | with band | µs per decision (CPU) |")
     print("|---|---|---|---|---|")
     for method in args.methods.split(","):
@@ -116,12 +119,18 @@ def main() -> None:
                             _same(reference.get(f"{key}/{part}"), saved[f"{key}/{part}"])
                             for part in ("k", "ig", "kl")
                         )  # fmt: skip
+                        ref_k, ref_ig = reference.get(f"{key}/k"), reference.get(f"{key}/ig")
+                        winners += ref_k is None or int(ref_k) != k
+                        if ref_ig is not None and ref_ig.shape == ig.shape:
+                            scale = float(np.max(np.abs(ref_ig))) or 1.0
+                            worst = max(worst, float(np.max(np.abs(ig - ref_ig))) / scale)
         print(f"| {method} | all | {total_n} | | {total_s / total_n * 1e6:.1f} |")
     if args.save:
         np.savez(args.save, **saved)
     if reference is not None:
         print(f"\ndecisions whose winner, information gains or divergences differ from "
-              f"{args.check}: {differ}")  # fmt: skip
+              f"{args.check}: {differ}; whose winner differs: {winners}; largest change of "
+              f"an information gain, relative to the decision's largest: {worst:.2e}")  # fmt: skip
 
 
 if __name__ == "__main__":
