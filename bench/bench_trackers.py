@@ -114,7 +114,7 @@ def stage_split(tr: KernelTracker, reps: int = 30) -> dict[str, float]:
         return fill_candidates(iy0, ix0, g.ny, g.nx, tr.half, tr._authors, tr._cand_iy, tr._cand_ix)
 
     n = cands()
-    a_lo, b_lo = rotated_span(tr._cand_iy, tr._cand_ix, n, g.nx)
+    a_lo, b_lo = rotated_span(tr._cand_iy, tr._cand_ix, n, g.ny, g.nx, tr._authors)
 
     def table():
         binned_prefix_dd(q, a_lo, b_lo, tr._p_hi, tr._p_lo)

@@ -7,8 +7,9 @@ regions, and every M_R is O(1) from one binned rotated prefix table built once p
 (``region_sums``): 121 candidates × 2 outcomes never touch the 5000 cells. Candidates in the
 authors' edge band (see ``kernel_regions.is_regular``) have no closed form; their exact flood
 fill is computed once per band cell and cached as a map of ≤ 25 region labels
-(``kernel_work``), after which their region masses cost one pass over the cells (no
-logarithms) and the same divergence code serves them.
+(``kernel_work``). Those labels are unions of the closed-form regions around the centre of the
+candidate's shifted window (``flood_fill``), so their masses come from the same table, and the
+same divergence code serves them.
 
 ``prepare_regions`` and ``prepare_band`` fill these data into a ``RegionJob``; a
 ``Divergence`` turns the job into D(post ‖ prior) per candidate and outcome, the one piece in
@@ -24,7 +25,6 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from sourcetrack.trackers.flood_fill import band_region_sums
 from sourcetrack.trackers.kernel_regions import (
     N_REGIONS,
     axis_range,
@@ -196,17 +196,17 @@ def prepare_regions(
 @njit(cache=True)
 def prepare_band(
     q: np.ndarray,
+    p_hi: np.ndarray,
+    p_lo: np.ndarray,
+    a_lo: int,
+    b_lo: int,
     band_k: np.ndarray,
     n_band: int,
     cand_iy: np.ndarray,
     cand_ix: np.ndarray,
-    first: np.ndarray,
-    row_start: np.ndarray,
-    event_col: np.ndarray,
-    event_slot: np.ndarray,
-    event_label: np.ndarray,
-    band_acc: np.ndarray,
-    band_cur: np.ndarray,
+    band_centre: np.ndarray,
+    band_region_label: np.ndarray,
+    sums: np.ndarray,
     band_M: np.ndarray,
     band_masks: np.ndarray,
     band_nreg: np.ndarray,
@@ -227,14 +227,24 @@ def prepare_band(
 ) -> None:
     """Region masses and posterior ratios of the edge-band candidates (cached flood fills).
 
-    The masses of all band candidates are summed in one pass over the cells
-    (``flood_fill.band_region_sums`` over the label runs ``first`` … ``event_label``, into
-    the work arrays ``band_acc``, ``band_cur``, ``band_M``): each region's sum adds its cells
-    in row-major order, the same result to the bit as one pass per candidate.
+    A band candidate's labels are unions of the closed-form regions around its window's
+    centre (``BandSet.centre``, ``BandSet.region_label``), so its masses are those regions'
+    sums from the mass table ``p_hi``/``p_lo`` (built for a span that includes the centres,
+    ``region_sums.rotated_span``), added per label in region order; ``sums``: work array
+    (25). Like the closed-form candidates' sums, each is exact to rounding of its own size
+    (plus ≈ ε² of the total mass, the double-double table's resolution).
     """
     ny, nx = q.shape
-    band_region_sums(q, n_band, first, row_start, event_col, event_slot, event_label,
-                     band_acc, band_cur, band_M)  # fmt: skip
+    for j in range(n_band):
+        cy = band_centre[j, 0]
+        cx = band_centre[j, 1]
+        outer_region_sums(p_hi, p_lo, a_lo, b_lo, cy, cx, nx, sums)
+        window_sums(q, cy, cx, sums)
+        band_M[j, :] = 0.0
+        for rg in range(N_REGIONS):
+            lab = band_region_label[j, rg]
+            if lab >= 0 and sums[rg] > 0.0:  # < 0: round-off on an empty region
+                band_M[j, lab] += sums[rg]
     # A shifted window reaches 2 cells from the candidate: the bearings of those offsets,
     # and the hit kernel's (log-)values there, are the same for every band candidate.
     log_norm_hit = math.log(sigma_hit * math.sqrt(2.0 * math.pi))

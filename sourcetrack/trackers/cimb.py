@@ -216,25 +216,20 @@ def bernoulli_second_term(
     S: np.ndarray,
     band_slot: np.ndarray,
     band_labels: np.ndarray,
-    band_first: np.ndarray,
-    row_start: np.ndarray,
-    event_col: np.ndarray,
-    event_slot: np.ndarray,
-    event_label: np.ndarray,
+    band_centre: np.ndarray,
+    band_region_label: np.ndarray,
     T: np.ndarray,
     need: np.ndarray,
     ratio: np.ndarray,
     heavy: np.ndarray,
-    band_tsum: np.ndarray,
-    band_acc: np.ndarray,
-    band_cur: np.ndarray,
+    band_T: np.ndarray,
     out: np.ndarray,
 ) -> tuple[int, int]:
     """out[k, o] += Σ_i (1 − q_i)φ(u_i) for every candidate (closed-form and edge-band).
 
-    ``band_tsum[j]``: the power sums per label of band slot j, ``band_acc`` (N_MAX − 1, ≥ n)
-    and ``band_cur``: work arrays; ``band_first`` … ``event_label``: the band's label runs
-    (``flood_fill.label_events``).
+    ``band_centre``, ``band_region_label``: the band candidates' closed-form regions
+    (``kernel_work.BandSet``); ``band_T`` (N_REGIONS, N_MAX − 1): work array for one band
+    candidate's power sums per label.
 
     Returns (series order N, number of heavy cells) for diagnostics.
     """
@@ -328,70 +323,40 @@ def bernoulli_second_term(
                     continue  # window cells are done above
                 acc += cell_term(q[hr, hc], S[k, o, region_label(dr, dc)])
             out[k, o] += acc
-    # Edge-band candidates: cached flood-fill labels instead of tables. One pass over the
-    # cells serves all of them (each sum still adds its cells in row-major order).
-    n_band = 0
-    for k in range(n):
-        if band_slot[k] >= 0:
-            band_tsum[band_slot[k], :, :m] = 0.0
-            n_band += 1
-    if n_band > 0:
-        # Each (slot, label, power) sum adds its cells in row-major order, as a cell-by-cell
-        # pass adding to band_tsum[j, labels[j, r, c], p] does; but a slot's running sums
-        # stay in band_acc[:, j] while its label does not change along the row (the runs of
-        # label_events), so a cell costs one vectorised add per power over the slots.
-        # Powers a row does not reach are neither loaded nor stored.
-        tp = np.empty(N_MAX)
-        for r in range(ny):
-            row_p = 0
-            for c in range(nx):
-                nd = need[r, c]
-                if nd != 0 and nd <= order and nd - 1 > row_p:
-                    row_p = nd - 1
-            if row_p == 0:
-                continue
-            for j in range(n_band):
-                band_cur[j] = band_first[r, j]
-                for p in range(row_p):
-                    band_acc[p, j] = band_tsum[j, band_cur[j], p]
-            e = row_start[r]
-            e_end = row_start[r + 1]
-            c = 0
-            while True:
-                c_next = event_col[e] if e < e_end else nx
-                for cc in range(c, c_next):
-                    nd = need[r, cc]
-                    if nd == 0 or nd > order:
-                        continue
-                    rt = ratio[r, cc]
-                    t = q[r, cc] * rt
-                    for p in range(nd - 1):
-                        tp[p] = t
-                        t *= rt
-                    for p in range(nd - 1):
-                        v = tp[p]
-                        for j in range(n_band):
-                            band_acc[p, j] += v
-                if c_next == nx:
-                    break
-                while e < e_end and event_col[e] == c_next:
-                    j = event_slot[e]
-                    for p in range(row_p):
-                        band_tsum[j, band_cur[j], p] = band_acc[p, j]
-                    band_cur[j] = event_label[e]
-                    for p in range(row_p):
-                        band_acc[p, j] = band_tsum[j, band_cur[j], p]
-                    e += 1
-                c = c_next
-            for j in range(n_band):
-                for p in range(row_p):
-                    band_tsum[j, band_cur[j], p] = band_acc[p, j]
+    # Edge-band candidates: their labels are unions of the closed-form regions around their
+    # window's centre, so a label's power sums are those regions' (the tables for the outer
+    # ones, the centre's window cells directly), added in region order.
     for k in range(n):
         j = band_slot[k]
         if j < 0:
             continue
+        cy = band_centre[j, 0]
+        cx = band_centre[j, 1]
+        ia = cy - cx + nx - 1 - a_lo + 1
+        ib = cy + cx - b_lo + 1
+        band_T[:, :m] = 0.0
+        for r in range(N_REGIONS):
+            lab = band_region_label[j, r]
+            if lab < 0:
+                continue
+            if r < N_WINDOW:
+                rr = cy + r // 3 - 1
+                cc = cx + r % 3 - 1
+                nd = need[rr, cc]
+                if nd != 0 and nd <= order:
+                    rt = ratio[rr, cc]
+                    t = q[rr, cc] * rt
+                    for p in range(nd - 1):
+                        band_T[lab, p] += t
+                        t *= rt
+                continue
+            ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+            if ia0 > ia1 or ib0 > ib1:
+                continue
+            for p in range(m):
+                band_T[lab, p] += ((T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p])
+                                   - (T[ia1 + 1, ib0, p] - T[ia0, ib0, p]))
         labels = band_labels[j]
-        bts = band_tsum[j]
         for o in range(2):
             acc = 0.0
             for r in range(N_REGIONS):
@@ -399,7 +364,7 @@ def bernoulli_second_term(
                 dn = d * d
                 part = 0.0
                 for p in range(m):
-                    part += COEF[p + 2] * dn * bts[r, p]
+                    part += COEF[p + 2] * dn * band_T[r, p]
                     dn *= d
                 acc += part
             for h in range(nh):
@@ -422,12 +387,10 @@ class BernoulliKL(CategoricalKL):
         self._heavy = np.zeros(ny * nx, dtype=np.int64)
         self._need = np.zeros(grid_shape, dtype=np.int8)
         self._ratio = np.zeros(grid_shape)
-        self._band_tsum = np.zeros((n_candidates, N_REGIONS, N_MAX - 1))
-        self._band_acc = np.zeros((N_MAX - 1, n_candidates))
-        self._band_cur = np.zeros(n_candidates, dtype=np.int64)
-        # The label runs when there is no band (read-only, as the cached runs are).
-        self._no_runs = (np.zeros((0, 0), dtype=np.int64), *(np.zeros(1, dtype=np.int64),) * 4)
-        for a in self._no_runs:
+        self._band_T = np.zeros((N_REGIONS, N_MAX - 1))
+        # The band's closed-form regions when there is no band (read-only, as the cached are).
+        self._no_band = (np.zeros((0, 2), dtype=np.int64), np.zeros((0, N_REGIONS), dtype=np.int64))
+        for a in self._no_band:
             a.flags.writeable = False
         self.last_order = 0  # series order and heavy-cell count of the last call
         self.last_heavy = 0
@@ -436,13 +399,11 @@ class BernoulliKL(CategoricalKL):
         # Σ_R M φ(1 − s) without the (Σp − Σq) offset: it cancels against the second term's.
         categorical_kl_regions(job.regular, job.M, job.S, job.LS, job.n, 0.0, out)
         band = job.band
-        runs = self._no_runs if band is None else (
-            band.first, band.row_start, band.col, band.slot, band.new
-        )  # fmt: skip
+        centre, region_label = self._no_band if band is None else (band.centre, band.region_label)
         self.last_order, self.last_heavy = bernoulli_second_term(
             job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n, job.regular, job.M,
-            job.S, job.band_slot, job.band_labels, *runs, self._T, self._need, self._ratio,
-            self._heavy, self._band_tsum, self._band_acc, self._band_cur, out,
+            job.S, job.band_slot, job.band_labels, centre, region_label, self._T, self._need,
+            self._ratio, self._heavy, self._band_T, out,
         )  # fmt: skip
 
 

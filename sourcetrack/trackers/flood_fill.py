@@ -5,6 +5,15 @@ not for probes in the two rows / columns next to the north and east edges under 
 rule (``kernel_regions.is_regular``). For those probes the kernel comes from this ring-by-ring
 fill, which records for every cell the set of window slots whose maximum it takes (one pass
 serves the hit and the miss kernel) and compresses the sets to at most 25 region labels.
+
+The labels of such a fill are a union of the closed form's 25 regions around the centre of the
+probe's (shifted or clipped) window, ``kernel_regions.window_centre``: only the values differ
+(a region may take other window slots than the closed form would give it, and two regions may
+share a label). ``closed_form_labels`` finds which label each region carries and checks the
+property; it holds for every band cell of every grid the tests sweep (up to 16 × 16 cells and
+several larger ones) and is checked again for every map a tracker caches. So the region sums of
+a band candidate are those of closed-form regions, O(1) each from the prefix tables of
+``region_sums`` (``candidate_regions.prepare_band``).
 """
 
 from __future__ import annotations
@@ -160,141 +169,26 @@ def multiply_normalise_labels(belief: np.ndarray, labels: np.ndarray, vals: np.n
 
 
 @njit(cache=True)
-def row_changes(labels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Where one label map (ny, nx) changes along its rows: (start of each row's changes
-    (ny + 1), their columns and new labels), row by row, columns ascending."""
+def closed_form_labels(
+    labels: np.ndarray, ay: int, ax: int, offset_table: np.ndarray, out: np.ndarray
+) -> bool:
+    """out[R] = the label that ``labels`` (one flood fill's map, ``band_label_map``) gives the
+    cells of closed-form region R around cell (ay, ax) (−1: R has no cell on the grid).
+
+    ``offset_table``: ``kernel_regions.offset_labels`` of the grid. Returns False if some
+    region R holds two labels, i.e. the map is not a union of the closed form's regions
+    around (ay, ax).
+    """
     ny, nx = labels.shape
-    row_start = np.zeros(ny + 1, dtype=np.int64)
+    out[:] = -1
     for r in range(ny):
-        count = 0
-        for c in range(1, nx):
-            count += labels[r, c] != labels[r, c - 1]
-        row_start[r + 1] = row_start[r] + count
-    col = np.empty(row_start[ny], dtype=np.int64)
-    new = np.empty(row_start[ny], dtype=np.int64)
-    e = 0
-    for r in range(ny):
-        for c in range(1, nx):
-            if labels[r, c] != labels[r, c - 1]:
-                col[e] = c
-                new[e] = labels[r, c]
-                e += 1
-    return row_start, col, new
-
-
-@njit(cache=True)
-def merge_row_changes(
-    nx: int, row_starts: np.ndarray, offsets: np.ndarray, cols: np.ndarray, news: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The events of a stack of maps from each map's ``row_changes`` (map j's at
-    ``offsets[j]`` in ``cols``/``news``, its row starts ``row_starts[j]``): (start of each
-    row's events (ny + 1), and per event its column, map and new label), a row's events by
-    column and, within a column, by map (a counting sort per row)."""
-    nb = row_starts.shape[0]
-    ny = row_starts.shape[1] - 1
-    row_start = np.zeros(ny + 1, dtype=np.int64)
-    for r in range(ny):
-        count = 0
-        for j in range(nb):
-            count += row_starts[j, r + 1] - row_starts[j, r]
-        row_start[r + 1] = row_start[r] + count
-    total = row_start[ny]
-    col = np.empty(total, dtype=np.int64)
-    slot = np.empty(total, dtype=np.int64)
-    new = np.empty(total, dtype=np.int64)
-    per_col = np.empty(nx, dtype=np.int64)
-    for r in range(ny):
-        per_col[:] = 0
-        for j in range(nb):
-            for e in range(offsets[j] + row_starts[j, r], offsets[j] + row_starts[j, r + 1]):
-                per_col[cols[e]] += 1
-        pos = row_start[r]
-        for c in range(nx):  # per_col[c] becomes the first position of column c
-            n_c = per_col[c]
-            per_col[c] = pos
-            pos += n_c
-        for j in range(nb):
-            for e in range(offsets[j] + row_starts[j, r], offsets[j] + row_starts[j, r + 1]):
-                p = per_col[cols[e]]
-                col[p] = cols[e]
-                slot[p] = j
-                new[p] = news[e]
-                per_col[cols[e]] = p + 1
-    return row_start, col, slot, new
-
-
-def label_events(
-    labels: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Where the region labels of a stack of label maps (n, ny, nx) change along the rows.
-
-    Returns (first label of each row and map (ny, n), start of each row's events (ny + 1),
-    and per event its column, map and new label), the events of a row sorted by column (maps
-    in order within a column): the runs of ``band_region_sums``. (``KernelWork.band_set``
-    merges cached ``row_changes`` instead.)
-    """
-    parts = [row_changes(m) for m in labels]
-    return (np.ascontiguousarray(labels[:, :, 0].T, dtype=np.int64),
-            *merge_changes(labels.shape[2], parts))  # fmt: skip
-
-
-def merge_changes(
-    nx: int, parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """``merge_row_changes`` of the maps whose ``row_changes`` are ``parts``."""
-    sizes = [len(p[1]) for p in parts]
-    offsets = np.zeros(len(parts) + 1, dtype=np.int64)
-    offsets[1:] = np.cumsum(sizes)
-    return merge_row_changes(
-        nx, np.stack([p[0] for p in parts]), offsets,
-        np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts]),
-    )  # fmt: skip
-
-
-@njit(cache=True)
-def band_region_sums(
-    q: np.ndarray,
-    nb: int,
-    first: np.ndarray,
-    row_start: np.ndarray,
-    col: np.ndarray,
-    slot: np.ndarray,
-    new: np.ndarray,
-    acc: np.ndarray,
-    cur: np.ndarray,
-    out: np.ndarray,
-) -> None:
-    """out[j, R] = Σ q over the cells of label R in map j (``label_events``' runs), for all
-    ``nb`` maps at once.
-
-    Each region's sum adds its cells in row-major order, as a cell-by-cell pass that adds
-    q[r, c] to out[j, labels[j, r, c]] does (the same result to the bit), but each map's
-    running sum stays in ``acc[j]`` while its label does not change, so a cell costs one
-    vectorised add over the maps instead of one scattered update per map.
-    """
-    ny, nx = q.shape
-    out[:nb, :] = 0.0
-    for r in range(ny):
-        for j in range(nb):
-            cur[j] = first[r, j]
-            acc[j] = out[j, cur[j]]
-        e = row_start[r]
-        e_end = row_start[r + 1]
-        c = 0
-        while True:
-            c_next = col[e] if e < e_end else nx
-            for cc in range(c, c_next):
-                v = q[r, cc]
-                for j in range(nb):
-                    acc[j] += v
-            if c_next == nx:
-                break
-            while e < e_end and col[e] == c_next:
-                j = slot[e]
-                out[j, cur[j]] = acc[j]
-                cur[j] = new[e]
-                acc[j] = out[j, cur[j]]
-                e += 1
-            c = c_next
-        for j in range(nb):
-            out[j, cur[j]] = acc[j]
+        row = r - ay + ny - 1
+        off = nx - 1 - ax
+        for c in range(nx):
+            rg = offset_table[row, c + off]
+            lab = labels[r, c]
+            if out[rg] < 0:
+                out[rg] = lab
+            elif out[rg] != lab:
+                return False
+    return True

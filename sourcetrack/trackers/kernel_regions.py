@@ -106,6 +106,15 @@ def axis_range(i: int, n: int, half: int, authors: bool) -> tuple[int, int]:
 
 
 @njit(cache=True)
+def window_centre(i: int, n: int, authors: bool) -> int:
+    """Middle index of the probe's window along one axis (``axis_range``, half-width 1). For a
+    probe in the authors' edge band this is the cell its shifted window is centred on, around
+    which the exact fill's regions are the closed form's (``flood_fill``)."""
+    lo, hi = axis_range(i, n, 1, authors)
+    return (lo + hi) // 2
+
+
+@njit(cache=True)
 def is_regular(iy: int, ix: int, ny: int, nx: int, authors: bool) -> bool:
     """True where the closed form (25 regions) is exact; False in the authors' edge band.
 

@@ -91,7 +91,7 @@ def prepare_decision(
     ny, nx = q.shape
     if n < 0:
         n = fill_candidates(iy0, ix0, ny, nx, half, authors, cand_iy, cand_ix)
-    a_lo, b_lo = rotated_span(cand_iy, cand_ix, n, nx)
+    a_lo, b_lo = rotated_span(cand_iy, cand_ix, n, ny, nx, authors)
     binned_prefix_dd(q, a_lo, b_lo, p_hi, p_lo)
     last = p_hi.shape[0] - 1
     defect = (1.0 - p_hi[last, last]) - p_lo[last, last]
@@ -179,8 +179,7 @@ class KernelTracker(GridBelief):
         self.orient(context.flow_velocity)
         self._band_slot = np.full(nc, -1, dtype=np.int64)
         self._slots = np.arange(nc, dtype=np.int64)
-        self._band_acc = np.zeros(nc)
-        self._band_cur = np.zeros(nc, dtype=np.int64)
+        self._band_sums = np.zeros(N_REGIONS)
         self._band_M = np.zeros((nc, N_REGIONS))
         # What determines the candidates of a boat cell besides the cell (see _evaluate).
         land_token = None if self.land is None else hashlib.sha1(self.land.tobytes()).digest()
@@ -348,8 +347,8 @@ class KernelTracker(GridBelief):
             job.band_labels = band.labels
             job.band = band
             prepare_band(
-                q, band.cand, nb, self._cand_iy, self._cand_ix, band.first, band.row_start,
-                band.col, band.slot, band.new, self._band_acc, self._band_cur, self._band_M,
+                q, self._p_hi, self._p_lo, a_lo, b_lo, band.cand, nb, self._cand_iy,
+                self._cand_ix, band.centre, band.region_label, self._band_sums, self._band_M,
                 band.masks, band.n_reg, g.cell_m, g.x0, g.y0, lx, ly, self.ideal_hit_rad,
                 self.sigma_hit, self.sigma_miss, self._authors, self._M, self._S, self._LS,
                 self._w, self._lw,

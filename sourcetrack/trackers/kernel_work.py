@@ -16,10 +16,9 @@ import numpy as np
 from sourcetrack.grid import Grid
 from sourcetrack.trackers.flood_fill import (
     band_label_map,
+    closed_form_labels,
     mask_region_values,
-    merge_changes,
     multiply_normalise_labels,
-    row_changes,
 )
 from sourcetrack.trackers.kernel_regions import (
     N_REGIONS,
@@ -28,6 +27,7 @@ from sourcetrack.trackers.kernel_regions import (
     offset_labels,
     propagate,
     update_closed_form,
+    window_centre,
     window_values,
 )
 
@@ -36,8 +36,9 @@ from sourcetrack.trackers.kernel_regions import (
 _BAND_CACHE: dict[tuple[int, int, bool, int, int], tuple[np.ndarray, np.ndarray, int]] = {}
 
 
-# Where each cached flood fill's labels change along its rows (``flood_fill.row_changes``).
-_ROW_CHANGES: dict[tuple[int, int, bool, int, int], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+# The window centre of each cached flood fill and the label of each closed-form region around
+# it (``flood_fill.closed_form_labels``).
+_CLOSED_FORM: dict[tuple[int, int, bool, int, int], tuple[int, int, np.ndarray]] = {}
 _OFFSET_LABELS: dict[tuple[int, int], np.ndarray] = {}
 
 
@@ -57,19 +58,18 @@ class BandSet:
     """The edge-band candidates of one boat cell and their exact flood fills (read-only).
 
     ``cand``: their indices in the candidate list; ``labels[j]``, ``masks[j]``, ``n_reg[j]``:
-    the region map of cand[j] (``band_label_map``); the rest: where the labels change along
-    the rows (``flood_fill.label_events``), for ``band_region_sums``.
+    the region map of cand[j] (``band_label_map``); ``centre[j]``: the (iy, ix) its window
+    is centred on, and ``region_label[j, R]``: the label of closed-form region R around it
+    (−1: none on the grid), so that its region sums come from the prefix tables
+    (``candidate_regions.prepare_band``).
     """
 
     cand: np.ndarray
     labels: np.ndarray
     masks: np.ndarray
     n_reg: np.ndarray
-    first: np.ndarray
-    row_start: np.ndarray
-    col: np.ndarray
-    slot: np.ndarray
-    new: np.ndarray
+    centre: np.ndarray
+    region_label: np.ndarray
 
     @property
     def nbytes(self) -> int:
@@ -133,22 +133,16 @@ class KernelWork:
             _BAND_SETS.move_to_end(key)
             return hit
         band_k = np.flatnonzero(~np.asarray(regular, dtype=np.bool_))
-        g = self.grid
-        maps, changes = [], []
-        for k in band_k:
-            iy, ix = int(cand_iy[k]), int(cand_ix[k])
-            maps.append(self.band_map(iy, ix))
-            cell_key = (g.ny, g.nx, self.authors, iy, ix)
-            ch = _ROW_CHANGES.get(cell_key)
-            if ch is None:
-                ch = _ROW_CHANGES[cell_key] = row_changes(maps[-1][0])
-            changes.append(ch)
-        labels = np.stack([m[0] for m in maps])
-        masks = np.stack([m[1] for m in maps])
-        n_reg = np.array([m[2] for m in maps], dtype=np.int64)
-        first = np.ascontiguousarray(labels[:, :, 0].T, dtype=np.int64)
-        entry = BandSet(np.array(band_k, dtype=np.int64), labels, masks, n_reg, first,
-                        *merge_changes(g.nx, changes))  # fmt: skip
+        maps = [self.band_map(int(cand_iy[k]), int(cand_ix[k])) for k in band_k]
+        forms = [self._closed_form(int(cand_iy[k]), int(cand_ix[k])) for k in band_k]
+        entry = BandSet(
+            np.array(band_k, dtype=np.int64),
+            np.stack([m[0] for m in maps]),
+            np.stack([m[1] for m in maps]),
+            np.array([m[2] for m in maps], dtype=np.int64),
+            np.array([f[:2] for f in forms], dtype=np.int64).reshape(len(band_k), 2),
+            np.stack([f[2] for f in forms]),
+        )  # fmt: skip
         for a in entry.__dict__.values():
             a.flags.writeable = False
         while _BAND_SETS and _band_set_bytes + entry.nbytes > BAND_SET_BUDGET_BYTES:
@@ -157,6 +151,28 @@ class KernelWork:
         _BAND_SETS[key] = entry
         _band_set_bytes += entry.nbytes
         return entry
+
+    def _closed_form(self, iy: int, ix: int) -> tuple[int, int, np.ndarray]:
+        """(centre row, centre column, label of each closed-form region around the centre) of
+        the flood fill of band cell (iy, ix); cached per process."""
+        g = self.grid
+        key = (g.ny, g.nx, self.authors, iy, ix)
+        hit = _CLOSED_FORM.get(key)
+        if hit is None:
+            cy = window_centre(iy, g.ny, self.authors)
+            cx = window_centre(ix, g.nx, self.authors)
+            region_label = np.empty(N_REGIONS, dtype=np.int64)
+            if not closed_form_labels(
+                self.band_map(iy, ix)[0], cy, cx, self.offset_labels, region_label
+            ):
+                raise RuntimeError(
+                    f"the flood fill of edge-band cell ({iy}, {ix}) on a {g.ny} x {g.nx} grid "
+                    "is not a union of closed-form regions (see sourcetrack/trackers/"
+                    "flood_fill.py)"
+                )
+            region_label.flags.writeable = False
+            hit = _CLOSED_FORM[key] = (cy, cx, region_label)
+        return hit
 
     def window(
         self, x: float, y: float, iy: int, ix: int, hit: bool, ideal: float, sigma: float

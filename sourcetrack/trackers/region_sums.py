@@ -8,7 +8,7 @@ Every outer region (``kernel_regions``) is a rectangle in rotated coordinates
 own bin (likewise b); everything below/above goes to one open bin each side. One pass over the
 cells fills this small binned table (≈ 29 × 29 for 11 × 11 candidates), prefix sums over it
 answer every region in O(1). The table is kept in double-double so that every region sum is
-exact to rounding of its own size (``binned_prefix_dd``).
+exact to rounding of its own size, plus ≈ ε² of the total (``binned_prefix_dd``).
 """
 
 from __future__ import annotations
@@ -27,6 +27,8 @@ from sourcetrack.trackers.kernel_regions import (
     RAYS_NW,
     RAYS_SE,
     RAYS_SW,
+    is_regular,
+    window_centre,
 )
 
 PAD = 3  # region bounds reach 3 beyond the candidate in rotated coordinates
@@ -34,17 +36,30 @@ PAD = 3  # region bounds reach 3 beyond the candidate in rotated coordinates
 
 def table_shape(half: int) -> tuple[int, int]:
     """Shape of the binned tables for candidate windows of half-width ``half``."""
-    n = 4 * half + 1 + 2 * PAD + 2 + 1  # span of a0 + padding + two open bins + leading zero
+    # Span of the candidates' a0 (their square's diagonal; a window of one cell still leaves
+    # room for its band centre, one cell away) + padding + two open bins + leading zero.
+    n = 4 * max(half, 1) + 1 + 2 * PAD + 2 + 1
     return (n, n)
 
 
 @njit(cache=True)
-def rotated_span(cand_iy: np.ndarray, cand_ix: np.ndarray, n: int, nx: int) -> tuple[int, int]:
-    """Lowest exactly-binned rotated coordinates (a_lo, b_lo) for these candidates."""
+def rotated_span(
+    cand_iy: np.ndarray, cand_ix: np.ndarray, n: int, ny: int, nx: int, authors: bool
+) -> tuple[int, int]:
+    """Lowest exactly-binned rotated coordinates (a_lo, b_lo) for these candidates: around each
+    candidate's own cell, or for one in the authors' edge band around its window's centre
+    (whose closed-form regions its sums are, ``candidate_regions.prepare_band``). The centres
+    lie in the candidates' square (or next to a one-cell window), so the span fits
+    ``table_shape``."""
     a_min = b_min = 1 << 30
     for k in range(n):
-        a = cand_iy[k] - cand_ix[k] + nx - 1
-        b = cand_iy[k] + cand_ix[k]
+        iy = cand_iy[k]
+        ix = cand_ix[k]
+        if not is_regular(iy, ix, ny, nx, authors):
+            iy = window_centre(iy, ny, authors)
+            ix = window_centre(ix, nx, authors)
+        a = iy - ix + nx - 1
+        b = iy + ix
         if a < a_min:
             a_min = a
         if b < b_min:
@@ -134,7 +149,8 @@ def binned_prefix_dd(
     Region sums are differences of prefix sums of order 1; in plain floating point they would
     carry ~n·ε of the *total*, a small region would lose its digits, and the masses would not
     add up to Σq to the last bit (the divergences use 1 − Σ_R M_R, see ``categorical_kl``). So the
-    bins and the prefix are compensated: every region sum is exact to rounding of its own size.
+    bins and the prefix are compensated: every region sum is exact to rounding of its own size
+    (down to ≈ ε² of the total, the resolution of a double-double).
     """
     ny, nx = values.shape
     nb = hi.shape[0] - 1  # bins per axis; row/col 0 of the table is the leading zero

@@ -8,14 +8,17 @@ import numpy as np
 import pytest
 
 from sourcetrack.grid import Grid
-from sourcetrack.trackers.flood_fill import band_region_sums, label_events
+from sourcetrack.trackers.flood_fill import closed_form_labels
 from sourcetrack.trackers.kernel_regions import (
+    N_REGIONS,
     axis_range,
     gaussian_density,
     is_regular,
     multiply_normalise,
     multiply_normalise_offsets,
     offset_labels,
+    region_label,
+    window_centre,
     wrap_angle,
 )
 from sourcetrack.trackers.kernel_work import KernelWork
@@ -278,35 +281,73 @@ def test_update_from_offset_labels_is_the_closed_form_update(ny: int, nx: int) -
             assert za == zb and a.tobytes() == b.tobytes()
 
 
-def test_band_sums_from_label_runs_equal_the_cell_by_cell_sums() -> None:
-    """The edge-band candidates' region masses from the label runs are, bit for bit, the sums
-    a cell-by-cell pass in row-major order gives; the runs' events are every label change of
-    every map, by row, column and map."""
+BAND_SHAPES = [(a, b) for a in range(1, 17) for b in range(1, 17)] + [
+    (50, 100), (100, 50), (7, 200), (200, 7), (101, 103),
+]  # fmt: skip
+
+
+def band_cells(ny: int, nx: int) -> list[tuple[int, int]]:
+    """Every probe cell of the authors' edge band (two rows / columns at north and east)."""
+    return [(r, c) for r in range(ny) for c in range(nx) if not is_regular(r, c, ny, nx, True)]
+
+
+def test_band_fills_are_unions_of_closed_form_regions_around_their_window_centre() -> None:
+    """Every band cell of every swept grid: the exact fill's labels are constant on each
+    closed-form region around ``window_centre`` (what lets its region sums come from the
+    prefix tables), and ``BandSet`` holds that map."""
+    n = 0
+    for ny, nx in BAND_SHAPES:
+        work = KernelWork(Grid(nx, ny, 5.0), True)
+        table = offset_labels(ny, nx)
+        for iy, ix in band_cells(ny, nx):
+            labels = work.band_map(iy, ix)[0]
+            cy, cx = window_centre(iy, ny, True), window_centre(ix, nx, True)
+            assert (cy, cx) == (iy, ix) or not is_regular(iy, ix, ny, nx, True)
+            region = table[ny - 1 - cy : 2 * ny - 1 - cy, nx - 1 - cx : 2 * nx - 1 - cx]
+            out = np.empty(N_REGIONS, dtype=np.int64)
+            assert closed_form_labels(labels, cy, cx, table, out), (ny, nx, iy, ix)
+            for rg in range(N_REGIONS):
+                cells = labels[region == rg]
+                assert (out[rg] == -1) == (cells.size == 0)
+                assert np.all(cells == out[rg])
+            n += 1
+    assert n > 5000
+    # The check can fail: one cell moved to another label is no longer a union.
+    ny, nx = 50, 100
+    labels = KernelWork(Grid(nx, ny, 5.0), True).band_map(49, 40)[0].copy()
+    labels[10, 20] = (labels[10, 20] + 1) % 25
+    cy, cx = window_centre(49, ny, True), window_centre(40, nx, True)
+    assert not closed_form_labels(labels, cy, cx, offset_labels(ny, nx), np.empty(25, np.int64))
+
+
+@pytest.mark.parametrize("ny,nx", [(50, 100), (7, 9), (5, 3), (2, 11)])
+def test_band_partition_holds_for_the_plain_flood_fill(ny: int, nx: int) -> None:
+    """Independent of the package's fill: the plain BFS (``bfs_reference``) with distinct random
+    window values is constant on every closed-form region around the window's centre."""
+    rng = np.random.default_rng(ny * nx)
+    n = 0
+    for iy, ix in band_cells(ny, nx)[:: max(1, len(band_cells(ny, nx)) // 40)]:
+        ref = bfs_reference(random_local(rng, iy, ix, ny, nx, True), iy, ix, ny, nx, True)
+        cy, cx = window_centre(iy, ny, True), window_centre(ix, nx, True)
+        region = np.array([[region_label(r - cy, c - cx) for c in range(nx)] for r in range(ny)])
+        for rg in np.unique(region):
+            values = ref[region == rg]
+            assert np.all(values == values[0]), (iy, ix, rg)
+        n += 1
+    assert n > 0
+
+
+def test_band_set_holds_each_candidates_window_centre_and_region_labels() -> None:
     grid = Grid(100, 50, 5.0)
     work = KernelWork(grid, True)
     cand_iy = np.array([49, 49, 48, 49, 30, 48], dtype=np.int64)
     cand_ix = np.array([10, 11, 11, 99, 98, 0], dtype=np.int64)
     band = work.band_set(("test", 1), cand_iy, cand_ix, np.zeros(len(cand_iy), dtype=np.bool_))
-    labels = band.labels
-    nb, ny, nx = labels.shape
-    expected_events = [(r, c, j, labels[j, r, c]) for r in range(ny) for c in range(1, nx)
-                       for j in range(nb) if labels[j, r, c] != labels[j, r, c - 1]]  # fmt: skip
-    got = [(r, int(band.col[e]), int(band.slot[e]), int(band.new[e]))
-           for r in range(ny) for e in range(band.row_start[r], band.row_start[r + 1])]  # fmt: skip
-    assert got == [(r, c, j, int(v)) for r, c, j, v in expected_events]
-    assert np.array_equal(band.first, labels[:, :, 0].T)
-    direct = label_events(labels)  # the stand-alone version agrees
-    for a, b in zip(direct, (band.first, band.row_start, band.col, band.slot, band.new),
-                    strict=True):  # fmt: skip
-        assert np.array_equal(a, b)
-    rng = np.random.default_rng(5)
-    q = rng.random((ny, nx)) ** 6
-    out = np.empty((nb, 25))
-    band_region_sums(q, nb, band.first, band.row_start, band.col, band.slot, band.new,
-                     np.empty(nb), np.empty(nb, dtype=np.int64), out)  # fmt: skip
-    ref = np.zeros((nb, 25))
-    for r in range(ny):
-        for c in range(nx):
-            for j in range(nb):
-                ref[j, labels[j, r, c]] += q[r, c]
-    assert out.tobytes() == ref.tobytes()
+    table = offset_labels(50, 100)
+    for j, k in enumerate(band.cand):
+        iy, ix = int(cand_iy[k]), int(cand_ix[k])
+        cy, cx = band.centre[j]
+        assert (cy, cx) == (window_centre(iy, 50, True), window_centre(ix, 100, True))
+        region = table[49 - cy : 99 - cy, 99 - cx : 199 - cx]
+        assert np.array_equal(band.labels[j], band.region_label[j][region])
+    assert tuple(band.centre[3]) == (48, 98) and tuple(band.centre[5]) == (48, 0)

@@ -237,3 +237,25 @@ def test_edge_band_candidates_use_the_exact_fill() -> None:
                       zip(s.iy, s.ix, strict=True)])  # fmt: skip
     assert band.any() and (~band).any()
     assert np.all(np.isfinite(s.ig)) and np.all(s.ig >= 0)
+
+
+@pytest.mark.parametrize("start", [(240.0, 120.0), (120.0, 120.0), (240.0, 10.0)])
+def test_edge_band_masses_are_the_exact_sums_over_their_labels(start) -> None:
+    """The band candidates' region masses (from the prefix table, around their window's
+    centre) equal the correctly rounded sums over their flood fill's labels to within a few
+    ulps of the total mass, and they add up to Σq as the closed-form candidates' do."""
+    rng = np.random.default_rng(7)
+    tr = make_tracker("proposed", ctx(start=start))
+    belief = rng.random(GRID.shape) ** 8
+    belief[rng.random(GRID.shape) < 0.2] = 0.0
+    tr.set_state(belief, (0.0, 0.0), start)
+    tr.information_gain()
+    band = tr._job.band
+    assert band is not None and len(band.cand) > 0
+    q = tr.belief
+    for j, k in enumerate(band.cand):
+        labels = band.labels[j]
+        exact = np.array([math.fsum(q[labels == lab].tolist()) for lab in range(25)])
+        m = tr._M[k]
+        assert np.all(np.abs(m - exact) <= 4e-16 * exact + 1e-30), (j, m - exact)
+        assert math.fsum(m.tolist()) == pytest.approx(1.0, abs=4e-16)

@@ -33,7 +33,9 @@ def test_region_sums_equal_direct_sums(ny: int, nx: int) -> None:
         rows = range(max(iy0 - half, 0), min(iy0 + half, ny - 1) + 1)
         cols = range(max(ix0 - half, 0), min(ix0 + half, nx - 1) + 1)
         cand = np.array([(r, c) for r in rows for c in cols], dtype=np.int64)
-        a_lo, b_lo = rotated_span(cand[:, 0].copy(), cand[:, 1].copy(), len(cand), nx)
+        a_lo, b_lo = rotated_span(
+            cand[:, 0].copy(), cand[:, 1].copy(), len(cand), ny, nx, False
+        )
         binned_prefix_dd(q, a_lo, b_lo, hi, lo)
         assert hi[-1, -1] + lo[-1, -1] == pytest.approx(q.sum(), rel=1e-15)
         for iy, ix in cand[:: max(1, len(cand) // 7)]:
