@@ -177,6 +177,8 @@ def _plain_number(y: float, _pos: object) -> str:
 
 def _label_log_axis(ax) -> None:
     lo, hi = ax.get_ylim()
+    if not lo > 0:  # limits a log axis cannot take: leave them to matplotlib
+        return
     ticks = log_ticks(lo, hi)
     ax.yaxis.set_major_locator(FixedLocator(ticks))
     # Plain numbers (1, 2, 5, 10, 20, ...) read better than 2x10^1 and skip mathtext.
@@ -358,6 +360,8 @@ def error_axes(
     if shown.size:
         lo, hi = float(shown.min()), float(shown.max())
         ax.set_ylim(lo / 1.6, hi * 1.6)
+    else:  # nothing localised: the cells say "no success" on a neutral 1 m – 1 km axis
+        ax.set_ylim(1.0, 1000.0)
     if (errors["error_m"].to_numpy(float) < ERROR_FLOOR_M).any():
         ax.axhline(ERROR_FLOOR_M, color="0.6", linewidth=0.8, linestyle=":", zorder=1)
     _label_log_axis(ax)

@@ -8,6 +8,7 @@ import csv
 import json
 import re
 import shutil
+import warnings
 from collections import Counter
 from pathlib import Path
 
@@ -409,7 +410,10 @@ def test_beyond_the_paper_degrades_with_a_reason(tmp_path: Path, case: str) -> N
     else:
         raw = raw.drop(columns=["trial"])
     raw.to_csv(tmp_path / "trials.csv", index=False)
-    md = (build_report(tmp_path) / "report.md").read_text()
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        md = (build_report(tmp_path) / "report.md").read_text()
+    assert not [w for w in seen if "ylim" in str(w.message)]  # e.g. a log axis from 0
     section = md.split("## Beyond the paper's tests")[1].split("## Figures")[0]
     expected = {
         "one_method": ["No GLM: the GLM needs at least two methods",
