@@ -36,9 +36,7 @@ PAD = 3  # region bounds reach 3 beyond the candidate in rotated coordinates
 
 def table_shape(half: int) -> tuple[int, int]:
     """Shape of the binned tables for candidate windows of half-width ``half``."""
-    # Span of the candidates' a0 (their square's diagonal; a window of one cell still leaves
-    # room for its band centre, one cell away) + padding + two open bins + leading zero.
-    n = 4 * max(half, 1) + 1 + 2 * PAD + 2 + 1
+    n = 4 * half + 1 + 2 * PAD + 2 + 1  # span of a0 + padding + two open bins + leading zero
     return (n, n)
 
 
@@ -48,9 +46,9 @@ def rotated_span(
 ) -> tuple[int, int]:
     """Lowest exactly-binned rotated coordinates (a_lo, b_lo) for these candidates: around each
     candidate's own cell, or for one in the authors' edge band around its window's centre
-    (whose closed-form regions its sums are, ``candidate_regions.prepare_band``). The centres
-    lie in the candidates' square (or next to a one-cell window), so the span fits
-    ``table_shape``."""
+    (whose closed-form regions its sums are, ``candidate_regions.prepare_band``). Those
+    centres lie in the candidates' square (a one-cell window has one point either way), so
+    the span fits ``table_shape``."""
     a_min = b_min = 1 << 30
     for k in range(n):
         iy = cand_iy[k]

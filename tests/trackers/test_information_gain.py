@@ -471,3 +471,43 @@ def test_naive_float64_bernoulli_formula_is_the_inaccurate_one() -> None:
     fast = C.bernoulli_direct(q, kern) - categorical_kl_direct(q, kern)
     assert abs(fast - accurate) <= 1e-9 * abs(accurate)
     assert abs(naive - accurate) > 1e-3 * abs(fast - accurate)  # naive is far worse
+
+
+@pytest.mark.parametrize("case", ["north_row", "corner_cell"])
+def test_fast_ig_equals_brute_force_with_land_around_the_edge_band(case: str) -> None:
+    """Land leaves only the north row of the candidate window, or only the north-east corner
+    cell: the band candidates' window centres lie outside the remaining candidates' rotated
+    span (by two cells in the corner), which must then include them."""
+    grid = Grid(100, 50, 5.0)
+    ny, nx = grid.shape
+    land = np.zeros(grid.shape, dtype=bool)
+    if case == "north_row":
+        land[ny - 12 : ny - 1, 20:80] = True
+        boat, n_water = (ny - 1, 50), 11
+    else:
+        land[ny - 12 :, nx - 12 :] = True
+        land[ny - 1, nx - 1] = False
+        boat, n_water = (ny - 1, nx - 1), 1
+    rng = np.random.default_rng(11)
+    belief = rng.random(grid.shape) ** 3
+    belief[land] = 0.0
+    trs = {}
+    for method in ("proposed", "cimb"):
+        ctx = TrackerContext(**{**context(grid).__dict__, "land": land})
+        tr = make_tracker(method, ctx)
+        tr.set_state(belief, (-100.0, 30.0), grid.centre(*boat))
+        trs[method] = tr
+    iy, ix = trs["proposed"].candidates()
+    assert np.all(iy == ny - 1) and len(iy) == n_water
+    compare(trs, brute_force(trs["proposed"], package_kernel))
+
+
+@pytest.mark.parametrize("iy,ix", [(49, 50), (48, 99), (49, 99), (20, 98)])
+def test_fast_ig_equals_brute_force_one_cell_window_in_the_band(iy: int, ix: int) -> None:
+    """A one-cell candidate window in the band: its window's centre is a cell away, outside
+    the candidates' own span (the tables leave room for it)."""
+    grid = Grid(100, 50, 5.0)
+    rng = np.random.default_rng(iy + ix)
+    trs = trackers_at(grid, make_belief("random", grid, rng), iy, ix, (0.0, 0.0), "authors", 1)
+    assert len(trs["proposed"].candidates()[0]) == 1
+    compare(trs, brute_force(trs["proposed"], package_kernel))
