@@ -140,17 +140,11 @@ def _compiled_markers(names: list[str]) -> list[Path]:
 
 
 def _numba_indexes() -> list[Path]:
-    """numba's cache indexes (``*.nbi``) of this package's kernels, where numba keeps them:
-    under NUMBA_CACHE_DIR when it is set, else in ``__pycache__`` beside each source file."""
-    import os
+    """numba's cache indexes (``*.nbi``) of this package's kernels, where numba keeps them
+    (``kernel_cache.cache_files``)."""
+    from sourcetrack.kernel_cache import cache_files
 
-    import sourcetrack
-
-    package = Path(sourcetrack.__file__).parent
-    cache = os.environ.get("NUMBA_CACHE_DIR")
-    if cache:
-        return sorted(p for p in Path(cache).rglob("*.nbi") if package.name in p.parts)
-    return sorted(package.rglob("__pycache__/*.nbi"))
+    return cache_files(suffixes=(".nbi",))
 
 
 def kernels_compiled(names: list[str]) -> bool:
