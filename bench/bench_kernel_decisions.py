@@ -6,7 +6,8 @@
 
 Runs scenario a, b and c from both starts (seed 0) with each method, keeps the tracker's state
 (belief, position, last hit, flow) at every ``--every``-th decision, then times the decision
-alone on those states: CPU time (``time.process_time``, less disturbed than the wall clock on
+alone (as ``next_waypoint`` makes it, CIMB pruning the candidates that cannot win) on those
+states: CPU time (``time.process_time``, less disturbed than the wall clock on
 a shared machine), best of ``--reps`` per trial, printed per trial and as the mean per
 decision, with the share of decisions that have edge-band candidates (the authors' rule; their
 region data come from cached flood fills). ``--save FILE`` writes the winner, the information
@@ -56,12 +57,13 @@ def record(method: str, scenario: str, start: int, every: int, plumes: str) -> l
 
 
 def replay(method: str, scenario: str, states: list[tuple], reps: int):
-    """(best CPU seconds over the states, band decisions, per-state winner / IG / KL)."""
+    """(best CPU seconds over the states, band decisions, per-state winner / IG / KL, how
+    many pruned decisions picked another winner than scoring every candidate)."""
     sc = load_scenario(REPO / "scenarios" / f"{scenario}.yaml")
     tracker = build_session(sc, sc.start(1), method).tracker
     best = np.inf
     outputs = []
-    band = 0
+    band = mismatch = 0
     for rep in range(reps):
         spent = 0.0
         for belief, position, last_hit, flow in states:
@@ -69,14 +71,16 @@ def replay(method: str, scenario: str, states: list[tuple], reps: int):
             tracker.position_xy, tracker.last_hit_xy = position, last_hit
             tracker.orient(flow)
             t0 = time.process_time()
-            k = tracker._evaluate()
+            k = tracker._evaluate(prune=True)  # what next_waypoint runs
             spent += time.process_time() - t0
             if rep == 0:
+                k_full = tracker._evaluate()  # every candidate scored, for --save / --check
+                mismatch += int(k != k_full)
                 n = tracker._job.n
                 band += int(not tracker._regular[:n].all())
-                outputs.append((k, tracker._ig[:n].copy(), tracker._kl[:n].copy()))
+                outputs.append((k_full, tracker._ig[:n].copy(), tracker._kl[:n].copy()))
         best = min(best, spent)
-    return best, band, outputs
+    return best, band, outputs, mismatch
 
 
 def _same(a: np.ndarray | None, b: np.ndarray) -> bool:
@@ -94,7 +98,7 @@ def main() -> None:
     args = ap.parse_args()
     saved = {}
     reference = dict(np.load(args.check)) if args.check else None
-    differ = winners = 0
+    differ = winners = pruned_differ = 0
     worst = 0.0  # largest |Δ IG| / max IG of one decision
     print("| method | trial | decisions | with band | µs per decision (CPU) |")
     print("|---|---|---|---|---|")
@@ -104,7 +108,8 @@ def main() -> None:
             for start in (1, 2):
                 states = record(method, scenario, start, args.every, args.plumes)
                 replay(method, scenario, states[:2], 1)  # compiled kernels loaded
-                spent, band, outputs = replay(method, scenario, states, args.reps)
+                spent, band, outputs, mismatch = replay(method, scenario, states, args.reps)
+                pruned_differ += mismatch
                 total_s += spent
                 total_n += len(states)
                 print(f"| {method} | {scenario}-{start} | {len(states)} | {band} "
@@ -125,6 +130,8 @@ def main() -> None:
                             scale = float(np.max(np.abs(ref_ig))) or 1.0
                             worst = max(worst, float(np.max(np.abs(ig - ref_ig))) / scale)
         print(f"| {method} | all | {total_n} | | {total_s / total_n * 1e6:.1f} |")
+    print(f"\npruned decisions (next_waypoint's) whose winner differs from scoring every "
+          f"candidate: {pruned_differ}")  # fmt: skip
     if args.save:
         np.savez(args.save, **saved)
     if reference is not None:

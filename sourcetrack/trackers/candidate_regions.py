@@ -19,7 +19,7 @@ which the kernel methods differ.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
@@ -63,6 +63,10 @@ class RegionJob:
     a_lo: int = 0  # binned-table origin in rotated coordinates (region_sums.rotated_span)
     b_lo: int = 0
     band: BandSet | None = None  # the edge-band candidates' label runs (when there are any)
+    # Only the winner is needed (``next_waypoint``): a divergence may leave out[k] = −inf for
+    # a candidate it proves can neither win nor tie, from the hit probabilities ``p_hit``.
+    prune: bool = False
+    p_hit: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
 class Divergence:

@@ -30,6 +30,7 @@ from numba import njit
 
 from sourcetrack.trackers.base import register
 from sourcetrack.trackers.candidate_regions import RegionJob
+from sourcetrack.trackers.candidate_selection import TIE_RTOL
 from sourcetrack.trackers.categorical_kl import (
     CategoricalKL,
     categorical_kl_regions,
@@ -46,6 +47,7 @@ from sourcetrack.trackers.region_sums import outer_bounds, row_bin_runs, table_s
 
 N_MAX = 12  # highest power of the series (series_orders spells out its 11 thresholds)
 TOL = 1e-15  # relative truncation bound of the series
+BOUND_RTOL = 1e-9  # margin on the pruning bounds, far above their rounding
 
 
 def _u_max_table() -> np.ndarray:
@@ -204,6 +206,232 @@ def binned_powers(
 
 
 @njit(cache=True)
+def regular_term(
+    k: int,
+    q: np.ndarray,
+    a_lo: int,
+    b_lo: int,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+    S: np.ndarray,
+    T: np.ndarray,
+    m: int,
+    heavy: np.ndarray,
+    nh: int,
+    part_or: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """out[k, o] += the second term of closed-form candidate k, both outcomes.
+
+    The 16 outer regions' series region by region: the region's power sums read from the
+    tables as the series needs them, the two outcomes' sums side by side in registers, each
+    adding its terms in power order from 0.0 (an empty region adds cf·dⁿ·0.0); then the 9
+    window cells and the heavy cells exactly. ``part_or`` (2, N_REGIONS): work array.
+    """
+    ny, nx = q.shape
+    last = T.shape[0] - 2  # the tables' upper open bin
+    iy = cand_iy[k]
+    ix = cand_ix[k]
+    ia = iy - ix + nx - 1 - a_lo + 1
+    ib = iy + ix - b_lo + 1
+    for r in range(N_WINDOW, N_REGIONS):
+        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+        empty = ia0 > ia1 or ib0 > ib1
+        d0 = S[k, 0, r] - 1.0
+        d1 = S[k, 1, r] - 1.0
+        dn0 = d0 * d0
+        dn1 = d1 * d1
+        part0 = 0.0
+        part1 = 0.0
+        for p in range(m):
+            t = 0.0 if empty else ((T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p])
+                                   - (T[ia1 + 1, ib0, p] - T[ia0, ib0, p]))
+            cf = COEF[p + 2]
+            part0 += cf * dn0 * t
+            dn0 *= d0
+            part1 += cf * dn1 * t
+            dn1 *= d1
+        part_or[0, r] = part0
+        part_or[1, r] = part1
+    for o in range(2):
+        acc = 0.0
+        for r in range(N_WINDOW, N_REGIONS):
+            acc += part_or[o, r]
+        for dr in range(-1, 2):
+            rr = iy + dr
+            if rr < 0 or rr >= ny:
+                continue
+            for dc in range(-1, 2):
+                cc = ix + dc
+                if cc < 0 or cc >= nx:
+                    continue
+                acc += cell_term(q[rr, cc], S[k, o, (dr + 1) * 3 + (dc + 1)])
+        for h in range(nh):
+            hr = heavy[h] // nx
+            hc = heavy[h] % nx
+            dr = hr - iy
+            dc = hc - ix
+            if -1 <= dr <= 1 and -1 <= dc <= 1:
+                continue  # window cells are done above
+            acc += cell_term(q[hr, hc], S[k, o, region_label(dr, dc)])
+        out[k, o] += acc
+
+
+@njit(cache=True)
+def band_term(
+    k: int,
+    q: np.ndarray,
+    S: np.ndarray,
+    band_slot: np.ndarray,
+    band_labels: np.ndarray,
+    band_centre: np.ndarray,
+    band_region_label: np.ndarray,
+    T: np.ndarray,
+    need: np.ndarray,
+    ratio: np.ndarray,
+    order: int,
+    a_lo: int,
+    b_lo: int,
+    heavy: np.ndarray,
+    nh: int,
+    band_T: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """out[k, o] += the second term of edge-band candidate k, both outcomes.
+
+    Its labels are unions of the closed-form regions around its window's centre, so a
+    label's power sums are those regions' (the tables for the outer ones, the centre's window
+    cells directly), added in region order; every label goes through the series, the heavy
+    cells exactly.
+    """
+    ny, nx = q.shape
+    last = T.shape[0] - 2
+    m = order - 1
+    j = band_slot[k]
+    cy = band_centre[j, 0]
+    cx = band_centre[j, 1]
+    ia = cy - cx + nx - 1 - a_lo + 1
+    ib = cy + cx - b_lo + 1
+    band_T[:, :m] = 0.0
+    for r in range(N_REGIONS):
+        lab = band_region_label[j, r]
+        if lab < 0:
+            continue
+        if r < N_WINDOW:
+            rr = cy + r // 3 - 1
+            cc = cx + r % 3 - 1
+            nd = need[rr, cc]
+            if nd != 0 and nd <= order:
+                rt = ratio[rr, cc]
+                t = q[rr, cc] * rt
+                for p in range(nd - 1):
+                    band_T[lab, p] += t
+                    t *= rt
+            continue
+        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+        if ia0 > ia1 or ib0 > ib1:
+            continue
+        for p in range(m):
+            band_T[lab, p] += ((T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p])
+                               - (T[ia1 + 1, ib0, p] - T[ia0, ib0, p]))
+    labels = band_labels[j]
+    for o in range(2):
+        acc = 0.0
+        for r in range(N_REGIONS):
+            d = S[k, o, r] - 1.0
+            dn = d * d
+            part = 0.0
+            for p in range(m):
+                part += COEF[p + 2] * dn * band_T[r, p]
+                dn *= d
+            acc += part
+        for h in range(nh):
+            hr = heavy[h] // nx
+            hc = heavy[h] % nx
+            acc += cell_term(q[hr, hc], S[k, o, labels[hr, hc]])
+        out[k, o] += acc
+
+
+@njit(cache=True)
+def second_term_bounds(
+    k: int,
+    q: np.ndarray,
+    a_lo: int,
+    b_lo: int,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+    S: np.ndarray,
+    T: np.ndarray,
+    need: np.ndarray,
+    order: int,
+    heavy: np.ndarray,
+    nh: int,
+) -> tuple[float, float]:
+    """Upper bounds of closed-form candidate k's second term, both outcomes.
+
+    φ(u) ≤ u² for every u ≤ 1 (the series' coefficients 1/(n(n − 1)) add up to 1, and for
+    u < 0 its terms alternate), and u ≤ 1 since p = s·q ≤ 1, so a light cell's term is at
+    most (1 − q)u² = q²(s − 1)²/(1 − q): a region's is (s_R − 1)² times its first power sum,
+    which the tables hold. The window's light cells are bounded the same way, the heavy
+    cells are exact; the tables' rounding (≤ (cells + bins)·2ε of their total per region)
+    is added.
+    """
+    ny, nx = q.shape
+    last = T.shape[0] - 2
+    nb = T.shape[0] - 1
+    slack = (ny * nx + nb * nb) * 2.3e-16 * abs(T[nb, nb, 0])
+    iy = cand_iy[k]
+    ix = cand_ix[k]
+    ia = iy - ix + nx - 1 - a_lo + 1
+    ib = iy + ix - b_lo + 1
+    b0 = 0.0
+    b1 = 0.0
+    for r in range(N_WINDOW, N_REGIONS):
+        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+        if ia0 > ia1 or ib0 > ib1:
+            continue
+        t = ((T[ia1 + 1, ib1 + 1, 0] - T[ia0, ib1 + 1, 0])
+             - (T[ia1 + 1, ib0, 0] - T[ia0, ib0, 0]))  # fmt: skip
+        t = (t if t > 0.0 else 0.0) + slack
+        d0 = S[k, 0, r] - 1.0
+        d1 = S[k, 1, r] - 1.0
+        b0 += d0 * d0 * t
+        b1 += d1 * d1 * t
+    for dr in range(-1, 2):
+        rr = iy + dr
+        if rr < 0 or rr >= ny:
+            continue
+        for dc in range(-1, 2):
+            cc = ix + dc
+            if cc < 0 or cc >= nx:
+                continue
+            v = q[rr, cc]
+            w = (dr + 1) * 3 + (dc + 1)
+            if v <= 0.0 or v >= 1.0:
+                continue  # the exact term is 0
+            if need[rr, cc] > order:
+                b0 += cell_term(v, S[k, 0, w])
+                b1 += cell_term(v, S[k, 1, w])
+                continue
+            c2 = v * v / (1.0 - v)
+            d0 = S[k, 0, w] - 1.0
+            d1 = S[k, 1, w] - 1.0
+            b0 += d0 * d0 * c2
+            b1 += d1 * d1 * c2
+    for h in range(nh):
+        hr = heavy[h] // nx
+        hc = heavy[h] % nx
+        dr = hr - iy
+        dc = hc - ix
+        if -1 <= dr <= 1 and -1 <= dc <= 1:
+            continue  # window cells are done above
+        lab = region_label(dr, dc)
+        b0 += cell_term(q[hr, hc], S[k, 0, lab])
+        b1 += cell_term(q[hr, hc], S[k, 1, lab])
+    return b0, b1
+
+
+@njit(cache=True)
 def bernoulli_second_term(
     q: np.ndarray,
     a_lo: int,
@@ -223,15 +451,23 @@ def bernoulli_second_term(
     ratio: np.ndarray,
     heavy: np.ndarray,
     band_T: np.ndarray,
+    prune: bool,
+    p_hit: np.ndarray,
+    bound: np.ndarray,
     out: np.ndarray,
-) -> tuple[int, int]:
-    """out[k, o] += Σ_i (1 − q_i)φ(u_i) for every candidate (closed-form and edge-band).
+) -> tuple[int, int, int]:
+    """out[k, o] += Σ_i (1 − q_i)φ(u_i) for every candidate (closed-form and edge-band);
+    ``out`` holds the first term (``categorical_kl_regions`` without offset) on entry.
 
     ``band_centre``, ``band_region_label``: the band candidates' closed-form regions
     (``kernel_work.BandSet``); ``band_T`` (N_REGIONS, N_MAX − 1): work array for one band
-    candidate's power sums per label.
+    candidate's power sums per label. ``prune``: only the winner of the gain
+    p·D_hit + (1 − p)·D_miss (``p_hit``: p) is needed; a closed-form candidate whose upper
+    bound (``second_term_bounds``; ``bound``: work array ≥ n) cannot reach the tie band of
+    the best exact gain is left out, its out[k] −inf. The gains computed are the same to the
+    bit either way.
 
-    Returns (series order N, number of heavy cells) for diagnostics.
+    Returns (series order N, number of heavy cells, candidates computed exactly).
     """
     ny, nx = q.shape
     n_reg = 0
@@ -246,7 +482,7 @@ def bernoulli_second_term(
                     if d > sigma:
                         sigma = d
     if n_reg == 0:
-        return 0, 0
+        return 0, 0, 0
     # Series order each cell needs (and how many cells need more than each order).
     above = np.zeros(N_MAX + 1, dtype=np.int64)
     series_orders(q, sigma, need, ratio, above)
@@ -270,109 +506,56 @@ def bernoulli_second_term(
             nh += 1
     binned_powers(q, need, ratio, order, a_lo, b_lo, T)
     m = order - 1
-    # Series of the 16 outer regions, region by region: the region's power sums read from the
-    # tables as the series needs them, the two outcomes' sums side by side in registers, each
-    # adding its terms in power order from 0.0 (an empty region adds cf·dⁿ·0.0, as before).
-    last = T.shape[0] - 2  # the tables' upper open bin
     part_or = np.empty((2, N_REGIONS))
+    for k in range(n):  # edge-band candidates: always exactly
+        if band_slot[k] >= 0:
+            band_term(k, q, S, band_slot, band_labels, band_centre, band_region_label, T, need,
+                      ratio, order, a_lo, b_lo, heavy, nh, band_T, out)  # fmt: skip
+    if not prune:
+        for k in range(n):
+            if regular[k]:
+                regular_term(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, m, heavy, nh, part_or, out)
+        return order, nh, n
+    # Only the winner is needed: the closed-form candidates in decreasing order of an upper
+    # bound of their gain (``second_term_bounds``), exactly until no bound can reach the best
+    # gain's tie band; the rest get −inf (they can neither win nor tie).
+    best = -np.inf
+    n_exact = 0
     for k in range(n):
         if not regular[k]:
-            continue
-        iy = cand_iy[k]
-        ix = cand_ix[k]
-        ia = iy - ix + nx - 1 - a_lo + 1
-        ib = iy + ix - b_lo + 1
-        for r in range(N_WINDOW, N_REGIONS):
-            ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
-            empty = ia0 > ia1 or ib0 > ib1
-            d0 = S[k, 0, r] - 1.0
-            d1 = S[k, 1, r] - 1.0
-            dn0 = d0 * d0
-            dn1 = d1 * d1
-            part0 = 0.0
-            part1 = 0.0
-            for p in range(m):
-                t = 0.0 if empty else ((T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p])
-                                       - (T[ia1 + 1, ib0, p] - T[ia0, ib0, p]))
-                cf = COEF[p + 2]
-                part0 += cf * dn0 * t
-                dn0 *= d0
-                part1 += cf * dn1 * t
-                dn1 *= d1
-            part_or[0, r] = part0
-            part_or[1, r] = part1
-        for o in range(2):
-            acc = 0.0
-            for r in range(N_WINDOW, N_REGIONS):
-                acc += part_or[o, r]
-            for dr in range(-1, 2):
-                rr = iy + dr
-                if rr < 0 or rr >= ny:
-                    continue
-                for dc in range(-1, 2):
-                    cc = ix + dc
-                    if cc < 0 or cc >= nx:
-                        continue
-                    acc += cell_term(q[rr, cc], S[k, o, (dr + 1) * 3 + (dc + 1)])
-            for h in range(nh):
-                hr = heavy[h] // nx
-                hc = heavy[h] % nx
-                dr = hr - iy
-                dc = hc - ix
-                if -1 <= dr <= 1 and -1 <= dc <= 1:
-                    continue  # window cells are done above
-                acc += cell_term(q[hr, hc], S[k, o, region_label(dr, dc)])
-            out[k, o] += acc
-    # Edge-band candidates: their labels are unions of the closed-form regions around their
-    # window's centre, so a label's power sums are those regions' (the tables for the outer
-    # ones, the centre's window cells directly), added in region order.
+            n_exact += 1
+            v = p_hit[k] * out[k, 0] + (1.0 - p_hit[k]) * out[k, 1]
+            if v > best:
+                best = v
     for k in range(n):
-        j = band_slot[k]
-        if j < 0:
-            continue
-        cy = band_centre[j, 0]
-        cx = band_centre[j, 1]
-        ia = cy - cx + nx - 1 - a_lo + 1
-        ib = cy + cx - b_lo + 1
-        band_T[:, :m] = 0.0
-        for r in range(N_REGIONS):
-            lab = band_region_label[j, r]
-            if lab < 0:
-                continue
-            if r < N_WINDOW:
-                rr = cy + r // 3 - 1
-                cc = cx + r % 3 - 1
-                nd = need[rr, cc]
-                if nd != 0 and nd <= order:
-                    rt = ratio[rr, cc]
-                    t = q[rr, cc] * rt
-                    for p in range(nd - 1):
-                        band_T[lab, p] += t
-                        t *= rt
-                continue
-            ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
-            if ia0 > ia1 or ib0 > ib1:
-                continue
-            for p in range(m):
-                band_T[lab, p] += ((T[ia1 + 1, ib1 + 1, p] - T[ia0, ib1 + 1, p])
-                                   - (T[ia1 + 1, ib0, p] - T[ia0, ib0, p]))
-        labels = band_labels[j]
-        for o in range(2):
-            acc = 0.0
-            for r in range(N_REGIONS):
-                d = S[k, o, r] - 1.0
-                dn = d * d
-                part = 0.0
-                for p in range(m):
-                    part += COEF[p + 2] * dn * band_T[r, p]
-                    dn *= d
-                acc += part
-            for h in range(nh):
-                hr = heavy[h] // nx
-                hc = heavy[h] % nx
-                acc += cell_term(q[hr, hc], S[k, o, labels[hr, hc]])
-            out[k, o] += acc
-    return order, nh
+        if regular[k]:
+            b0, b1 = second_term_bounds(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, need, order,
+                                        heavy, nh)  # fmt: skip
+            bound[k] = p_hit[k] * (out[k, 0] + b0) + (1.0 - p_hit[k]) * (out[k, 1] + b1)
+        else:
+            bound[k] = -np.inf
+    while True:
+        top = -1
+        top_bound = -np.inf
+        for k in range(n):
+            if bound[k] > top_bound:
+                top_bound = bound[k]
+                top = k
+        if top < 0:
+            break
+        if top_bound * (1.0 + BOUND_RTOL) < best - TIE_RTOL * max(abs(best), 1e-300):
+            break  # every bound left is ≤ this one
+        bound[top] = -np.inf
+        regular_term(top, q, a_lo, b_lo, cand_iy, cand_ix, S, T, m, heavy, nh, part_or, out)
+        n_exact += 1
+        v = p_hit[top] * out[top, 0] + (1.0 - p_hit[top]) * out[top, 1]
+        if v > best:
+            best = v
+    for k in range(n):
+        if bound[k] > -np.inf:  # pruned
+            out[k, 0] = -np.inf
+            out[k, 1] = -np.inf
+    return order, nh, n_exact
 
 
 class BernoulliKL(CategoricalKL):
@@ -392,18 +575,20 @@ class BernoulliKL(CategoricalKL):
         self._no_band = (np.zeros((0, 2), dtype=np.int64), np.zeros((0, N_REGIONS), dtype=np.int64))
         for a in self._no_band:
             a.flags.writeable = False
-        self.last_order = 0  # series order and heavy-cell count of the last call
+        self._bound = np.empty(n_candidates)
+        self.last_order = 0  # series order, heavy cells, candidates computed exactly (last call)
         self.last_heavy = 0
+        self.last_exact = 0
 
     def regions(self, job: RegionJob, out: np.ndarray) -> None:
         # Σ_R M φ(1 − s) without the (Σp − Σq) offset: it cancels against the second term's.
         categorical_kl_regions(job.regular, job.M, job.S, job.LS, job.n, 0.0, out)
         band = job.band
         centre, region_label = self._no_band if band is None else (band.centre, band.region_label)
-        self.last_order, self.last_heavy = bernoulli_second_term(
+        self.last_order, self.last_heavy, self.last_exact = bernoulli_second_term(
             job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n, job.regular, job.M,
             job.S, job.band_slot, job.band_labels, centre, region_label, self._T, self._need,
-            self._ratio, self._heavy, self._band_T, out,
+            self._ratio, self._heavy, self._band_T, job.prune, job.p_hit, self._bound, out,
         )  # fmt: skip
 
 

@@ -190,7 +190,7 @@ class KernelTracker(GridBelief):
         self._no_band_labels.flags.writeable = False
         self._job = RegionJob(
             self._belief, self._cand_iy, self._cand_ix, 0, self._regular, self._M, self._S,
-            self._LS, self._band_slot, self._no_band_labels,
+            self._LS, self._band_slot, self._no_band_labels, p_hit=self._pc,
         )  # fmt: skip
         self.divergence = self.divergence_cls()
         self.divergence.setup(g.shape, nc, self.half)
@@ -255,7 +255,7 @@ class KernelTracker(GridBelief):
 
     def next_waypoint(self) -> tuple[float, float]:
         """Centre (x, y) in metres of the candidate cell with the largest information gain."""
-        k = self._evaluate()
+        k = self._evaluate(prune=True)
         if k < 0:
             raise RuntimeError("information gain is not finite for any candidate")
         return self.grid.centre(int(self._cand_iy[k]), int(self._cand_ix[k]))
@@ -318,8 +318,10 @@ class KernelTracker(GridBelief):
         self._cand_ix[:m] = self._cand_ix[keep]
         return m
 
-    def _evaluate(self) -> int:
-        """Score every candidate into the work arrays; return the winner's index."""
+    def _evaluate(self, prune: bool = False) -> int:
+        """Score every candidate into the work arrays; return the winner's index. ``prune``:
+        only the winner is needed, so the divergence may skip candidates it proves cannot win
+        or tie (their gains are then −inf here; ``information_gain`` scores all)."""
         g = self.grid
         iy0, ix0 = g.cell_of(*self.position_xy)
         # Without land the candidates are filled in the compiled call (-1); with land here.
@@ -333,7 +335,7 @@ class KernelTracker(GridBelief):
             self._w, self._lw, self._vals, self._lvals, self._band_slot,
         )  # fmt: skip
         job = self._job
-        job.n, job.a_lo, job.b_lo, job.defect = n, a_lo, b_lo, defect
+        job.n, job.a_lo, job.b_lo, job.defect, job.prune = n, a_lo, b_lo, defect, prune
         job.band_labels = self._no_band_labels
         job.band = None
         if n_band:

@@ -259,3 +259,61 @@ def test_edge_band_masses_are_the_exact_sums_over_their_labels(start) -> None:
         m = tr._M[k]
         assert np.all(np.abs(m - exact) <= 4e-16 * exact + 1e-30), (j, m - exact)
         assert math.fsum(m.tolist()) == pytest.approx(1.0, abs=4e-16)
+
+
+def pruned_and_full(tr: KernelTracker) -> tuple[int, np.ndarray, int, np.ndarray]:
+    """(winner, gains) of the decision with pruning (next_waypoint's) and without."""
+    k_pruned = tr._evaluate(prune=True)
+    ig_pruned = tr._ig[: tr._job.n].copy()
+    k_full = tr._evaluate()
+    return k_pruned, ig_pruned, k_full, tr._ig[: tr._job.n].copy()
+
+
+@pytest.mark.parametrize("start", [(60.0, 60.0), (240.0, 120.0), (-240.0, -120.0)])
+def test_pruned_decisions_pick_the_full_decisions_winner(start) -> None:
+    """CIMB's next_waypoint computes only the candidates whose gain bound reaches the best
+    gain's tie band: the same winner as scoring every candidate, and the same gains to the
+    bit for the candidates it computes, over a whole synthetic search (interior, the edge
+    band, a corner)."""
+    tr = make_tracker("cimb", ctx(start=start))
+    rng = np.random.default_rng(abs(int(start[0])))
+    pos = np.array(start)
+    computed = []
+    for _ in range(150):
+        tr.update(tuple(pos), float(rng.random() < 0.3) * 0.5)
+        k_pruned, ig_pruned, k_full, ig_full = pruned_and_full(tr)
+        assert k_pruned == k_full
+        done = np.isfinite(ig_pruned)
+        assert np.array_equal(ig_pruned[done], ig_full[done])
+        assert np.all(ig_full[~done] < ig_full[k_full])  # pruned: below the winner
+        computed.append(int(done.sum()))
+        wp = np.array(tr.next_waypoint())
+        pos = pos + 0.5 * (wp - pos) + rng.normal(0, 1.0, 2)
+    assert np.median(computed) < 0.5 * len(ig_full)  # the pruning does prune
+
+
+@pytest.mark.parametrize("kind", ["random", "heavy-tailed", "concentrated", "with-zeros"])
+def test_second_term_bounds_hold(kind: str) -> None:
+    """``second_term_bounds`` ≥ the exact second term of every closed-form candidate, both
+    outcomes, at interior and edge positions."""
+    from sourcetrack.trackers import cimb as C
+    from sourcetrack.trackers.categorical_kl import categorical_kl_regions
+    from tests.trackers.test_information_gain import make_belief
+
+    rng = np.random.default_rng(len(kind))
+    for iy, ix in [(25, 50), (0, 0), (49, 3), (10, 97), (44, 93)]:
+        tr = make_tracker("cimb", ctx())
+        tr.set_state(make_belief(kind, GRID, rng), (rng.uniform(-250, 250), 0.0),
+                     GRID.centre(iy, ix))  # fmt: skip
+        tr._evaluate()
+        job, d = tr._job, tr.divergence
+        first = np.zeros((job.n, 2))
+        categorical_kl_regions(job.regular, job.M, job.S, job.LS, job.n, 0.0, first)
+        second = tr._kl[: job.n] - first
+        for k in np.flatnonzero(job.regular[: job.n]):
+            bounds = C.second_term_bounds(
+                int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, d._T,
+                d._need, d.last_order, d._heavy, d.last_heavy,
+            )  # fmt: skip
+            for o in range(2):
+                assert bounds[o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
