@@ -206,6 +206,40 @@ def binned_powers(
 
 
 @njit(cache=True)
+def binned_first_power(q: np.ndarray, a_lo: int, b_lo: int, T: np.ndarray) -> None:
+    """T[:, :, 0] = binned rotated prefix sums of q²/(1 − q) over every cell with 0 < q < 1
+    (light and heavy alike): what ``second_term_bounds`` needs before any series order is
+    chosen (``bernoulli_second_term``'s first look)."""
+    ny, nx = q.shape
+    nb = T.shape[0] - 1
+    T[:, :, 0] = 0.0
+    tf = T.reshape(((nb + 1) * (nb + 1), T.shape[2]))
+    runs = np.empty((6, 3), dtype=np.int64)
+    for r in range(ny):
+        n_runs = row_bin_runs(r, nx, a_lo, b_lo, nb, runs)
+        for s in range(n_runs):
+            flat = runs[s, 1]
+            step = runs[s, 2]
+            acc = tf[flat, 0]
+            for c in range(runs[s, 0], runs[s + 1, 0]):
+                v = q[r, c]
+                t = v * v / (1.0 - v) if 0.0 < v < 1.0 else 0.0
+                if step == 0:
+                    acc += t
+                else:
+                    tf[flat, 0] += t
+                flat += step
+            if step == 0:
+                tf[flat, 0] = acc
+    for a in range(1, nb + 1):
+        for b in range(2, nb + 1):
+            T[a, b, 0] += T[a, b - 1, 0]
+    for a in range(2, nb + 1):
+        for b in range(1, nb + 1):
+            T[a, b, 0] += T[a - 1, b, 0]
+
+
+@njit(cache=True)
 def regular_term(
     k: int,
     q: np.ndarray,
@@ -432,6 +466,58 @@ def second_term_bounds(
 
 
 @njit(cache=True)
+def first_look(
+    q: np.ndarray,
+    a_lo: int,
+    b_lo: int,
+    cand_iy: np.ndarray,
+    cand_ix: np.ndarray,
+    n: int,
+    regular: np.ndarray,
+    S: np.ndarray,
+    T: np.ndarray,
+    need: np.ndarray,
+    heavy: np.ndarray,
+    p_hit: np.ndarray,
+    bound: np.ndarray,
+    out: np.ndarray,
+) -> bool:
+    """Whether the winner is settled before any series: the second term is ≥ 0, so the
+    first term (``out`` on entry) bounds each gain from below, and ``second_term_bounds``
+    over every cell (``binned_first_power``; ``need`` set to 0: no heavy cells) from above.
+    If the best lower bound clears every other candidate's upper bound and the tie band
+    (TIE_RTOL, with a BOUND_RTOL margin each side), that candidate wins whatever the series
+    give: the others get −inf and it keeps its lower bound. Otherwise ``bound`` holds every
+    candidate's upper bound for the exact pass. Closed-form candidates only."""
+    binned_first_power(q, a_lo, b_lo, T)
+    need[:, :] = 0  # every cell bounded through the table, none exactly
+    top = -1
+    low = -np.inf
+    for k in range(n):
+        v = p_hit[k] * out[k, 0] + (1.0 - p_hit[k]) * out[k, 1]
+        if v > low:
+            low = v
+            top = k
+    if top < 0:
+        return False
+    high = -np.inf
+    for k in range(n):
+        b0, b1 = second_term_bounds(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, need, 0, heavy, 0)
+        v = p_hit[k] * (out[k, 0] + b0) + (1.0 - p_hit[k]) * (out[k, 1] + b1)
+        bound[k] = v
+        if k != top and v > high:
+            high = v
+    settled = low * (1.0 - BOUND_RTOL) - TIE_RTOL * max(abs(low), 1e-300) > high * (
+        1.0 + BOUND_RTOL)
+    if settled:
+        for k in range(n):
+            if k != top:
+                out[k, 0] = -np.inf
+                out[k, 1] = -np.inf
+    return settled
+
+
+@njit(cache=True)
 def bernoulli_second_term(
     q: np.ndarray,
     a_lo: int,
@@ -483,6 +569,16 @@ def bernoulli_second_term(
                         sigma = d
     if n_reg == 0:
         return 0, 0, 0
+    looked = False  # bound[] already holds the first look's bounds
+    if prune:  # without edge-band candidates: first look whether the bounds settle it
+        for k in range(n):
+            if not regular[k]:
+                break
+        else:
+            looked = True
+            if first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, T, need, heavy,
+                          p_hit, bound, out):  # fmt: skip
+                return 0, 0, 0
     # Series order each cell needs (and how many cells need more than each order).
     above = np.zeros(N_MAX + 1, dtype=np.int64)
     series_orders(q, sigma, need, ratio, above)
@@ -528,12 +624,12 @@ def bernoulli_second_term(
             if v > best:
                 best = v
     for k in range(n):
-        if regular[k]:
+        if not regular[k]:
+            bound[k] = -np.inf
+        elif not looked:
             b0, b1 = second_term_bounds(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, need, order,
                                         heavy, nh)  # fmt: skip
             bound[k] = p_hit[k] * (out[k, 0] + b0) + (1.0 - p_hit[k]) * (out[k, 1] + b1)
-        else:
-            bound[k] = -np.inf
     while True:
         top = -1
         top_bound = -np.inf

@@ -261,12 +261,14 @@ def test_edge_band_masses_are_the_exact_sums_over_their_labels(start) -> None:
         assert math.fsum(m.tolist()) == pytest.approx(1.0, abs=4e-16)
 
 
-def pruned_and_full(tr: KernelTracker) -> tuple[int, np.ndarray, int, np.ndarray]:
-    """(winner, gains) of the decision with pruning (next_waypoint's) and without."""
+def pruned_and_full(tr: KernelTracker) -> tuple[int, np.ndarray, bool, int, np.ndarray]:
+    """(winner, gains, settled by the first look) of the decision with pruning (next_waypoint's),
+    then (winner, gains) without."""
     k_pruned = tr._evaluate(prune=True)
     ig_pruned = tr._ig[: tr._job.n].copy()
+    settled = tr.divergence.last_exact == 0
     k_full = tr._evaluate()
-    return k_pruned, ig_pruned, k_full, tr._ig[: tr._job.n].copy()
+    return k_pruned, ig_pruned, settled, k_full, tr._ig[: tr._job.n].copy()
 
 
 @pytest.mark.parametrize("start", [(60.0, 60.0), (240.0, 120.0), (-240.0, -120.0)])
@@ -274,28 +276,37 @@ def test_pruned_decisions_pick_the_full_decisions_winner(start) -> None:
     """CIMB's next_waypoint computes only the candidates whose gain bound reaches the best
     gain's tie band: the same winner as scoring every candidate, and the same gains to the
     bit for the candidates it computes, over a whole synthetic search (interior, the edge
-    band, a corner)."""
+    band, a corner). When the first look settles a decision (the best lower bound above
+    every other upper bound), the winner keeps its lower bound: at most its gain."""
     tr = make_tracker("cimb", ctx(start=start))
     rng = np.random.default_rng(abs(int(start[0])))
     pos = np.array(start)
     computed = []
+    n_settled = 0
     for _ in range(150):
         tr.update(tuple(pos), float(rng.random() < 0.3) * 0.5)
-        k_pruned, ig_pruned, k_full, ig_full = pruned_and_full(tr)
+        k_pruned, ig_pruned, settled, k_full, ig_full = pruned_and_full(tr)
         assert k_pruned == k_full
         done = np.isfinite(ig_pruned)
-        assert np.array_equal(ig_pruned[done], ig_full[done])
+        if settled:
+            assert np.flatnonzero(done).tolist() == [k_full]
+            assert ig_pruned[k_full] <= ig_full[k_full]
+        else:
+            assert np.array_equal(ig_pruned[done], ig_full[done])
         assert np.all(ig_full[~done] < ig_full[k_full])  # pruned: below the winner
-        computed.append(int(done.sum()))
+        computed.append(0 if settled else int(done.sum()))
+        n_settled += settled
         wp = np.array(tr.next_waypoint())
         pos = pos + 0.5 * (wp - pos) + rng.normal(0, 1.0, 2)
     assert np.median(computed) < 0.5 * len(ig_full)  # the pruning does prune
+    assert 0 < n_settled < 150 or start == (240.0, 120.0)  # (the band: never settled first)
 
 
 @pytest.mark.parametrize("kind", ["random", "heavy-tailed", "concentrated", "with-zeros"])
 def test_second_term_bounds_hold(kind: str) -> None:
     """``second_term_bounds`` ≥ the exact second term of every closed-form candidate, both
-    outcomes, at interior and edge positions."""
+    outcomes, at interior and edge positions: from the light cells' table with the heavy
+    cells exact, and as the first look uses it (every cell through ``binned_first_power``)."""
     from sourcetrack.trackers import cimb as C
     from sourcetrack.trackers.categorical_kl import categorical_kl_regions
     from tests.trackers.test_information_gain import make_belief
@@ -310,10 +321,18 @@ def test_second_term_bounds_hold(kind: str) -> None:
         first = np.zeros((job.n, 2))
         categorical_kl_regions(job.regular, job.M, job.S, job.LS, job.n, 0.0, first)
         second = tr._kl[: job.n] - first
-        for k in np.flatnonzero(job.regular[: job.n]):
-            bounds = C.second_term_bounds(
-                int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, d._T,
-                d._need, d.last_order, d._heavy, d.last_heavy,
-            )  # fmt: skip
+        regular = np.flatnonzero(job.regular[: job.n])
+        light = [C.second_term_bounds(
+            int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, d._T,
+            d._need, d.last_order, d._heavy, d.last_heavy) for k in regular]  # fmt: skip
+        # The first look's bounds: every cell through its own table, no heavy cells.
+        table = np.zeros_like(d._T)
+        C.binned_first_power(job.q, job.a_lo, job.b_lo, table)
+        none = np.zeros_like(d._need)
+        every = [C.second_term_bounds(
+            int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, table, none,
+            0, d._heavy, 0) for k in regular]  # fmt: skip
+        for k, b_light, b_every in zip(regular, light, every, strict=True):
             for o in range(2):
-                assert bounds[o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
+                assert b_light[o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
+                assert b_every[o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
