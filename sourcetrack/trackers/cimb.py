@@ -206,37 +206,18 @@ def binned_powers(
 
 
 @njit(cache=True)
-def binned_first_power(q: np.ndarray, a_lo: int, b_lo: int, T: np.ndarray) -> None:
-    """T[:, :, 0] = binned rotated prefix sums of q²/(1 − q) over every cell with 0 < q < 1
-    (light and heavy alike): what ``second_term_bounds`` needs before any series order is
-    chosen (``bernoulli_second_term``'s first look)."""
-    ny, nx = q.shape
-    nb = T.shape[0] - 1
-    T[:, :, 0] = 0.0
-    tf = T.reshape(((nb + 1) * (nb + 1), T.shape[2]))
-    runs = np.empty((6, 3), dtype=np.int64)
-    for r in range(ny):
-        n_runs = row_bin_runs(r, nx, a_lo, b_lo, nb, runs)
-        for s in range(n_runs):
-            flat = runs[s, 1]
-            step = runs[s, 2]
-            acc = tf[flat, 0]
-            for c in range(runs[s, 0], runs[s + 1, 0]):
-                v = q[r, c]
-                t = v * v / (1.0 - v) if 0.0 < v < 1.0 else 0.0
-                if step == 0:
-                    acc += t
-                else:
-                    tf[flat, 0] += t
-                flat += step
-            if step == 0:
-                tf[flat, 0] = acc
-    for a in range(1, nb + 1):
-        for b in range(2, nb + 1):
-            T[a, b, 0] += T[a, b - 1, 0]
-    for a in range(2, nb + 1):
-        for b in range(1, nb + 1):
-            T[a, b, 0] += T[a - 1, b, 0]
+def one_power_everywhere(q: np.ndarray, need: np.ndarray, ratio: np.ndarray) -> None:
+    """need = 2 (one power) and ratio = q/(1 − q) for every cell with 0 < q < 1, else need 0:
+    ``binned_powers`` at order 2 then tables q²/(1 − q) of every cell, light and heavy alike
+    (what the first look's bounds need before any series order is chosen)."""
+    qf = q.reshape(-1)
+    nf = need.reshape(-1)
+    rf = ratio.reshape(-1)
+    for i in range(qf.size):
+        v = qf[i]
+        inside = 0.0 < v < 1.0
+        nf[i] = 2 if inside else 0
+        rf[i] = v / (1.0 - v) if inside else 0.0
 
 
 @njit(cache=True)
@@ -477,6 +458,7 @@ def first_look(
     S: np.ndarray,
     T: np.ndarray,
     need: np.ndarray,
+    ratio: np.ndarray,
     heavy: np.ndarray,
     p_hit: np.ndarray,
     bound: np.ndarray,
@@ -484,13 +466,13 @@ def first_look(
 ) -> bool:
     """Whether the winner is settled before any series: the second term is ≥ 0, so the
     first term (``out`` on entry) bounds each gain from below, and ``second_term_bounds``
-    over every cell (``binned_first_power``; ``need`` set to 0: no heavy cells) from above.
+    over every cell (``one_power_everywhere``: no heavy cells) from above.
     If the best lower bound clears every other candidate's upper bound and the tie band
     (TIE_RTOL, with a BOUND_RTOL margin each side), that candidate wins whatever the series
     give: the others get −inf and it keeps its lower bound. Otherwise ``bound`` holds every
     candidate's upper bound for the exact pass. Closed-form candidates only."""
-    binned_first_power(q, a_lo, b_lo, T)
-    need[:, :] = 0  # every cell bounded through the table, none exactly
+    one_power_everywhere(q, need, ratio)  # every cell bounded through the table, none exactly
+    binned_powers(q, need, ratio, 2, a_lo, b_lo, T)
     top = -1
     low = -np.inf
     for k in range(n):
@@ -502,7 +484,7 @@ def first_look(
         return False
     high = -np.inf
     for k in range(n):
-        b0, b1 = second_term_bounds(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, need, 0, heavy, 0)
+        b0, b1 = second_term_bounds(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, need, 2, heavy, 0)
         v = p_hit[k] * (out[k, 0] + b0) + (1.0 - p_hit[k]) * (out[k, 1] + b1)
         bound[k] = v
         if k != top and v > high:
@@ -576,8 +558,8 @@ def bernoulli_second_term(
                 break
         else:
             looked = True
-            if first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, T, need, heavy,
-                          p_hit, bound, out):  # fmt: skip
+            if first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, T, need, ratio,
+                          heavy, p_hit, bound, out):  # fmt: skip
                 return 0, 0, 0
     # Series order each cell needs (and how many cells need more than each order).
     above = np.zeros(N_MAX + 1, dtype=np.int64)

@@ -306,7 +306,7 @@ def test_pruned_decisions_pick_the_full_decisions_winner(start) -> None:
 def test_second_term_bounds_hold(kind: str) -> None:
     """``second_term_bounds`` ≥ the exact second term of every closed-form candidate, both
     outcomes, at interior and edge positions: from the light cells' table with the heavy
-    cells exact, and as the first look uses it (every cell through ``binned_first_power``)."""
+    cells exact, and as the first look uses it (every cell through ``one_power_everywhere``)."""
     from sourcetrack.trackers import cimb as C
     from sourcetrack.trackers.categorical_kl import categorical_kl_regions
     from tests.trackers.test_information_gain import make_belief
@@ -325,13 +325,13 @@ def test_second_term_bounds_hold(kind: str) -> None:
         light = [C.second_term_bounds(
             int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, d._T,
             d._need, d.last_order, d._heavy, d.last_heavy) for k in regular]  # fmt: skip
-        # The first look's bounds: every cell through its own table, no heavy cells.
-        table = np.zeros_like(d._T)
-        C.binned_first_power(job.q, job.a_lo, job.b_lo, table)
-        none = np.zeros_like(d._need)
+        # The first look's bounds: every cell through one power's table, no heavy cells.
+        table, need, ratio = np.zeros_like(d._T), np.zeros_like(d._need), np.zeros_like(d._ratio)
+        C.one_power_everywhere(job.q, need, ratio)
+        C.binned_powers(job.q, need, ratio, 2, job.a_lo, job.b_lo, table)
         every = [C.second_term_bounds(
-            int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, table, none,
-            0, d._heavy, 0) for k in regular]  # fmt: skip
+            int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, table, need,
+            2, d._heavy, 0) for k in regular]  # fmt: skip
         for k, b_light, b_every in zip(regular, light, every, strict=True):
             for o in range(2):
                 assert b_light[o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
