@@ -46,10 +46,13 @@ def _stat_hash(sources: list[tuple[str, Path]]) -> str:
     return h.hexdigest()
 
 
-def kernel_sources_hash(package: Path = PACKAGE) -> str:
-    """SHA-256 of every module of ``package`` that mentions numba (path and contents)."""
+def kernel_sources_hash(
+    package: Path = PACKAGE, sources: list[tuple[str, Path]] | None = None
+) -> str:
+    """SHA-256 of every module of ``package`` (``sources``: its ``_sources``, if at hand) that
+    mentions numba (path and contents)."""
     h = hashlib.sha256()
-    for rel, path in _sources(package):
+    for rel, path in _sources(package) if sources is None else sources:
         data = path.read_bytes()
         if b"numba" in data:
             h.update(rel.encode() + b"\0" + data + b"\0")
@@ -98,15 +101,14 @@ def drop_stale_kernel_caches(package: Path = PACKAGE) -> bool:
         stats = _stat_hash(sources)
         if recorded[1:] == [stats]:
             return False
-        key = kernel_sources_hash(package)
+        key = kernel_sources_hash(package, sources)
         dropped = recorded[:1] != [key]
         if dropped:
             for p in cache_files(package):
                 p.unlink(missing_ok=True)
-        marker.parent.mkdir(parents=True, exist_ok=True)
-        tmp = marker.with_name(f".{marker.name}.{os.getpid()}")
-        tmp.write_text(f"{key} {stats}\n", encoding="ascii")
-        tmp.replace(marker)
+        from sourcetrack.atomic import write_text_atomic  # here: tempfile costs ≈ 8 ms to import
+
+        write_text_atomic(marker, f"{key} {stats}\n", durable=False)
         return dropped
     except OSError:
         return False
