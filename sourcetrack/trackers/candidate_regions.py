@@ -62,7 +62,7 @@ class RegionJob:
     defect: float = 0.0  # 1 − Σq, from the compensated mass table
     a_lo: int = 0  # binned-table origin in rotated coordinates (region_sums.rotated_span)
     b_lo: int = 0
-    band: BandSet | None = None  # the edge-band candidates' label runs (when there are any)
+    band: BandSet | None = None  # the edge-band candidates' cached fills (when there are any)
     # Only the winner is needed (``next_waypoint``): a divergence may leave out[k] = −inf for
     # a candidate it proves can neither win nor tie, from the hit probabilities ``p_hit``.
     prune: bool = False

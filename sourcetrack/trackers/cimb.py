@@ -454,7 +454,6 @@ def first_look(
     cand_iy: np.ndarray,
     cand_ix: np.ndarray,
     n: int,
-    regular: np.ndarray,
     S: np.ndarray,
     T: np.ndarray,
     need: np.ndarray,
@@ -538,10 +537,10 @@ def bernoulli_second_term(
     Returns (series order N, number of heavy cells, candidates computed exactly).
     """
     ny, nx = q.shape
-    n_reg = 0
     sigma = 0.0  # max |s_R − 1| over the regions the series serves: bounds every cell's |u|
+    any_band = False
     for k in range(n):
-        n_reg += 1
+        any_band = any_band or not regular[k]
         first = N_WINDOW if regular[k] else 0  # band: every region goes through the series
         for o in range(2):
             for r in range(first, N_REGIONS):
@@ -549,25 +548,21 @@ def bernoulli_second_term(
                     d = abs(S[k, o, r] - 1.0)
                     if d > sigma:
                         sigma = d
-    if n_reg == 0:
+    if n == 0:
         return 0, 0, 0
-    looked = False  # bound[] already holds the first look's bounds
-    if prune:  # without edge-band candidates: first look whether the bounds settle it
-        for k in range(n):
-            if not regular[k]:
-                break
-        else:
-            looked = True
-            if first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, T, need, ratio,
-                          heavy, p_hit, bound, out):  # fmt: skip
-                return 0, 0, 0
+    # Without edge-band candidates, first look whether the bounds settle the winner; if not,
+    # bound[] holds the first look's bounds for the exact pass.
+    looked = prune and not any_band
+    if looked and first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, S, T, need, ratio, heavy,
+                             p_hit, bound, out):  # fmt: skip
+        return 0, 0, 0
     # Series order each cell needs (and how many cells need more than each order).
     above = np.zeros(N_MAX + 1, dtype=np.int64)
     series_orders(q, sigma, need, ratio, above)
     # Order N minimising (N − 1) power tables + heavy cells (need > N) × candidates × 2.
     nb = T.shape[0] - 1
-    table_cost = ny * nx + nb * nb + n_reg * 16.0 * 6.0
-    heavy_cost = n_reg * 2.0 * 40.0
+    table_cost = ny * nx + nb * nb + n * 16.0 * 6.0
+    heavy_cost = n * 2.0 * 40.0
     order = 2
     best = np.inf
     for m in range(2, N_MAX + 1):
