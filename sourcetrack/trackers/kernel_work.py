@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sourcetrack.errors import WorkError
 from sourcetrack.grid import Grid
 from sourcetrack.trackers.flood_fill import (
     band_label_map,
@@ -165,7 +166,7 @@ class KernelWork:
             if not closed_form_labels(
                 self.band_map(iy, ix)[0], cy, cx, self.offset_labels, region_label
             ):
-                raise RuntimeError(
+                raise WorkError(
                     f"the flood fill of edge-band cell ({iy}, {ix}) on a {g.ny} x {g.nx} grid "
                     "is not a union of closed-form regions (see sourcetrack/trackers/"
                     "flood_fill.py)"

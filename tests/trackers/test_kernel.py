@@ -351,3 +351,17 @@ def test_band_set_holds_each_candidates_window_centre_and_region_labels() -> Non
         region = table[49 - cy : 99 - cy, 99 - cx : 199 - cx]
         assert np.array_equal(band.labels[j], band.region_label[j][region])
     assert tuple(band.centre[3]) == (48, 98) and tuple(band.centre[5]) == (48, 0)
+
+
+def test_a_band_fill_that_is_not_a_union_of_regions_is_one_clear_error(monkeypatch) -> None:
+    """Should the partition ever fail, the trial stops with one line naming the cell and grid
+    (WorkError: exit code 1), never a wrong sum."""
+    from sourcetrack.errors import WorkError
+    from sourcetrack.trackers import kernel_work
+
+    monkeypatch.setattr(kernel_work, "_CLOSED_FORM", {})
+    monkeypatch.setattr(kernel_work, "closed_form_labels", lambda *args: False)
+    work = KernelWork(Grid(100, 50, 5.0), True)
+    with pytest.raises(WorkError, match=r"edge-band cell \(49, 10\) on a 50 x 100 grid") as err:
+        work.band_set(("test-fail", 1), np.array([49]), np.array([10]), np.array([False]))
+    assert "\n" not in str(err.value)
