@@ -117,7 +117,7 @@ def stage_split(tr: KernelTracker, reps: int = 30) -> dict[str, float]:
     a_lo, b_lo = rotated_span(tr._cand_iy, tr._cand_ix, n, g.ny, g.nx, tr._authors)
 
     def table():
-        binned_prefix_dd(q, a_lo, b_lo, tr._p_hi, tr._p_lo)
+        binned_prefix_dd(q, a_lo, b_lo, tr._p_hi, tr._p_lo, tr._job.squares)
 
     def prep():
         prepare_regions(

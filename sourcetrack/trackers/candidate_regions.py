@@ -67,12 +67,18 @@ class RegionJob:
     # a candidate it proves can neither win nor tie, from the hit probabilities ``p_hit``.
     prune: bool = False
     p_hit: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # Binned prefix sums of q²/(1 − q) (``region_sums.binned_prefix_dd``), filled in the mass
+    # table's pass when the divergence asks for them (``Divergence.squares``); else size 0.
+    squares: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 1)))
+    q_top: float = 0.0  # the largest q < 1, filled with ``squares``
 
 
 class Divergence:
     """D(posterior ‖ prior) for the information gain; subclasses define the method."""
 
     name: ClassVar[str] = "abstract"
+    #: Whether ``regions`` reads ``RegionJob.squares`` (one more table in the mass pass).
+    squares: ClassVar[bool] = False
 
     def setup(self, grid_shape: tuple[int, int], n_candidates: int, half: int = 5) -> None:
         """Allocate work arrays once per tracker (``half``: candidate window half-width)."""

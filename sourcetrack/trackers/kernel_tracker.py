@@ -83,16 +83,18 @@ def prepare_decision(
     vals: np.ndarray,
     lvals: np.ndarray,
     band_slot: np.ndarray,
-) -> tuple[int, int, int, float, int]:
+    squares: np.ndarray,
+) -> tuple[int, int, int, float, int, float]:
     """One compiled call for a decision's shared steps: the candidates around (iy0, ix0)
-    (unless given: ``n`` ≥ 0), the mass table, the closed-form candidates' region data
+    (unless given: ``n`` ≥ 0), the mass table (and the squares' table when ``squares`` is not
+    empty: ``Divergence.squares``), the closed-form candidates' region data
     (``prepare_regions``) and the band slots cleared. Returns (n, a_lo, b_lo, 1 − Σq, number
-    of edge-band candidates)."""
+    of edge-band candidates, the largest q < 1 when ``squares`` is filled)."""
     ny, nx = q.shape
     if n < 0:
         n = fill_candidates(iy0, ix0, ny, nx, half, authors, cand_iy, cand_ix)
     a_lo, b_lo = rotated_span(cand_iy, cand_ix, n, ny, nx, authors)
-    binned_prefix_dd(q, a_lo, b_lo, p_hi, p_lo)
+    q_top = binned_prefix_dd(q, a_lo, b_lo, p_hi, p_lo, squares)
     last = p_hi.shape[0] - 1
     defect = (1.0 - p_hi[last, last]) - p_lo[last, last]
     prepare_regions(
@@ -104,7 +106,7 @@ def prepare_decision(
         band_slot[k] = -1
         if not regular[k]:
             n_band += 1
-    return n, a_lo, b_lo, defect, n_band
+    return n, a_lo, b_lo, defect, n_band, q_top
 
 
 class KernelParams(Section):
@@ -192,6 +194,8 @@ class KernelTracker(GridBelief):
             self._belief, self._cand_iy, self._cand_ix, 0, self._regular, self._M, self._S,
             self._LS, self._band_slot, self._no_band_labels, p_hit=self._pc,
         )  # fmt: skip
+        if self.divergence_cls.squares:
+            self._job.squares = np.zeros((*shape, 1))
         self.divergence = self.divergence_cls()
         self.divergence.setup(g.shape, nc, self.half)
         self.reset(context.start_xy)
@@ -328,14 +332,15 @@ class KernelTracker(GridBelief):
         n = -1 if self.land is None else self._fill_candidates()
         q = self._belief
         lx, ly = self.last_hit_xy
-        n, a_lo, b_lo, defect, n_band = prepare_decision(
+        n, a_lo, b_lo, defect, n_band, q_top = prepare_decision(
             q, iy0, ix0, n, self.half, self._authors, self._cand_iy, self._cand_ix, self._p_hi,
             self._p_lo, g.x0, g.y0, g.cell_m, lx, ly, self._bearing, self._w_hit,
             self._lw_hit, self.sigma_miss, self._regular, self._M, self._S, self._LS, self._pc,
-            self._w, self._lw, self._vals, self._lvals, self._band_slot,
+            self._w, self._lw, self._vals, self._lvals, self._band_slot, self._job.squares,
         )  # fmt: skip
         job = self._job
         job.n, job.a_lo, job.b_lo, job.defect, job.prune = n, a_lo, b_lo, defect, prune
+        job.q_top = q_top
         job.band_labels = self._no_band_labels
         job.band = None
         if n_band:

@@ -32,6 +32,11 @@ from sourcetrack.trackers.kernel_regions import (
 )
 
 PAD = 3  # region bounds reach 3 beyond the candidate in rotated coordinates
+#: Cells below this leave the squares' table (``binned_prefix_dd``): v² would be subnormal,
+#: and subnormal arithmetic is ~100× slower (up to 79 % of a CIMB trial's cells are below it).
+#: What they leave out, < 2·v² < SQUARE_FLOOR_TERM each, is added back as a slack by the users.
+SQUARE_FLOOR = 2.0**-511
+SQUARE_FLOOR_TERM = 2.0**-1021
 
 
 def table_shape(half: int) -> tuple[int, int]:
@@ -138,10 +143,11 @@ def row_bin_runs(r: int, nx: int, a_lo: int, b_lo: int, nb: int, out: np.ndarray
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def binned_prefix_dd(
-    values: np.ndarray, a_lo: int, b_lo: int, hi: np.ndarray, lo: np.ndarray
-) -> None:
+    values: np.ndarray, a_lo: int, b_lo: int, hi: np.ndarray, lo: np.ndarray,
+    squares: np.ndarray,
+) -> float:
     """Binned rotated prefix sums of ``values`` in double-double (hi + lo).
 
     Region sums are differences of prefix sums of order 1; in plain floating point they would
@@ -149,15 +155,37 @@ def binned_prefix_dd(
     add up to Σq to the last bit (the divergences use 1 − Σ_R M_R, see ``categorical_kl``). So the
     bins and the prefix are compensated: every region sum is exact to rounding of its own size
     (down to ≈ ε² of the total, the resolution of a double-double).
+
+    ``squares`` (shape (nb + 1, nb + 1, 1), or size 0 for none): also the plain binned prefix
+    sums of v²/(1 − v) over the cells with ``SQUARE_FLOOR`` ≤ v < 1, in the same pass (CIMB's
+    first-look bounds; ``cimb.second_term_bounds``). Each bin adds its cells in row-major order
+    and the prefix runs along b, then a. A row's terms are computed first, in SIMD lanes
+    (an excluded cell gives +0.0, which leaves a sum's bits as they are; numpy's error model:
+    a full cell's division by 0 gives a value that is never used). Returns the largest
+    v < 1 (0.0 without ``squares``), which bounds every term's u (``cimb.phi_factor``).
     """
     ny, nx = values.shape
     nb = hi.shape[0] - 1  # bins per axis; row/col 0 of the table is the leading zero
+    want = squares.size > 0
     hi[:, :] = 0.0
     lo[:, :] = 0.0
     hf = hi.reshape(-1)
     lf = lo.reshape(-1)
+    sf = squares.reshape(-1)
+    if want:
+        sf[:] = 0.0
+    sq_row = np.zeros(nx if want else 0)
+    top = 0.0
     runs = np.empty((6, 3), dtype=np.int64)
     for r in range(ny):
+        if want:
+            for c in range(nx):
+                v = values[r, c]
+                t = v * (v / (1.0 - v))
+                sq_row[c] = t if SQUARE_FLOOR <= v < 1.0 else 0.0
+            for c in range(nx):
+                v = values[r, c]
+                top = max(top, v if v < 1.0 else 0.0)
         # Per bin, the cells' TwoSums in row-major order, as cell by cell with rotated_bin; a
         # run in one open bin (most cells) keeps its sum in registers.
         n_runs = row_bin_runs(r, nx, a_lo, b_lo, nb, runs)
@@ -167,13 +195,18 @@ def binned_prefix_dd(
             if step == 0:
                 s_hi = hf[flat]
                 s_lo = lf[flat]
+                s_sq = sf[flat] if want else 0.0
                 for c in range(runs[s, 0], runs[s + 1, 0]):
                     v = values[r, c]
                     if v != 0.0:
                         s_hi, e = two_sum(s_hi, v)
                         s_lo += e
+                        if want:
+                            s_sq += sq_row[c]
                 hf[flat] = s_hi
                 lf[flat] = s_lo
+                if want:
+                    sf[flat] = s_sq
                 continue
             for c in range(runs[s, 0], runs[s + 1, 0]):
                 v = values[r, c]
@@ -181,6 +214,8 @@ def binned_prefix_dd(
                     t, e = two_sum(hf[flat], v)
                     hf[flat] = t
                     lf[flat] += e
+                    if want:
+                        sf[flat] += sq_row[c]
                 flat += step
     for a in range(1, nb + 1):
         s = 0.0
@@ -195,6 +230,14 @@ def binned_prefix_dd(
             t, e = two_sum(hi[a, b], hi[a - 1, b])
             hi[a, b] = t
             lo[a, b] += lo[a - 1, b] + e
+    if want:
+        for a in range(1, nb + 1):
+            for b in range(2, nb + 1):
+                squares[a, b, 0] += squares[a, b - 1, 0]
+        for a in range(2, nb + 1):
+            for b in range(1, nb + 1):
+                squares[a, b, 0] += squares[a - 1, b, 0]
+    return top
 
 
 @njit(cache=True, inline="always")

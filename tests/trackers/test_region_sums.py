@@ -7,6 +7,7 @@ import pytest
 
 from sourcetrack.trackers.kernel_regions import N_REGIONS, region_label
 from sourcetrack.trackers.region_sums import (
+    SQUARE_FLOOR,
     binned_prefix_dd,
     outer_region_sums,
     rotated_bin,
@@ -17,6 +18,8 @@ from sourcetrack.trackers.region_sums import (
     window_sums,
 )
 from tests.trackers.test_kernel import positions
+
+NO_SQUARES = np.zeros((0, 0, 1))
 
 
 @pytest.mark.parametrize("ny,nx", [(50, 100), (7, 9), (3, 4)])
@@ -36,7 +39,7 @@ def test_region_sums_equal_direct_sums(ny: int, nx: int) -> None:
         a_lo, b_lo = rotated_span(
             cand[:, 0].copy(), cand[:, 1].copy(), len(cand), ny, nx, False
         )
-        binned_prefix_dd(q, a_lo, b_lo, hi, lo)
+        binned_prefix_dd(q, a_lo, b_lo, hi, lo, NO_SQUARES)
         assert hi[-1, -1] + lo[-1, -1] == pytest.approx(q.sum(), rel=1e-15)
         for iy, ix in cand[:: max(1, len(cand) // 7)]:
             labels = np.array(
@@ -87,7 +90,7 @@ def test_prefix_table_is_the_cell_by_cell_double_double() -> None:
                     t, e = two_sum(ref_hi[ia, ib], q[r, c])
                     ref_hi[ia, ib] = t
                     ref_lo[ia, ib] += e
-        binned_prefix_dd(q, a_lo, b_lo, hi, lo)
+        binned_prefix_dd(q, a_lo, b_lo, hi, lo, NO_SQUARES)
         # The prefix passes are not invertible exactly: run them on the reference bins too.
         again_hi, again_lo = np.empty(shape), np.empty(shape)
         _prefix_only(ref_hi, ref_lo, again_hi, again_lo)
@@ -111,3 +114,36 @@ def _prefix_only(bins_hi, bins_lo, hi, lo) -> None:
             t, e = two_sum(hi[a, b], hi[a - 1, b])
             hi[a, b] = t
             lo[a, b] += lo[a - 1, b] + e
+
+
+def test_squares_table_is_the_cell_by_cell_sum() -> None:
+    """The squares' table built in the mass pass holds, bit for bit, each bin's v²/(1 − v)
+    over its cells with SQUARE_FLOOR ≤ v < 1 added in row-major order, then prefix sums along
+    b and then a (the reference adds cell by cell and accumulates with ``np.cumsum``, which
+    adds in sequence); the mass table is the same with or without it, and the pass returns
+    the largest value below 1."""
+    rng = np.random.default_rng(4)
+    ny, nx = 30, 60
+    q = rng.random((ny, nx)) ** 8
+    q[rng.random(q.shape) < 0.2] = 0.0
+    q[rng.random(q.shape) < 0.2] = 1e-200  # below the floor
+    q[5, 5], q[5, 6] = SQUARE_FLOOR, np.nextafter(SQUARE_FLOOR, 0.0)
+    q[3, 7] = 1.0  # a full cell adds nothing to the squares
+    shape = table_shape(5)
+    nb = shape[0] - 1
+    hi, lo, squares = np.empty(shape), np.empty(shape), np.full((*shape, 1), np.nan)
+    plain_hi, plain_lo = np.empty(shape), np.empty(shape)
+    for a_lo, b_lo in ((20, 30), (-40, 80), (90, -5), (0, 0)):
+        bins = np.zeros(shape)
+        for r in range(ny):
+            for c in range(nx):
+                v = q[r, c]
+                if SQUARE_FLOOR <= v < 1.0:
+                    ia = rotated_bin(r - c + nx - 1, a_lo, nb) + 1
+                    ib = rotated_bin(r + c, b_lo, nb) + 1
+                    bins[ia, ib] += v * (v / (1.0 - v))
+        ref = np.cumsum(np.cumsum(bins, axis=1), axis=0)
+        assert binned_prefix_dd(q, a_lo, b_lo, hi, lo, squares) == q[q < 1.0].max()
+        assert binned_prefix_dd(q, a_lo, b_lo, plain_hi, plain_lo, NO_SQUARES) == 0.0
+        assert squares[:, :, 0].tobytes() == ref.tobytes()
+        assert hi.tobytes() == plain_hi.tobytes() and lo.tobytes() == plain_lo.tobytes()
