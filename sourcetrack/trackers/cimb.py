@@ -43,7 +43,12 @@ from sourcetrack.trackers.kernel_regions import (
     region_label,
 )
 from sourcetrack.trackers.kernel_tracker import KernelTracker
-from sourcetrack.trackers.region_sums import outer_bounds, row_bin_runs, table_shape
+from sourcetrack.trackers.region_sums import (
+    SQUARE_FLOOR_TERM,
+    outer_bounds,
+    row_bin_runs,
+    table_shape,
+)
 
 N_MAX = 12  # highest power of the series (series_orders spells out its 11 thresholds)
 TOL = 1e-15  # relative truncation bound of the series
@@ -206,21 +211,6 @@ def binned_powers(
 
 
 @njit(cache=True)
-def one_power_everywhere(q: np.ndarray, need: np.ndarray, ratio: np.ndarray) -> None:
-    """need = 2 (one power) and ratio = q/(1 − q) for every cell with 0 < q < 1, else need 0:
-    ``binned_powers`` at order 2 then tables q²/(1 − q) of every cell, light and heavy alike
-    (what the first look's bounds need before any series order is chosen)."""
-    qf = q.reshape(-1)
-    nf = need.reshape(-1)
-    rf = ratio.reshape(-1)
-    for i in range(qf.size):
-        v = qf[i]
-        inside = 0.0 < v < 1.0
-        nf[i] = 2 if inside else 0
-        rf[i] = v / (1.0 - v) if inside else 0.0
-
-
-@njit(cache=True)
 def regular_term(
     k: int,
     q: np.ndarray,
@@ -367,83 +357,138 @@ def band_term(
         out[k, o] += acc
 
 
+@njit(cache=True, inline="always")
+def phi_factor(d: float, r_top: float) -> float:
+    """c with (1 − q)φ(u) ≤ c·d²·q²/(1 − q) for every cell of a region whose posterior
+    ratio is s = 1 + d and whose cells have q/(1 − q) ≤ ``r_top``, u = q·d/(1 − q).
+
+    φ(0) = φ'(0) = 0 and φ''(u) = 1/(1 − u): for d ≤ 0 (u ≤ 0) φ'' ≤ 1, so φ(u) ≤ u²/2; for
+    d > 0, 0 < u ≤ U = r_top·d, so φ(u) ≤ u²/(2(1 − U)) ≤ u²(1 + U + 2U²)/2 while U ≤ ½
+    ((1 + U + 2U²)(1 − U) = 1 + U²(1 − 2U)); and always φ(u) ≤ u² (u ≤ 1 since p = s·q ≤ 1,
+    and the series' coefficients 1/(n(n − 1)) add up to 1). No division: this runs 25 × 2
+    times per candidate."""
+    big_u = r_top * d
+    c = 0.5 + big_u * (0.5 + big_u)
+    return 0.5 if d <= 0.0 else (c if c < 1.0 else 1.0)
+
+
 @njit(cache=True)
 def second_term_bounds(
     k: int,
+    cy: int,
+    cx: int,
+    labels: np.ndarray,
+    ny: int,
+    nx: int,
+    a_lo: int,
+    b_lo: int,
+    S: np.ndarray,
+    squares: np.ndarray,
+    slack: float,
+    r_top: float,
+    patch_c2: np.ndarray,
+    patch_r: np.ndarray,
+    py0: int,
+    px0: int,
+    t: np.ndarray,
+    top: np.ndarray,
+) -> tuple[float, float]:
+    """Upper bounds of candidate k's second term, both outcomes.
+
+    A cell's term (1 − q)φ(u) is at most c·(s − 1)²·q²/(1 − q) (``phi_factor``), so region
+    R's is at most c·(s_R − 1)² times its squares' sum: for an outer region from ``squares``
+    (plus ``slack``: the table's rounding and what it leaves out, ``SQUARE_FLOOR``; its cells'
+    q/(1 − q) ≤ ``r_top``), for a window cell its own q²/(1 − q) and q/(1 − q)
+    (``patch_c2``, ``patch_r``: the candidates' windows from (py0, px0)). The regions are the
+    closed form's around (cy, cx): the candidate's cell, or for one in the edge band its
+    window's centre, whose closed-form regions make up its labels (``labels[R]``: the label
+    of R, −1 none; 0..24 in order for a closed-form candidate). ``t``, ``top``: work arrays
+    of N_REGIONS.
+    """
+    last = squares.shape[0] - 2
+    ia = cy - cx + nx - 1 - a_lo + 1
+    ib = cy + cx - b_lo + 1
+    for r in range(N_WINDOW):
+        rr = cy + r // 3 - 1
+        cc = cx + r % 3 - 1
+        inside = 0 <= rr < ny and 0 <= cc < nx and labels[r] >= 0
+        t[r] = patch_c2[rr - py0, cc - px0] if inside else 0.0
+        top[r] = patch_r[rr - py0, cc - px0] if inside else 0.0
+    for r in range(N_WINDOW, N_REGIONS):
+        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+        if ia0 > ia1 or ib0 > ib1 or labels[r] < 0:
+            t[r] = 0.0
+        else:
+            v = ((squares[ia1 + 1, ib1 + 1, 0] - squares[ia0, ib1 + 1, 0])
+                 - (squares[ia1 + 1, ib0, 0] - squares[ia0, ib0, 0]))  # fmt: skip
+            t[r] = (v if v > 0.0 else 0.0) + slack
+        top[r] = r_top
+    b0 = 0.0
+    b1 = 0.0
+    for r in range(N_REGIONS):
+        lab = labels[r]
+        lab = lab if lab >= 0 else 0  # t[r] = 0 then
+        d0 = S[k, 0, lab] - 1.0
+        d1 = S[k, 1, lab] - 1.0
+        b0 += phi_factor(d0, top[r]) * d0 * d0 * t[r]
+        b1 += phi_factor(d1, top[r]) * d1 * d1 * t[r]
+    return b0, b1
+
+
+@njit(cache=True)
+def all_second_term_bounds(
     q: np.ndarray,
     a_lo: int,
     b_lo: int,
     cand_iy: np.ndarray,
     cand_ix: np.ndarray,
+    n: int,
+    regular: np.ndarray,
     S: np.ndarray,
-    T: np.ndarray,
-    need: np.ndarray,
-    order: int,
-    heavy: np.ndarray,
-    nh: int,
-) -> tuple[float, float]:
-    """Upper bounds of closed-form candidate k's second term, both outcomes.
-
-    φ(u) ≤ u² for every u ≤ 1 (the series' coefficients 1/(n(n − 1)) add up to 1, and for
-    u < 0 its terms alternate), and u ≤ 1 since p = s·q ≤ 1, so a light cell's term is at
-    most (1 − q)u² = q²(s − 1)²/(1 − q): a region's is (s_R − 1)² times its first power sum,
-    which the tables hold. The window's light cells are bounded the same way, the heavy
-    cells are exact; the tables' rounding (≤ (cells + bins)·2ε of their total per region)
-    is added.
-    """
+    band_slot: np.ndarray,
+    band_centre: np.ndarray,
+    band_region_label: np.ndarray,
+    squares: np.ndarray,
+    q_top: float,
+    bounds: np.ndarray,
+) -> None:
+    """bounds[k, o] = ``second_term_bounds`` of every candidate, closed-form and edge-band
+    (``q_top``: the largest q < 1 of the grid)."""
+    r_top = q_top / (1.0 - q_top)
     ny, nx = q.shape
-    last = T.shape[0] - 2
-    nb = T.shape[0] - 1
-    slack = (ny * nx + nb * nb) * 2.3e-16 * abs(T[nb, nb, 0])
-    iy = cand_iy[k]
-    ix = cand_ix[k]
-    ia = iy - ix + nx - 1 - a_lo + 1
-    ib = iy + ix - b_lo + 1
-    b0 = 0.0
-    b1 = 0.0
-    for r in range(N_WINDOW, N_REGIONS):
-        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
-        if ia0 > ia1 or ib0 > ib1:
-            continue
-        t = ((T[ia1 + 1, ib1 + 1, 0] - T[ia0, ib1 + 1, 0])
-             - (T[ia1 + 1, ib0, 0] - T[ia0, ib0, 0]))  # fmt: skip
-        t = (t if t > 0.0 else 0.0) + slack
-        d0 = S[k, 0, r] - 1.0
-        d1 = S[k, 1, r] - 1.0
-        b0 += d0 * d0 * t
-        b1 += d1 * d1 * t
-    for dr in range(-1, 2):
-        rr = iy + dr
-        if rr < 0 or rr >= ny:
-            continue
-        for dc in range(-1, 2):
-            cc = ix + dc
-            if cc < 0 or cc >= nx:
-                continue
+    nb = squares.shape[0] - 1
+    slack = (ny * nx + nb * nb) * 2.3e-16 * abs(squares[nb, nb, 0]) + ny * nx * SQUARE_FLOOR_TERM
+    # Every window cell's q²/(1 − q) and q/(1 − q), once: the candidates' windows (band
+    # windows' centres lie among the candidates) fit the candidates' box grown by one cell.
+    py0 = px0 = 1 << 30
+    py1 = px1 = -(1 << 30)
+    for k in range(n):
+        py0 = min(py0, cand_iy[k] - 1)
+        py1 = max(py1, cand_iy[k] + 1)
+        px0 = min(px0, cand_ix[k] - 1)
+        px1 = max(px1, cand_ix[k] + 1)
+    patch_c2 = np.zeros((py1 - py0 + 1, px1 - px0 + 1))
+    patch_r = np.zeros((py1 - py0 + 1, px1 - px0 + 1))
+    for rr in range(max(py0, 0), min(py1, ny - 1) + 1):
+        for cc in range(max(px0, 0), min(px1, nx - 1) + 1):
             v = q[rr, cc]
-            w = (dr + 1) * 3 + (dc + 1)
-            if v <= 0.0 or v >= 1.0:
-                continue  # the exact term is 0
-            if need[rr, cc] > order:
-                b0 += cell_term(v, S[k, 0, w])
-                b1 += cell_term(v, S[k, 1, w])
-                continue
-            c2 = v * v / (1.0 - v)
-            d0 = S[k, 0, w] - 1.0
-            d1 = S[k, 1, w] - 1.0
-            b0 += d0 * d0 * c2
-            b1 += d1 * d1 * c2
-    for h in range(nh):
-        hr = heavy[h] // nx
-        hc = heavy[h] % nx
-        dr = hr - iy
-        dc = hc - ix
-        if -1 <= dr <= 1 and -1 <= dc <= 1:
-            continue  # window cells are done above
-        lab = region_label(dr, dc)
-        b0 += cell_term(q[hr, hc], S[k, 0, lab])
-        b1 += cell_term(q[hr, hc], S[k, 1, lab])
-    return b0, b1
+            if 0.0 < v < 1.0:  # else the exact term is 0
+                rv = v / (1.0 - v)
+                patch_r[rr - py0, cc - px0] = rv
+                patch_c2[rr - py0, cc - px0] = v * rv
+    identity = np.arange(N_REGIONS)
+    t = np.empty(N_REGIONS)
+    top_r = np.empty(N_REGIONS)
+    for k in range(n):
+        if regular[k]:
+            cy, cx, labels = cand_iy[k], cand_ix[k], identity
+        else:
+            j = band_slot[k]
+            cy, cx, labels = band_centre[j, 0], band_centre[j, 1], band_region_label[j]
+        b0, b1 = second_term_bounds(k, cy, cx, labels, ny, nx, a_lo, b_lo, S, squares, slack,
+                                    r_top, patch_c2, patch_r, py0, px0, t, top_r)  # fmt: skip
+        bounds[k, 0] = b0
+        bounds[k, 1] = b1
 
 
 @njit(cache=True)
@@ -454,24 +499,25 @@ def first_look(
     cand_iy: np.ndarray,
     cand_ix: np.ndarray,
     n: int,
+    regular: np.ndarray,
     S: np.ndarray,
-    T: np.ndarray,
-    need: np.ndarray,
-    ratio: np.ndarray,
-    heavy: np.ndarray,
+    band_slot: np.ndarray,
+    band_centre: np.ndarray,
+    band_region_label: np.ndarray,
+    squares: np.ndarray,
+    q_top: float,
     p_hit: np.ndarray,
     bound: np.ndarray,
     out: np.ndarray,
 ) -> bool:
     """Whether the winner is settled before any series: the second term is ≥ 0, so the
     first term (``out`` on entry) bounds each gain from below, and ``second_term_bounds``
-    over every cell (``one_power_everywhere``: no heavy cells) from above.
+    (``all_second_term_bounds``) from above, through ``squares`` (the table of q²/(1 − q)
+    over every cell, built with the masses).
     If the best lower bound clears every other candidate's upper bound and the tie band
     (TIE_RTOL, with a BOUND_RTOL margin each side), that candidate wins whatever the series
     give: the others get −inf and it keeps its lower bound. Otherwise ``bound`` holds every
-    candidate's upper bound for the exact pass. Closed-form candidates only."""
-    one_power_everywhere(q, need, ratio)  # every cell bounded through the table, none exactly
-    binned_powers(q, need, ratio, 2, a_lo, b_lo, T)
+    candidate's upper bound for the exact pass."""
     top = -1
     low = -np.inf
     for k in range(n):
@@ -481,10 +527,13 @@ def first_look(
             top = k
     if top < 0:
         return False
+    second = np.empty((n, 2))
+    all_second_term_bounds(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, band_slot,
+                           band_centre, band_region_label, squares, q_top,
+                           second)  # fmt: skip
     high = -np.inf
     for k in range(n):
-        b0, b1 = second_term_bounds(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, need, 2, heavy, 0)
-        v = p_hit[k] * (out[k, 0] + b0) + (1.0 - p_hit[k]) * (out[k, 1] + b1)
+        v = p_hit[k] * (out[k, 0] + second[k, 0]) + (1.0 - p_hit[k]) * (out[k, 1] + second[k, 1])
         bound[k] = v
         if k != top and v > high:
             high = v
@@ -518,6 +567,8 @@ def bernoulli_second_term(
     ratio: np.ndarray,
     heavy: np.ndarray,
     band_T: np.ndarray,
+    squares: np.ndarray,
+    q_top: float,
     prune: bool,
     p_hit: np.ndarray,
     bound: np.ndarray,
@@ -528,19 +579,17 @@ def bernoulli_second_term(
 
     ``band_centre``, ``band_region_label``: the band candidates' closed-form regions
     (``kernel_work.BandSet``); ``band_T`` (N_REGIONS, N_MAX − 1): work array for one band
-    candidate's power sums per label. ``prune``: only the winner of the gain
-    p·D_hit + (1 − p)·D_miss (``p_hit``: p) is needed; a closed-form candidate whose upper
-    bound (``second_term_bounds``; ``bound``: work array ≥ n) cannot reach the tie band of
-    the best exact gain is left out, its out[k] −inf. The gains computed are the same to the
-    bit either way.
+    candidate's power sums per label; ``squares``, ``q_top``: ``RegionJob``'s. ``prune``: only the
+    winner of the gain p·D_hit + (1 − p)·D_miss (``p_hit``: p) is needed; a candidate whose
+    upper bound (``first_look``; ``bound``: work array ≥ n) cannot reach the tie band of the
+    best exact gain is left out, its out[k] −inf. The gains computed are the same to the bit
+    either way.
 
     Returns (series order N, number of heavy cells, candidates computed exactly).
     """
     ny, nx = q.shape
     sigma = 0.0  # max |s_R − 1| over the regions the series serves: bounds every cell's |u|
-    any_band = False
     for k in range(n):
-        any_band = any_band or not regular[k]
         first = N_WINDOW if regular[k] else 0  # band: every region goes through the series
         for o in range(2):
             for r in range(first, N_REGIONS):
@@ -550,11 +599,11 @@ def bernoulli_second_term(
                         sigma = d
     if n == 0:
         return 0, 0, 0
-    # Without edge-band candidates, first look whether the bounds settle the winner; if not,
-    # bound[] holds the first look's bounds for the exact pass.
-    looked = prune and not any_band
-    if looked and first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, S, T, need, ratio, heavy,
-                             p_hit, bound, out):  # fmt: skip
+    # First look whether the bounds settle the winner; if not, bound[] holds the first look's
+    # bounds for the exact pass.
+    if prune and first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, band_slot,
+                            band_centre, band_region_label, squares, q_top, p_hit,
+                            bound, out):  # fmt: skip
         return 0, 0, 0
     # Series order each cell needs (and how many cells need more than each order).
     above = np.zeros(N_MAX + 1, dtype=np.int64)
@@ -580,33 +629,19 @@ def bernoulli_second_term(
     binned_powers(q, need, ratio, order, a_lo, b_lo, T)
     m = order - 1
     part_or = np.empty((2, N_REGIONS))
-    for k in range(n):  # edge-band candidates: always exactly
-        if band_slot[k] >= 0:
-            band_term(k, q, S, band_slot, band_labels, band_centre, band_region_label, T, need,
-                      ratio, order, a_lo, b_lo, heavy, nh, band_T, out)  # fmt: skip
     if not prune:
         for k in range(n):
             if regular[k]:
                 regular_term(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, m, heavy, nh, part_or, out)
+            else:
+                band_term(k, q, S, band_slot, band_labels, band_centre, band_region_label, T,
+                          need, ratio, order, a_lo, b_lo, heavy, nh, band_T, out)  # fmt: skip
         return order, nh, n
-    # Only the winner is needed: the closed-form candidates in decreasing order of an upper
-    # bound of their gain (``second_term_bounds``), exactly until no bound can reach the best
-    # gain's tie band; the rest get −inf (they can neither win nor tie).
+    # Only the winner is needed: the candidates in decreasing order of the first look's upper
+    # bound of their gain, exactly until no bound can reach the best gain's tie band; the
+    # rest get −inf (they can neither win nor tie).
     best = -np.inf
     n_exact = 0
-    for k in range(n):
-        if not regular[k]:
-            n_exact += 1
-            v = p_hit[k] * out[k, 0] + (1.0 - p_hit[k]) * out[k, 1]
-            if v > best:
-                best = v
-    for k in range(n):
-        if not regular[k]:
-            bound[k] = -np.inf
-        elif not looked:
-            b0, b1 = second_term_bounds(k, q, a_lo, b_lo, cand_iy, cand_ix, S, T, need, order,
-                                        heavy, nh)  # fmt: skip
-            bound[k] = p_hit[k] * (out[k, 0] + b0) + (1.0 - p_hit[k]) * (out[k, 1] + b1)
     while True:
         top = -1
         top_bound = -np.inf
@@ -619,7 +654,11 @@ def bernoulli_second_term(
         if top_bound * (1.0 + BOUND_RTOL) < best - TIE_RTOL * max(abs(best), 1e-300):
             break  # every bound left is ≤ this one
         bound[top] = -np.inf
-        regular_term(top, q, a_lo, b_lo, cand_iy, cand_ix, S, T, m, heavy, nh, part_or, out)
+        if regular[top]:
+            regular_term(top, q, a_lo, b_lo, cand_iy, cand_ix, S, T, m, heavy, nh, part_or, out)
+        else:
+            band_term(top, q, S, band_slot, band_labels, band_centre, band_region_label, T,
+                      need, ratio, order, a_lo, b_lo, heavy, nh, band_T, out)  # fmt: skip
         n_exact += 1
         v = p_hit[top] * out[top, 0] + (1.0 - p_hit[top]) * out[top, 1]
         if v > best:
@@ -635,6 +674,7 @@ class BernoulliKL(CategoricalKL):
     """Sum of per-cell Bernoulli KL divergences (the CIMB information gain)."""
 
     name = "bernoulli"
+    squares = True  # the first look's bounds
 
     def setup(self, grid_shape: tuple[int, int], n_candidates: int, half: int = 5) -> None:
         ny, nx = grid_shape
@@ -661,7 +701,8 @@ class BernoulliKL(CategoricalKL):
         self.last_order, self.last_heavy, self.last_exact = bernoulli_second_term(
             job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n, job.regular, job.M,
             job.S, job.band_slot, job.band_labels, centre, region_label, self._T, self._need,
-            self._ratio, self._heavy, self._band_T, job.prune, job.p_hit, self._bound, out,
+            self._ratio, self._heavy, self._band_T, job.squares, job.q_top, job.prune,
+            job.p_hit, self._bound, out,
         )  # fmt: skip
 
 

@@ -299,40 +299,95 @@ def test_pruned_decisions_pick_the_full_decisions_winner(start) -> None:
         wp = np.array(tr.next_waypoint())
         pos = pos + 0.5 * (wp - pos) + rng.normal(0, 1.0, 2)
     assert np.median(computed) < 0.5 * len(ig_full)  # the pruning does prune
-    assert 0 < n_settled < 150 or start == (240.0, 120.0)  # (the band: never settled first)
+    assert 0 < n_settled < 150
+
+
+def test_pruned_band_decisions_pick_the_full_decisions_winner() -> None:
+    """In the edge band too (north and east edges, the NE corner), the pruned decision has
+    the full decision's winner, the same gains to the bit where it computes them, and prunes
+    only candidates below the winner; over these beliefs some band decisions settle at the
+    first look and some compute a band candidate exactly."""
+    from tests.trackers.test_information_gain import make_belief
+
+    rng = np.random.default_rng(7)
+    settled_band = exact_band = 0
+    for kind in ["random", "heavy-tailed", "concentrated", "with-zeros"] * 4:
+        for iy, ix in [(49, 30), (48, 70), (20, 99), (35, 98), (49, 99), (47, 96)]:
+            tr = make_tracker("cimb", ctx())
+            tr.set_state(make_belief(kind, GRID, rng), (rng.uniform(-250, 250), 0.0),
+                         GRID.centre(iy, ix))  # fmt: skip
+            k_pruned, ig_pruned, settled, k_full, ig_full = pruned_and_full(tr)
+            band = ~tr._job.regular[: tr._job.n]
+            assert band.any()
+            assert k_pruned == k_full
+            done = np.isfinite(ig_pruned)
+            if settled:
+                assert np.flatnonzero(done).tolist() == [k_full]
+                assert ig_pruned[k_full] <= ig_full[k_full]
+                settled_band += 1
+            else:
+                assert np.array_equal(ig_pruned[done], ig_full[done])
+                exact_band += bool((done & band).any())
+            assert np.all(ig_full[~done] < ig_full[k_full])
+    assert settled_band > 0 and exact_band > 0, (settled_band, exact_band)
 
 
 @pytest.mark.parametrize("kind", ["random", "heavy-tailed", "concentrated", "with-zeros"])
 def test_second_term_bounds_hold(kind: str) -> None:
     """``second_term_bounds`` ≥ the exact second term of every closed-form candidate, both
-    outcomes, at interior and edge positions: from the light cells' table with the heavy
-    cells exact, and as the first look uses it (every cell through ``one_power_everywhere``)."""
+    outcomes, at interior and edge positions, as the first look uses it (every cell through
+    the squares' table), and likewise for every edge-band candidate."""
     from sourcetrack.trackers import cimb as C
     from sourcetrack.trackers.categorical_kl import categorical_kl_regions
     from tests.trackers.test_information_gain import make_belief
 
     rng = np.random.default_rng(len(kind))
+    n_band = 0
     for iy, ix in [(25, 50), (0, 0), (49, 3), (10, 97), (44, 93)]:
         tr = make_tracker("cimb", ctx())
         tr.set_state(make_belief(kind, GRID, rng), (rng.uniform(-250, 250), 0.0),
                      GRID.centre(iy, ix))  # fmt: skip
         tr._evaluate()
-        job, d = tr._job, tr.divergence
+        job = tr._job
         first = np.zeros((job.n, 2))
         categorical_kl_regions(job.regular, job.M, job.S, job.LS, job.n, 0.0, first)
         second = tr._kl[: job.n] - first
-        regular = np.flatnonzero(job.regular[: job.n])
-        light = [C.second_term_bounds(
-            int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, d._T,
-            d._need, d.last_order, d._heavy, d.last_heavy) for k in regular]  # fmt: skip
-        # The first look's bounds: every cell through one power's table, no heavy cells.
-        table, need, ratio = np.zeros_like(d._T), np.zeros_like(d._need), np.zeros_like(d._ratio)
-        C.one_power_everywhere(job.q, need, ratio)
-        C.binned_powers(job.q, need, ratio, 2, job.a_lo, job.b_lo, table)
-        every = [C.second_term_bounds(
-            int(k), job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.S, table, need,
-            2, d._heavy, 0) for k in regular]  # fmt: skip
-        for k, b_light, b_every in zip(regular, light, every, strict=True):
+        assert job.q_top == job.q[job.q < 1.0].max()
+        bounds = np.empty((job.n, 2))
+        band = job.band
+        centre, region_label = (band.centre, band.region_label) if band else tr.divergence._no_band
+        C.all_second_term_bounds(job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n,
+                                 job.regular, job.S, job.band_slot, centre, region_label,
+                                 job.squares, job.q_top, bounds)  # fmt: skip
+        n_band += int((~job.regular[: job.n]).sum())
+        for k in range(job.n):
             for o in range(2):
-                assert b_light[o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
-                assert b_every[o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
+                assert bounds[k, o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
+    assert n_band > 0
+
+
+def test_phi_factor_bounds_each_cell_and_is_tight_for_small_u() -> None:
+    """(1 − q)φ(u) ≤ c·d²·q²/(1 − q) for every q ≤ q_top and every d with p = (1 + d)q ≤ 1,
+    with c from ``phi_factor`` at r_top = q_top/(1 − q_top) (φ here from its series for
+    |u| < 0.1, its closed form with log1p otherwise); and c is no looser than needed: ½ for
+    d ≤ 0, and bound / exact → 1 as u → 0."""
+    from sourcetrack.trackers import cimb as C
+
+    def exact(q: float, d: float) -> float:
+        u = q * d / (1.0 - q)
+        if abs(u) < 0.1:
+            phi = math.fsum(u**n / (n * (n - 1)) for n in range(2, 40))
+        else:
+            phi = (1.0 - u) * math.log1p(-u) + u if u < 1.0 else 1.0
+        return (1.0 - q) * phi
+
+    for q_top in (1e-6, 0.01, 0.2, 0.5, 0.9):
+        for q in np.linspace(0.0, q_top, 7)[1:]:
+            for d in np.concatenate([np.linspace(-1, 0, 9), np.linspace(0, 1 / q - 1, 13)]):
+                c = C.phi_factor(float(d), q_top / (1.0 - q_top))
+                bound = c * d * d * q * q / (1.0 - q)
+                assert exact(q, d) <= bound * (1 + 1e-12) + 1e-300, (q_top, q, d)
+    assert C.phi_factor(-0.3, 0.5) == 0.5 and C.phi_factor(0.0, 0.5) == 0.5
+    q, d = 1e-4, 1e-3
+    ratio = C.phi_factor(d, q / (1.0 - q)) * d * d * q * q / (1.0 - q) / exact(q, d)
+    assert 1.0 <= ratio < 1.0001
