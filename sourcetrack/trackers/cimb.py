@@ -372,7 +372,7 @@ def phi_factor(d: float, r_top: float) -> float:
     return 0.5 if d <= 0.0 else (c if c < 1.0 else 1.0)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def second_term_bounds(
     k: int,
     cy: int,
