@@ -373,6 +373,16 @@ def phi_factor(d: float, r_top: float) -> float:
 
 
 @njit(cache=True, inline="always")
+def phi_factor_below(d: float, r_top: float) -> float:
+    """c with (1 − q)φ(u) ≥ c·d²·q²/(1 − q) for every such cell (see ``phi_factor``): for
+    d ≥ 0, 0 ≤ u < 1 and φ'' ≥ 1, so φ(u) ≥ u²/2; for d < 0, u ≥ −r_top·|d| and
+    φ'' ≥ 1/(1 + r_top·|d|) ≥ 1 − r_top·|d|, so φ(u) ≥ u²(1 − r_top·|d|)/2 (0 if that is
+    negative)."""
+    c = 0.5 + 0.5 * r_top * d
+    return 0.5 if d >= 0.0 else (c if c > 0.0 else 0.0)
+
+
+@njit(cache=True, inline="always")
 def second_term_bounds(
     k: int,
     cy: int,
@@ -385,15 +395,20 @@ def second_term_bounds(
     S: np.ndarray,
     squares: np.ndarray,
     slack: float,
+    slack_below: float,
     r_top: float,
     patch_c2: np.ndarray,
     patch_r: np.ndarray,
     py0: int,
     px0: int,
     t: np.ndarray,
+    t_below: np.ndarray,
     top: np.ndarray,
-) -> tuple[float, float]:
-    """Upper bounds of candidate k's second term, both outcomes.
+    want_lower: bool,
+) -> tuple[float, float, float, float]:
+    """Upper and lower bounds of candidate k's second term, both outcomes: (upper hit,
+    upper miss, lower hit, lower miss; the lower ones 0, which also bounds the term, unless
+    ``want_lower``).
 
     A cell's term (1 − q)φ(u) is at most c·(s − 1)²·q²/(1 − q) (``phi_factor``), so region
     R's is at most c·(s_R − 1)² times its squares' sum: for an outer region from ``squares``
@@ -402,8 +417,9 @@ def second_term_bounds(
     (``patch_c2``, ``patch_r``: the candidates' windows from (py0, px0)). The regions are the
     closed form's around (cy, cx): the candidate's cell, or for one in the edge band its
     window's centre, whose closed-form regions make up its labels (``labels[R]``: the label
-    of R, −1 none; 0..24 in order for a closed-form candidate). ``t``, ``top``: work arrays
-    of N_REGIONS.
+    of R, −1 none; 0..24 in order for a closed-form candidate). The lower bounds use
+    ``phi_factor_below`` and the table's sums less their rounding (``slack_below``; the cells
+    it leaves out add ≥ 0). ``t``, ``t_below``, ``top``: work arrays of N_REGIONS.
     """
     last = squares.shape[0] - 2
     ia = cy - cx + nx - 1 - a_lo + 1
@@ -413,26 +429,37 @@ def second_term_bounds(
         cc = cx + r % 3 - 1
         inside = 0 <= rr < ny and 0 <= cc < nx and labels[r] >= 0
         t[r] = patch_c2[rr - py0, cc - px0] if inside else 0.0
+        t_below[r] = t[r]
         top[r] = patch_r[rr - py0, cc - px0] if inside else 0.0
     for r in range(N_WINDOW, N_REGIONS):
         ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
         if ia0 > ia1 or ib0 > ib1 or labels[r] < 0:
             t[r] = 0.0
+            t_below[r] = 0.0
         else:
             v = ((squares[ia1 + 1, ib1 + 1, 0] - squares[ia0, ib1 + 1, 0])
                  - (squares[ia1 + 1, ib0, 0] - squares[ia0, ib0, 0]))  # fmt: skip
             t[r] = (v if v > 0.0 else 0.0) + slack
+            v -= slack_below
+            t_below[r] = v if v > 0.0 else 0.0
         top[r] = r_top
     b0 = 0.0
     b1 = 0.0
+    l0 = 0.0
+    l1 = 0.0
     for r in range(N_REGIONS):
         lab = labels[r]
         lab = lab if lab >= 0 else 0  # t[r] = 0 then
         d0 = S[k, 0, lab] - 1.0
         d1 = S[k, 1, lab] - 1.0
-        b0 += phi_factor(d0, top[r]) * d0 * d0 * t[r]
-        b1 += phi_factor(d1, top[r]) * d1 * d1 * t[r]
-    return b0, b1
+        e0 = d0 * d0
+        e1 = d1 * d1
+        b0 += phi_factor(d0, top[r]) * e0 * t[r]
+        b1 += phi_factor(d1, top[r]) * e1 * t[r]
+        if want_lower:
+            l0 += phi_factor_below(d0, top[r]) * e0 * t_below[r]
+            l1 += phi_factor_below(d1, top[r]) * e1 * t_below[r]
+    return b0, b1, l0, l1
 
 
 @njit(cache=True)
@@ -450,14 +477,24 @@ def all_second_term_bounds(
     band_region_label: np.ndarray,
     squares: np.ndarray,
     q_top: float,
+    p_hit: np.ndarray,
+    first: np.ndarray,
+    lower_for_all: bool,
     bounds: np.ndarray,
 ) -> None:
-    """bounds[k, o] = ``second_term_bounds`` of every candidate, closed-form and edge-band
-    (``q_top``: the largest q < 1 of the grid)."""
+    """bounds[k] = ``second_term_bounds`` of every candidate, closed-form and edge-band:
+    (upper hit, upper miss, lower hit, lower miss); ``q_top``: the largest q < 1 of the grid.
+
+    The lower bounds are computed for every candidate when ``lower_for_all``; otherwise only
+    for the two likeliest to hold the best lower bound of a gain p·D_hit + (1 − p)·D_miss
+    (``p_hit``: p; ``first``: the first terms): the best first term's and the best upper
+    bound's; the others keep 0 (the term is ≥ 0), which costs a decision nothing but time.
+    """
     r_top = q_top / (1.0 - q_top)
     ny, nx = q.shape
     nb = squares.shape[0] - 1
-    slack = (ny * nx + nb * nb) * 2.3e-16 * abs(squares[nb, nb, 0]) + ny * nx * SQUARE_FLOOR_TERM
+    slack_below = (ny * nx + nb * nb) * 2.3e-16 * abs(squares[nb, nb, 0])  # the rounding
+    slack = slack_below + ny * nx * SQUARE_FLOOR_TERM
     # Every window cell's q²/(1 − q) and q/(1 − q), once: the candidates' windows (band
     # windows' centres lie among the candidates) fit the candidates' box grown by one cell.
     py0 = px0 = 1 << 30
@@ -478,6 +515,7 @@ def all_second_term_bounds(
                 patch_c2[rr - py0, cc - px0] = v * rv
     identity = np.arange(N_REGIONS)
     t = np.empty(N_REGIONS)
+    t_below = np.empty(N_REGIONS)
     top_r = np.empty(N_REGIONS)
     for k in range(n):
         if regular[k]:
@@ -485,10 +523,37 @@ def all_second_term_bounds(
         else:
             j = band_slot[k]
             cy, cx, labels = band_centre[j, 0], band_centre[j, 1], band_region_label[j]
-        b0, b1 = second_term_bounds(k, cy, cx, labels, ny, nx, a_lo, b_lo, S, squares, slack,
-                                    r_top, patch_c2, patch_r, py0, px0, t, top_r)  # fmt: skip
+        b0, b1, l0, l1 = second_term_bounds(k, cy, cx, labels, ny, nx, a_lo, b_lo, S, squares,
+                                            slack, slack_below, r_top, patch_c2, patch_r, py0,
+                                            px0, t, t_below, top_r, lower_for_all)  # fmt: skip
         bounds[k, 0] = b0
         bounds[k, 1] = b1
+        bounds[k, 2] = l0
+        bounds[k, 3] = l1
+    if lower_for_all or n == 0:
+        return
+    best_first = best_upper = 0
+    top_first = top_upper = -np.inf
+    for k in range(n):
+        v = p_hit[k] * first[k, 0] + (1.0 - p_hit[k]) * first[k, 1]
+        if v > top_first:
+            top_first = v
+            best_first = k
+        v += p_hit[k] * bounds[k, 0] + (1.0 - p_hit[k]) * bounds[k, 1]
+        if v > top_upper:
+            top_upper = v
+            best_upper = k
+    for k in (best_first, best_upper):
+        if regular[k]:
+            cy, cx, labels = cand_iy[k], cand_ix[k], identity
+        else:
+            j = band_slot[k]
+            cy, cx, labels = band_centre[j, 0], band_centre[j, 1], band_region_label[j]
+        b0, b1, l0, l1 = second_term_bounds(k, cy, cx, labels, ny, nx, a_lo, b_lo, S, squares,
+                                            slack, slack_below, r_top, patch_c2, patch_r, py0,
+                                            px0, t, t_below, top_r, True)  # fmt: skip
+        bounds[k, 2] = l0
+        bounds[k, 3] = l1
 
 
 @njit(cache=True)
@@ -509,34 +574,38 @@ def first_look(
     p_hit: np.ndarray,
     bound: np.ndarray,
     out: np.ndarray,
-) -> bool:
-    """Whether the winner is settled before any series: the second term is ≥ 0, so the
-    first term (``out`` on entry) bounds each gain from below, and ``second_term_bounds``
-    (``all_second_term_bounds``) from above, through ``squares`` (the table of q²/(1 − q)
-    over every cell, built with the masses).
+) -> tuple[bool, float]:
+    """(whether the winner is settled before any series, the best lower bound of a gain):
+    with the first term (``out`` on entry), ``second_term_bounds``
+    (``all_second_term_bounds``) bound each gain from above and below, through ``squares``
+    (the table of q²/(1 − q) over every cell, built with the masses).
     If the best lower bound clears every other candidate's upper bound and the tie band
     (TIE_RTOL, with a BOUND_RTOL margin each side), that candidate wins whatever the series
-    give: the others get −inf and it keeps its lower bound. Otherwise ``bound`` holds every
-    candidate's upper bound for the exact pass."""
+    give: the others get −inf and it keeps its lower bound (``out`` += the second term's
+    lower bounds). Otherwise ``bound`` holds every candidate's upper bound for the exact
+    pass."""
+    if n == 0:
+        return False, -np.inf
+    second = np.empty((n, 4))
+    all_second_term_bounds(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, band_slot,
+                           band_centre, band_region_label, squares, q_top, p_hit, out, False,
+                           second)  # fmt: skip
     top = -1
     low = -np.inf
     for k in range(n):
-        v = p_hit[k] * out[k, 0] + (1.0 - p_hit[k]) * out[k, 1]
+        v = p_hit[k] * (out[k, 0] + second[k, 2]) + (1.0 - p_hit[k]) * (out[k, 1] + second[k, 3])
+        bound[k] = v  # the lower bound, for now
         if v > low:
             low = v
             top = k
     if top < 0:
-        return False
-    second = np.empty((n, 2))
-    all_second_term_bounds(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, band_slot,
-                           band_centre, band_region_label, squares, q_top,
-                           second)  # fmt: skip
+        return False, low
     high = -np.inf
     for k in range(n):
         v = p_hit[k] * (out[k, 0] + second[k, 0]) + (1.0 - p_hit[k]) * (out[k, 1] + second[k, 1])
-        bound[k] = v
         if k != top and v > high:
             high = v
+        bound[k] = v
     settled = low * (1.0 - BOUND_RTOL) - TIE_RTOL * max(abs(low), 1e-300) > high * (
         1.0 + BOUND_RTOL)
     if settled:
@@ -544,7 +613,9 @@ def first_look(
             if k != top:
                 out[k, 0] = -np.inf
                 out[k, 1] = -np.inf
-    return settled
+        out[top, 0] += second[top, 2]  # its lower bound
+        out[top, 1] += second[top, 3]
+    return settled, low
 
 
 @njit(cache=True)
@@ -601,10 +672,13 @@ def bernoulli_second_term(
         return 0, 0, 0
     # First look whether the bounds settle the winner; if not, bound[] holds the first look's
     # bounds for the exact pass.
-    if prune and first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, band_slot,
-                            band_centre, band_region_label, squares, q_top, p_hit,
-                            bound, out):  # fmt: skip
-        return 0, 0, 0
+    low = -np.inf  # the best lower bound of a gain (the first look's)
+    if prune:
+        settled, low = first_look(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, band_slot,
+                                  band_centre, band_region_label, squares, q_top, p_hit,
+                                  bound, out)  # fmt: skip
+        if settled:
+            return 0, 0, 0
     # Series order each cell needs (and how many cells need more than each order).
     above = np.zeros(N_MAX + 1, dtype=np.int64)
     series_orders(q, sigma, need, ratio, above)
@@ -639,8 +713,9 @@ def bernoulli_second_term(
         return order, nh, n
     # Only the winner is needed: the candidates in decreasing order of the first look's upper
     # bound of their gain, exactly until no bound can reach the best gain's tie band; the
-    # rest get −inf (they can neither win nor tie).
-    best = -np.inf
+    # rest get −inf (they can neither win nor tie). The best gain is at least the best lower
+    # bound, whose candidate has an upper bound above it, so is computed before the stop.
+    best = low
     n_exact = 0
     while True:
         top = -1

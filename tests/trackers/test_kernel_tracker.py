@@ -299,19 +299,19 @@ def test_pruned_decisions_pick_the_full_decisions_winner(start) -> None:
         wp = np.array(tr.next_waypoint())
         pos = pos + 0.5 * (wp - pos) + rng.normal(0, 1.0, 2)
     assert np.median(computed) < 0.5 * len(ig_full)  # the pruning does prune
-    assert 0 < n_settled < 150
+    assert n_settled > 0  # (the exact pass: test_pruned_band_decisions_...)
 
 
 def test_pruned_band_decisions_pick_the_full_decisions_winner() -> None:
     """In the edge band too (north and east edges, the NE corner), the pruned decision has
     the full decision's winner, the same gains to the bit where it computes them, and prunes
-    only candidates below the winner; over these beliefs some band decisions settle at the
-    first look and some compute a band candidate exactly."""
+    only candidates below the winner; over these beliefs most band decisions settle at the
+    first look, and some go on to the exact pass and compute a band candidate exactly."""
     from tests.trackers.test_information_gain import make_belief
 
     rng = np.random.default_rng(7)
-    settled_band = exact_band = 0
-    for kind in ["random", "heavy-tailed", "concentrated", "with-zeros"] * 4:
+    settled_band = exact_band = exact_any = 0
+    for kind in ["uniform", "random", "heavy-tailed", "concentrated", "with-zeros"] * 4:
         for iy, ix in [(49, 30), (48, 70), (20, 99), (35, 98), (49, 99), (47, 96)]:
             tr = make_tracker("cimb", ctx())
             tr.set_state(make_belief(kind, GRID, rng), (rng.uniform(-250, 250), 0.0),
@@ -328,49 +328,67 @@ def test_pruned_band_decisions_pick_the_full_decisions_winner() -> None:
             else:
                 assert np.array_equal(ig_pruned[done], ig_full[done])
                 exact_band += bool((done & band).any())
+                exact_any += 1
             assert np.all(ig_full[~done] < ig_full[k_full])
     assert settled_band > 0 and exact_band > 0, (settled_band, exact_band)
+    assert exact_any > 0
 
 
 @pytest.mark.parametrize("kind", ["random", "heavy-tailed", "concentrated", "with-zeros"])
 def test_second_term_bounds_hold(kind: str) -> None:
-    """``second_term_bounds`` ≥ the exact second term of every closed-form candidate, both
-    outcomes, at interior and edge positions, as the first look uses it (every cell through
-    the squares' table), and likewise for every edge-band candidate."""
+    """``second_term_bounds``' upper bounds ≥ the exact second term ≥ its lower bounds, for
+    every closed-form candidate, both outcomes, at interior and edge positions, as the first
+    look uses them (every cell through the squares' table), and likewise for every
+    edge-band candidate; the lower bounds hold a fair share of the term."""
     from sourcetrack.trackers import cimb as C
     from sourcetrack.trackers.categorical_kl import categorical_kl_regions
     from tests.trackers.test_information_gain import make_belief
 
     rng = np.random.default_rng(len(kind))
     n_band = 0
+    lower_share = []
     for iy, ix in [(25, 50), (0, 0), (49, 3), (10, 97), (44, 93)]:
         tr = make_tracker("cimb", ctx())
         tr.set_state(make_belief(kind, GRID, rng), (rng.uniform(-250, 250), 0.0),
                      GRID.centre(iy, ix))  # fmt: skip
         tr._evaluate()
-        job = tr._job
+        job, d = tr._job, tr.divergence
         first = np.zeros((job.n, 2))
         categorical_kl_regions(job.regular, job.M, job.S, job.LS, job.n, 0.0, first)
-        second = tr._kl[: job.n] - first
-        assert job.q_top == job.q[job.q < 1.0].max()
-        bounds = np.empty((job.n, 2))
         band = job.band
-        centre, region_label = (band.centre, band.region_label) if band else tr.divergence._no_band
+        centre, region_label = (band.centre, band.region_label) if band else d._no_band
+        # The second term alone (not kl − first: it can be below the rounding of the sum).
+        second = np.zeros((job.n, 2))
+        C.bernoulli_second_term(
+            job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n, job.regular, job.M,
+            job.S, job.band_slot, job.band_labels, centre, region_label, d._T, d._need,
+            d._ratio, d._heavy, d._band_T, job.squares, job.q_top, False, job.p_hit, d._bound,
+            second)  # fmt: skip
+        np.testing.assert_allclose(first + second, tr._kl[: job.n], rtol=1e-14)
+        assert job.q_top == job.q[job.q < 1.0].max()
+        bounds = np.empty((job.n, 4))
         C.all_second_term_bounds(job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n,
                                  job.regular, job.S, job.band_slot, centre, region_label,
-                                 job.squares, job.q_top, bounds)  # fmt: skip
+                                 job.squares, job.q_top, job.p_hit, first, True,
+                                 bounds)  # fmt: skip
         n_band += int((~job.regular[: job.n]).sum())
+        # The series' tables round relative to their totals, so a candidate's tiny term
+        # (≈ 1e-22 here) is only exact to ≈ 1e-15 of the largest.
+        atol = 1e-14 * second.max()
         for k in range(job.n):
             for o in range(2):
-                assert bounds[k, o] * (1 + 1e-12) >= second[k, o], (kind, iy, ix, k, o)
+                assert bounds[k, o] * (1 + 1e-12) + atol >= second[k, o], (kind, iy, ix, k, o)
+                assert bounds[k, 2 + o] <= second[k, o] * (1 + 1e-12) + atol, (kind, iy, ix, k, o)
+        lower_share.append(bounds[: job.n, 2:].sum() / second.sum())
     assert n_band > 0
+    assert np.median(lower_share) > 0.3, lower_share  # the lower bounds are not trivially 0
 
 
 def test_phi_factor_bounds_each_cell_and_is_tight_for_small_u() -> None:
     """(1 − q)φ(u) ≤ c·d²·q²/(1 − q) for every q ≤ q_top and every d with p = (1 + d)q ≤ 1,
-    with c from ``phi_factor`` at r_top = q_top/(1 − q_top) (φ here from its series for
-    |u| < 0.1, its closed form with log1p otherwise); and c is no looser than needed: ½ for
-    d ≤ 0, and bound / exact → 1 as u → 0."""
+    with c from ``phi_factor`` at r_top = q_top/(1 − q_top), and ≥ the same with
+    ``phi_factor_below`` (φ here from its series for |u| < 0.1, its closed form with log1p
+    otherwise); both are no looser than needed: bound / exact → 1 as u → 0."""
     from sourcetrack.trackers import cimb as C
 
     def exact(q: float, d: float) -> float:
@@ -384,10 +402,14 @@ def test_phi_factor_bounds_each_cell_and_is_tight_for_small_u() -> None:
     for q_top in (1e-6, 0.01, 0.2, 0.5, 0.9):
         for q in np.linspace(0.0, q_top, 7)[1:]:
             for d in np.concatenate([np.linspace(-1, 0, 9), np.linspace(0, 1 / q - 1, 13)]):
-                c = C.phi_factor(float(d), q_top / (1.0 - q_top))
-                bound = c * d * d * q * q / (1.0 - q)
-                assert exact(q, d) <= bound * (1 + 1e-12) + 1e-300, (q_top, q, d)
+                r_top = q_top / (1.0 - q_top)
+                base = d * d * q * q / (1.0 - q)
+                assert exact(q, d) <= C.phi_factor(float(d), r_top) * base * (1 + 1e-12) + 1e-300
+                assert exact(q, d) >= C.phi_factor_below(float(d), r_top) * base * (1 - 1e-12)
     assert C.phi_factor(-0.3, 0.5) == 0.5 and C.phi_factor(0.0, 0.5) == 0.5
+    assert C.phi_factor_below(0.3, 0.5) == 0.5 and C.phi_factor_below(-3.0, 0.5) == 0.0
     q, d = 1e-4, 1e-3
-    ratio = C.phi_factor(d, q / (1.0 - q)) * d * d * q * q / (1.0 - q) / exact(q, d)
-    assert 1.0 <= ratio < 1.0001
+    for d in (1e-3, -1e-3):
+        base = d * d * q * q / (1.0 - q) / exact(q, d)
+        assert 1.0 <= C.phi_factor(d, q / (1.0 - q)) * base < 1.0001
+        assert 0.9999 < C.phi_factor_below(d, q / (1.0 - q)) * base <= 1.0
