@@ -20,7 +20,14 @@ prefix table (``region_sums``). With σ = max |s_R − 1| over all candidates, o
 below 1e-15 of its leading term (a bound, not an estimate; ``U_MAX``). Per call the order N is
 the one minimising (N − 1 power tables) + (cells needing more than N, done exactly per candidate,
 "heavy") by a simple cost model; the 9 window cells are always exact. Edge-band candidates
-(authors' rule) sum their powers over their cached flood-fill labels instead of the tables.
+(authors' rule) add their labels' power sums from the same tables (each label is a union of
+closed-form regions around the window's centre, ``candidate_regions``).
+
+``next_waypoint`` needs only the winner: ``first_look`` bounds every candidate's second term
+from both sides through one table of q²/(1 − q) built with the masses (``phi_factor``,
+``phi_factor_below``) and ends the decision when the bounds settle it; otherwise the exact
+pass computes candidates in decreasing order of their upper bounds while one can still win
+(docs/performance.md §3, sixth and seventh passes).
 """
 
 from __future__ import annotations
