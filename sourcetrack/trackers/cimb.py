@@ -601,11 +601,11 @@ def first_look(
     low = -np.inf
     for k in range(n):
         v = p_hit[k] * (out[k, 0] + second[k, 2]) + (1.0 - p_hit[k]) * (out[k, 1] + second[k, 3])
-        bound[k] = v  # the lower bound, for now
         if v > low:
             low = v
             top = k
-    if top < 0:
+    if top < 0:  # no finite lower bound: the exact pass computes every candidate
+        bound[:n] = np.inf
         return False, low
     high = -np.inf
     for k in range(n):

@@ -413,3 +413,17 @@ def test_phi_factor_bounds_each_cell_and_is_tight_for_small_u() -> None:
         base = d * d * q * q / (1.0 - q) / exact(q, d)
         assert 1.0 <= C.phi_factor(d, q / (1.0 - q)) * base < 1.0001
         assert 0.9999 < C.phi_factor_below(d, q / (1.0 - q)) * base <= 1.0
+
+
+def test_pruned_decision_without_a_finite_gain_finds_no_winner() -> None:
+    """A belief whose gains are all NaN: the first look has no finite lower bound, the exact
+    pass computes every candidate, and the pruned decision, like the full one, finds no
+    winner (next_waypoint then raises)."""
+    tr = make_tracker("cimb", ctx())
+    tr.divergence._bound[:] = -np.inf  # as an earlier exact pass leaves its computed ones
+    tr._belief[:] = np.nan
+    assert tr._evaluate(prune=True) == -1
+    assert tr.divergence.last_exact == tr._job.n
+    assert tr._evaluate() == -1
+    with pytest.raises(RuntimeError, match="not finite"):
+        tr.next_waypoint()
