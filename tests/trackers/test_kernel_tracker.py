@@ -372,8 +372,8 @@ def test_second_term_bounds_hold(kind: str) -> None:
                                  job.squares, job.q_top, job.p_hit, first, True,
                                  bounds)  # fmt: skip
         n_band += int((~job.regular[: job.n]).sum())
-        # The series' tables round relative to their totals, so a candidate's tiny term
-        # (≈ 1e-22 here) is only exact to ≈ 1e-15 of the largest.
+        # The series' tables round relative to their totals: a candidate's tiny term (1e-22
+        # in one state) is off by ≈ 2e-14 of the largest second term there.
         atol = 1e-14 * second.max()
         for k in range(job.n):
             for o in range(2):
