@@ -591,8 +591,6 @@ def first_look(
     give: the others get −inf and it keeps its lower bound (``out`` += the second term's
     lower bounds). Otherwise ``bound`` holds every candidate's upper bound for the exact
     pass."""
-    if n == 0:
-        return False, -np.inf
     second = np.empty((n, 4))
     all_second_term_bounds(q, a_lo, b_lo, cand_iy, cand_ix, n, regular, S, band_slot,
                            band_centre, band_region_label, squares, q_top, p_hit, out, False,
@@ -666,15 +664,6 @@ def bernoulli_second_term(
     Returns (series order N, number of heavy cells, candidates computed exactly).
     """
     ny, nx = q.shape
-    sigma = 0.0  # max |s_R − 1| over the regions the series serves: bounds every cell's |u|
-    for k in range(n):
-        first = N_WINDOW if regular[k] else 0  # band: every region goes through the series
-        for o in range(2):
-            for r in range(first, N_REGIONS):
-                if M[k, r] > 0.0:
-                    d = abs(S[k, o, r] - 1.0)
-                    if d > sigma:
-                        sigma = d
     if n == 0:
         return 0, 0, 0
     # First look whether the bounds settle the winner; if not, bound[] holds the first look's
@@ -686,6 +675,15 @@ def bernoulli_second_term(
                                   bound, out)  # fmt: skip
         if settled:
             return 0, 0, 0
+    sigma = 0.0  # max |s_R − 1| over the regions the series serves: bounds every cell's |u|
+    for k in range(n):
+        first = N_WINDOW if regular[k] else 0  # band: every region goes through the series
+        for o in range(2):
+            for r in range(first, N_REGIONS):
+                if M[k, r] > 0.0:
+                    d = abs(S[k, o, r] - 1.0)
+                    if d > sigma:
+                        sigma = d
     # Series order each cell needs (and how many cells need more than each order).
     above = np.zeros(N_MAX + 1, dtype=np.int64)
     series_orders(q, sigma, need, ratio, above)
