@@ -1042,7 +1042,16 @@ def _one_line_warning(message, category, filename, lineno, file=None, line=None)
 
 def main() -> None:
     """Console entry point: user errors become one line and exit code 2, never a traceback."""
+    import atexit
+    import gc
     import warnings
+
+    # The last exit handler (they run last-registered first): the heap is about to be freed
+    # anyway, so the interpreter's final collections need not walk it (≈ 0.3 s of a study's
+    # exit, most of it in the cycle collector, over a thousand modules' objects). Every exit
+    # handler has run by then and every output is closed (written whole, then renamed); only
+    # garbage in reference cycles is left to the operating system, uncollected.
+    atexit.register(gc.freeze)
 
     warnings.showwarning = _one_line_warning  # our warnings (and libraries') as one line each
     from sourcetrack.interrupts import remember_interrupts

@@ -253,6 +253,20 @@ def test_version():
     assert proc.returncode == 0 and proc.stdout.startswith("sourcetrack ")
 
 
+def test_the_heap_is_frozen_after_the_last_exit_handler():
+    """The command's exit skips the interpreter's final collections (main's last handler
+    freezes the heap); a handler registered before main runs after it and sees the freeze."""
+    code = ("import atexit, gc, sys\n"
+            "atexit.register(lambda: print('frozen', gc.get_freeze_count() > 0))\n"
+            "from sourcetrack.cli import main\n"
+            "sys.argv = ['sourcetrack', '--version']\n"
+            "main()\n")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=300, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.splitlines()[-1] == "frozen True"
+
+
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs a read-only /proc")
 def test_an_unwritable_output_directory_is_refused_before_any_work(tmp_path):
     proc = _cli("trial", str(SCENARIOS / "a.yaml"), "--plumes", str(tmp_path / "p"), "--out",
