@@ -24,6 +24,9 @@ Parts (all by default; each prints `figure | measured | goal | met | load`):
   rate (Σ runtime / Σ trial wall of that method in the ``--jobs 1`` run; goal ≥ 1.6×). The
   two ratios are the medians of the pairs' own ratios (a drifting host moves both runs of a
   pair alike).
+- ``study-large``: the same with 40 trials in every cell (``--min-trials 40 --max-trials
+  40``: 720 trials), where the study's start (≈ 1.3 s of the workers' own CPU) no longer
+  weighs; not in the default parts (about 4 minutes at ``--reps 3``).
 - ``cores``: this machine's ceiling for the study goals: one fixed batch of trials (no study
   machinery) in one process alone, then in two processes at once; 2 × alone / together is the
   most two workers can give on these cores (1.0× per process on two real cores).
@@ -49,6 +52,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 MAIN = ["proposed", "cimb", "bessel"]
+LARGE_CELL_TRIALS = 40  # study-large: trials in every cell
 LIBRARY = ["proposed_predictive", "surge_cast", "spiral", "surge_spiral",
            "space_aware_infotaxis", "entrotaxis", "particle_filter"]
 
@@ -236,15 +240,19 @@ def _codec(plumes: Path) -> str:
         return "no a.h5 yet (the study writes it)"
 
 
-def part_study(plumes: Path, reps: int) -> None:
-    say("paper's study: the plume files' codec (a fresh clone writes Blosc-LZ4)",
+def part_study(plumes: Path, reps: int, cell_trials: int | None = None) -> None:
+    """The paper's study, or (``cell_trials``) the same with that many trials in every cell."""
+    what = "paper's study" if cell_trials is None else f"study of {cell_trials} trials a cell"
+    extra = [] if cell_trials is None else ["--min-trials", str(cell_trials),
+                                            "--max-trials", str(cell_trials)]
+    say(f"{what}: the plume files' codec (a fresh clone writes Blosc-LZ4)",
         _codec(plumes), "reported", None)
     tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
     try:
         one, two = [], []
         for _ in range(reps):
-            one.append(_study(tmp / "j1", plumes, ["--jobs", "1"]))
-            two.append(_study(tmp / "j2", plumes, ["--jobs", "2"]))
+            one.append(_study(tmp / "j1", plumes, ["--jobs", "1", *extra]))
+            two.append(_study(tmp / "j2", plumes, ["--jobs", "2", *extra]))
         # Each figure is taken per rep from the pair run one after the other, then the median:
         # the host's speed drifts (by 25 % within half an hour here), and a ratio of two
         # medians from different minutes would carry that drift.
@@ -252,14 +260,14 @@ def part_study(plumes: Path, reps: int) -> None:
         w2 = statistics.median(w for w, _ in two)
         ratios = [b[0] / a[0] for a, b in zip(one, two, strict=True)]
         ratio = statistics.median(ratios)
-        say(f"paper's study, --jobs 2 / --jobs 1 (whole command, median of {reps} pairs)",
+        say(f"{what}, --jobs 2 / --jobs 1 (whole command, median of {reps} pairs)",
             f"{ratio:.2f}× (pairs {min(ratios):.2f}–{max(ratios):.2f}; medians {w2:.2f} / "
             f"{w1:.2f} s)", "≤ 0.6×", ratio <= 0.6)
         rate2 = statistics.median(_rate(r, w) for w, r in two)
-        say("paper's study, --jobs 2: Σ simulated s / wall", f"{rate2:,.0f}×", "≥ 15,000×",
+        say(f"{what}, --jobs 2: Σ simulated s / wall", f"{rate2:,.0f}×", "≥ 15,000×",
             rate2 >= 15_000)
         eff = statistics.median(sum(float(x["wall_s"]) for x in r) / (2 * w) for w, r in two)
-        say("paper's study, --jobs 2: parallel efficiency Σ trial wall / (2 × wall)",
+        say(f"{what}, --jobs 2: parallel efficiency Σ trial wall / (2 × wall)",
             f"{100 * eff:.0f} %", "≥ 80 %", eff >= 0.8)
         against = []  # per pair: the --jobs 2 rate over the slowest method's own (--jobs 1)
         for (_, rows1), (wall2, rows2) in zip(one, two, strict=True):
@@ -272,7 +280,7 @@ def part_study(plumes: Path, reps: int) -> None:
             against.append((_rate(rows2, wall2) / own[slowest], slowest, own[slowest]))
         mid = statistics.median(a for a, _, _ in against)
         names = sorted({m for _, m, _ in against})
-        say(f"paper's study, --jobs 2 rate / slowest method's own rate ({', '.join(names)}: "
+        say(f"{what}, --jobs 2 rate / slowest method's own rate ({', '.join(names)}: "
             f"{min(r for *_, r in against):,.0f}–{max(r for *_, r in against):,.0f}×)",
             f"{mid:.2f}× (pairs {min(a for a, *_ in against):.2f}–"
             f"{max(a for a, *_ in against):.2f})", "≥ 1.6×", mid >= 1.6)
@@ -347,7 +355,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--parts", nargs="+",
                     default=["methods", "fixed", "log", "bessel", "cores", "study", "dask"],
-                    choices=["methods", "fixed", "log", "bessel", "cores", "study", "dask"])
+                    choices=["methods", "fixed", "log", "bessel", "cores", "study",
+                             "study-large", "dask"])
     ap.add_argument("--plumes", type=Path, default=ROOT / "results" / "plumes")
     ap.add_argument("--seeds", type=int, default=2, help="seeds per variant (methods)")
     ap.add_argument("--reps", type=int, default=3, help="study runs per --jobs value")
@@ -368,6 +377,8 @@ def main() -> int:
             part_cores(args.plumes, args.reps)
         elif part == "study":
             part_study(args.plumes, args.reps)
+        elif part == "study-large":
+            part_study(args.plumes, args.reps, cell_trials=LARGE_CELL_TRIALS)
         else:
             part_dask(args.plumes)
     return 0
