@@ -481,11 +481,12 @@ def _study_args(scenarios, methods, starts, out, plumes, jobs, backend, schedule
     if backend == "loky" and not dry_run and (jobs is None or jobs > 1):
         from joblib import cpu_count
 
-        from sourcetrack.campaign.backends import start_loky_workers
+        from sourcetrack.campaign.backends import start_local_workers
 
-        # The workers import while this process loads the scenarios and plans: by the first
-        # trial they are ready. Bad input stops them again at once (in the except below).
-        start_loky_workers(cpu_count() if jobs is None else jobs)
+        # New interpreters (loky) import while this process loads the scenarios and plans:
+        # by the first trial they are ready; forked workers start later, from what this
+        # process has loaded. Bad input stops them again at once (in the except below).
+        start_local_workers(cpu_count() if jobs is None else jobs, early=True)
     try:
         return _checked_study_args(scenarios, methods, starts, out, plumes, jobs, backend,
                                    scheduler, seed, min_trials, min_successes, max_trials,
@@ -652,9 +653,9 @@ def _run_with_alternatives(args, out: Path, alternatives) -> list:
 def _stop_workers() -> None:
     """Every study of the command is saved: stop its workers now rather than at exit, where
     loky joins them one by one (about 1 s)."""
-    from sourcetrack.campaign.backends import stop_loky_workers
+    from sourcetrack.campaign.backends import stop_local_workers
 
-    stop_loky_workers()
+    stop_local_workers()
 
 
 def _parse_alternative(text: str, out: Path, paths: list[Path], set_: list[str] | None,

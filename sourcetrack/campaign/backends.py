@@ -1,23 +1,24 @@
-"""Where trials run: joblib/loky processes on this machine, or a dask.distributed cluster.
+"""Where trials run: processes on this machine (forked or loky), or a dask.distributed cluster.
 
 Both backends execute ``execute_trial`` (a module-level function, so it pickles by reference)
 on a ``TrialSpec`` and know nothing of a method's internals: they call the trial function.
 ``execute_trial`` never raises for an ``Exception`` in a trial; it returns an error outcome
 with the message, so one exploding trial becomes one ``error`` row and the study goes on.
 
-loky (default). Trials go to the process's reusable loky executor (``loky_executor``) the
-moment the study asks for them: the dynamic rule's extra trials of a cell start as soon as the
-result that calls for them is stored, while other cells' trials keep the workers busy (no
-rounds: no worker waits for a round's last trial). Each result is handed back (and stored) the
-moment it finishes. The same workers serve every study of the process (``compare
---alternative``, sweeps) and its plume preparation. Each plume file is decoded once, on one
-worker, into a temporary copy that every worker memory-maps (``SharedPlume``: one copy in the
-page cache, no worker decompressing 50 MB of its own; in RAM, ``/dev/shm``, while it has room
-for it, so no copy waits on the disk); workers write logs straight into ``DIR/trials``. If a
-worker process dies (segfault, OOM kill) or a trial runs past the timeout (its clock starts
+loky (default: this machine's processes; forked from the study process on Linux, ``forked``,
+else loky's fresh interpreters). Trials go to the process's reusable executor
+(``local_executor``) the moment the study asks for them: the dynamic rule's extra trials of a
+cell start as soon as the result that calls for them is stored, while other cells' trials keep
+the workers busy (no rounds: no worker waits for a round's last trial). Each result is handed
+back (and stored) the moment it finishes. The same workers serve every study of the process
+(``compare --alternative``, sweeps) and its plume preparation. Each plume file is decoded once,
+on one worker, into a temporary copy that every worker memory-maps (``SharedPlume``: one copy
+in the page cache, no worker decompressing 50 MB of its own; in RAM, ``/dev/shm``, while it has
+room for it, so no copy waits on the disk); workers write logs straight into ``DIR/trials``. If
+a worker process dies (segfault, OOM kill) or a trial runs past the timeout (its clock starts
 when its marker file appears, so queueing and worker start-up do not count), the executor is
-killed; the trials that were running then (known from marker files) are rerun alone, so only
-a trial that kills its worker on its own becomes an error row, and the others are simply
+killed; the trials that were running then (known from marker files) are rerun alone, so only a
+trial that kills its worker on its own becomes an error row, and the others are simply
 requeued.
 
 dask. ``client.submit``/``distributed.wait`` directly, never joblib's dask backend (which hangs
@@ -47,6 +48,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
+from sourcetrack.campaign import forked
 from sourcetrack.campaign.runner import TrialRunner, TrialSpec
 from sourcetrack.campaign.worker import (
     InstalledPlume,
@@ -137,13 +139,17 @@ def _quiet_resource_trackers() -> Iterator[None]:
             os.environ["PYTHONWARNINGS"] = before
 
 
-def loky_executor(jobs: int) -> Any:
-    """The process's reusable loky executor of ``jobs`` workers, started deaf to Ctrl-C: a
-    Ctrl-C at the terminal then reaches only this process, which stops the study and its
-    workers, instead of every worker also printing a KeyboardInterrupt traceback. Every study
-    of a process (``compare --alternative``, a sweep, the plume preparation) gets the same
-    workers, with what they hold (imports, plumes, compiled kernels); a broken or shut-down
-    executor (a worker died, a stalled trial was killed) is replaced, deaf too."""
+def local_executor(jobs: int) -> Any:
+    """The process's reusable executor of ``jobs`` local workers: forked from this process on
+    Linux (``forked``), else loky's, started deaf to Ctrl-C: a Ctrl-C at the terminal then
+    reaches only this process, which stops the study and its workers, instead of every worker
+    also printing a KeyboardInterrupt traceback. Every study of a process (``compare
+    --alternative``, a sweep, the plume preparation) gets the same workers, with what they
+    hold (imports, plumes, compiled kernels); a broken or shut-down executor (a worker died,
+    a stalled trial was killed) is replaced, deaf too."""
+    if forked.worker_start() == "fork":
+        with workers_deaf_to_ctrl_c():  # the workers fork on the first submit: see there
+            return forked.forked_executor(jobs, _worker_env(jobs))
     from multiprocessing import resource_tracker as stdlib_tracker
 
     from joblib.externals.loky import get_reusable_executor
@@ -159,6 +165,14 @@ def loky_executor(jobs: int) -> Any:
                                      env=_worker_env(jobs))
 
 
+def executor_broken(executor: Any) -> bool:
+    """Whether ``executor`` can take no more work (a worker died): loky's or a forked one."""
+    flags = getattr(executor, "_flags", None)
+    if flags is not None:
+        return flags.broken is not None
+    return bool(getattr(executor, "_broken", False))
+
+
 def submit_deaf(executor: Any, fn: Any, *args: Any) -> Any:
     """``executor.submit`` with SIGINT blocked: a submit may start worker processes (loky
     replaces a worker that exited), which must not hear Ctrl-C either."""
@@ -166,18 +180,21 @@ def submit_deaf(executor: Any, fn: Any, *args: Any) -> Any:
         return executor.submit(fn, *args)
 
 
-def kill_loky_workers(executor: Any, futures: Sequence[Any] = (), wait_s: float = 10.0) -> None:
-    """Kill the executor's workers (SIGKILL) and wait until loky has failed ``futures`` (the
-    trials it held); it then starts new workers on the next submit. (Not
-    ``shutdown(kill_workers=True)``: with trials still queued in the executor, loky's manager
-    thread then dies on a KeyError and prints its traceback.)"""
-    from concurrent.futures import wait
+def kill_local_workers(executor: Any, futures: Sequence[Any] = (), wait_s: float = 10.0) -> None:
+    """Kill the executor's workers (SIGKILL) and wait until it has failed ``futures`` (the
+    trials it held); the next submit gets a new executor or, with loky, new workers. (Not
+    loky's ``shutdown(kill_workers=True)``: with trials still queued in the executor, loky's
+    manager thread then dies on a KeyError and prints its traceback.)"""
+    from concurrent.futures import ProcessPoolExecutor, wait
 
-    from joblib.externals.loky.backend.utils import kill_process_tree
+    if isinstance(executor, ProcessPoolExecutor):
+        forked.kill_workers(executor)
+    else:
+        from joblib.externals.loky.backend.utils import kill_process_tree
 
-    for process in list(getattr(executor, "_processes", {}).values()):
-        with contextlib.suppress(OSError):
-            kill_process_tree(process)  # as loky itself kills workers
+        for process in list(getattr(executor, "_processes", {}).values()):
+            with contextlib.suppress(OSError):
+                kill_process_tree(process)  # as loky itself kills workers
     if futures:
         wait(futures, timeout=wait_s)
 
@@ -237,22 +254,26 @@ def _remove_shared() -> None:
         shutil.rmtree(_SHARE_DIRS.pop(), ignore_errors=True)
 
 
-def start_loky_workers(jobs: int) -> Any:
-    """Start the workers now (see ``loky_executor``) without waiting for them, so that their
-    start-up overlaps whatever this process does next; returns the executor."""
-    executor = loky_executor(jobs)
+def start_local_workers(jobs: int, early: bool = False) -> Any:
+    """Start the workers now (see ``local_executor``) without waiting for them, so that their
+    start-up overlaps whatever this process does next; returns the executor. ``early``:
+    before this process has loaded its modules and scenarios, when only new interpreters
+    (loky) gain from starting at once; forked workers are then started later (None)."""
+    if early and forked.worker_start() == "fork":
+        return None
+    executor = local_executor(jobs)
     known = _STARTING.get("current")
     if known is None or known[0] is not executor:
         _STARTING["current"] = (executor, [submit_deaf(executor, _nothing) for _ in range(jobs)])
     return executor
 
 
-def ready_loky_executor(jobs: int) -> Any:
+def ready_local_executor(jobs: int) -> Any:
     """The executor once at least one of its workers has run a task (a trial's timeout must
     not count the workers' start-up)."""
     from concurrent.futures import FIRST_COMPLETED, wait
 
-    executor = start_loky_workers(jobs)
+    executor = start_local_workers(jobs)
     wait(_STARTING["current"][1], return_when=FIRST_COMPLETED)
     return executor
 
@@ -267,7 +288,7 @@ PREFETCH = 1
 
 
 class LokyRunner:
-    """Trials on the process's loky executor (``jobs`` > 1) or in this process (``jobs`` 1).
+    """Trials on the process's local executor (``jobs`` > 1) or in this process (``jobs`` 1).
 
     A trial is submitted as soon as the study asks for it: the dynamic rule's extra trials of
     a cell start the moment the result that calls for them is stored, while the other cells'
@@ -277,7 +298,7 @@ class LokyRunner:
     still call for more: starting it early shortens the study's tail). The order never changes
     a result: a trial is a pure function of its spec.
 
-    If a worker process dies, loky fails every trial in the executor; if no result comes for
+    If a worker process dies, the executor fails every trial it holds; if no result comes for
     ``timeout_s``, the executor is killed. Either way the trials that were running (known from
     their marker files) are rerun alone, so only a trial that kills its worker or stalls on
     its own becomes an error row; the others are requeued.
@@ -367,9 +388,8 @@ class LokyRunner:
     def _pool(self) -> Any:
         # A worker that died outside a trial (decoding a plume) leaves the executor broken:
         # the next submit would raise, so take the process's replacement instead.
-        flags = getattr(self._executor, "_flags", None)
-        if self._executor is None or (flags is not None and flags.broken is not None):
-            self._executor = ready_loky_executor(self.jobs)
+        if self._executor is None or executor_broken(self._executor):
+            self._executor = ready_local_executor(self.jobs)
         return self._executor
 
     def _fill(self) -> None:
@@ -407,7 +427,7 @@ class LokyRunner:
         for fut in done:
             try:
                 result = fut.result()
-            except Exception:  # the executor broke (a worker died): loky failed every trial
+            except Exception:  # the executor broke (a worker died): it failed every trial
                 broken = True
                 continue
             spec = self._running.pop(fut)
@@ -456,7 +476,7 @@ class LokyRunner:
         self._marked.clear()  # what ran is killed: a rerun makes a new marker
         executor, self._executor = self._executor, None
         if executor is not None:
-            kill_loky_workers(executor, futures)
+            kill_local_workers(executor, futures)
 
     def _abort(self) -> None:
         """Kill the executor and requeue its trials; those that were running are rerun alone.
@@ -507,7 +527,8 @@ class LokyRunner:
         return spec, error_outcome(spec, msg, time.perf_counter() - t0)
 
     def describe(self) -> dict[str, Any]:
-        return {"backend": "loky", "jobs": self.jobs}
+        return {"backend": "loky", "jobs": self.jobs,
+                "workers": "in process" if self.jobs < 2 else forked.worker_start()}
 
     def close(self) -> None:
         """Abandon what is in flight (after a Ctrl-C or an error): the workers are killed, so
@@ -692,12 +713,15 @@ class DaskRunner:
                 self._cluster.close()
 
 
-def stop_loky_workers() -> None:
-    """Stop this process's loky workers now, idle ones at once (SIGKILL: nothing of theirs is
-    left to save), instead of at interpreter exit, where loky asks each to finish and joins
-    them (about 1 s after a study)."""
+def stop_local_workers() -> None:
+    """Stop this process's local workers now, idle ones at once (SIGKILL: nothing of theirs
+    is left to save), instead of at interpreter exit, where loky asks each to finish and
+    joins them (about 1 s after a study)."""
+    from concurrent.futures import ProcessPoolExecutor
+
     known = _STARTING.pop("current", None)
-    if known is not None:
+    if known is not None and not isinstance(known[0], ProcessPoolExecutor):
         with contextlib.suppress(Exception):
             known[0].shutdown(wait=True, kill_workers=True)
+    forked.stop()
     _remove_shared()

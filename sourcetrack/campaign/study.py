@@ -47,8 +47,8 @@ from sourcetrack.campaign.backends import (
     DaskRunner,
     LokyRunner,
     Runner,
-    loky_executor,
-    start_loky_workers,
+    local_executor,
+    start_local_workers,
     submit_deaf,
 )
 from sourcetrack.campaign.checks import (
@@ -194,7 +194,7 @@ def _ensure_plumes(
     work = [(k, sd) for k, sd in by_key.items() if k not in here]
     paths: dict[str, Path | None] = {}
     if work and len(by_key) > 1 and jobs > 1:  # on the workers, while ``meanwhile`` runs
-        executor = loky_executor(jobs)  # the study's own workers, kept for its trials
+        executor = local_executor(jobs)  # the study's own workers, kept for its trials
         futures = [submit_deaf(executor, _ensure_noting_warnings, plumes, s, d)
                    for _, (s, d) in work]
         meanwhile()
@@ -427,9 +427,11 @@ def run_studies(
         first_round = {c.keys[j - 1] for t in targets for c, p in t.initial for j in p.todo}
         jobs = min(jobs, max(1, len(first_round)))
         if backend == "loky" and jobs > 1:
-            # Their start-up (imports) overlaps the rest of the set-up here; nothing is
-            # written by it, and a failure below leaves them idle until this process exits.
-            start_loky_workers(jobs)
+            # Their start-up overlaps the rest of the set-up here (forked workers start now,
+            # from what this process has loaded; loky's were started by the CLI and still
+            # import); nothing is written by it, and a failure below leaves them idle until
+            # this process exits.
+            start_local_workers(jobs)
 
     bar = ProgressBar(sys.stderr.isatty() if progress is None else progress)
     versions = _versions(backend)

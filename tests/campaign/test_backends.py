@@ -1,4 +1,5 @@
-"""loky: jobs=1 and jobs=2 give the same rows; dead workers and stuck trials become errors."""
+"""Local workers: jobs=1 and jobs=2 (forked or loky) give the same rows; dead workers and stuck
+trials become errors."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from collections import Counter
 import pandas as pd
 import pytest
 
+from sourcetrack.campaign.forked import START_ENV, worker_start
 from tests.campaign import fakes
 from tests.campaign.test_study import REPO, read, study
 
@@ -28,6 +30,21 @@ def loky_rows(tmp_path_factory):
     return tmp, one, two
 
 
+@pytest.fixture(scope="module")
+def loky_two(tmp_path_factory):
+    """jobs=2 on loky's workers (new interpreters) instead of forked ones."""
+    tmp = tmp_path_factory.mktemp("loky-workers")
+    before = os.environ.get(START_ENV)
+    os.environ[START_ENV] = "loky"
+    try:
+        return study(tmp, scenarios=SCENARIOS, methods=METHODS, out="jobs2", jobs=2)
+    finally:
+        if before is None:
+            del os.environ[START_ENV]
+        else:
+            os.environ[START_ENV] = before
+
+
 def test_jobs_1_and_2_agree(loky_rows):
     tmp, one, two = loky_rows
     assert (
@@ -37,6 +54,14 @@ def test_jobs_1_and_2_agree(loky_rows):
     )
     assert rows(one).equals(rows(two))
     assert two.errors == one.errors == 4
+
+
+def test_forked_and_loky_workers_agree(loky_rows, loky_two):
+    _, one, two = loky_rows
+    assert json.loads(two.study_json.read_text())["run"]["workers"] == worker_start()
+    assert json.loads(loky_two.study_json.read_text())["run"]["workers"] == "loky"
+    assert rows(loky_two).equals(rows(two))
+    assert rows(loky_two).equals(rows(one))
 
 
 def test_workers_load_each_plume_once(loky_rows):
@@ -304,20 +329,21 @@ def test_queued_trials_go_highest_index_first_in_the_order_they_came(tmp_path, m
 def test_the_resource_trackers_say_nothing_after_the_command(tmp_path):
     """A worker killed while it starts (bad input, a stopped study) can leave a lock its
     resource tracker removes when it exits, after the command, with two warnings that would
-    follow the command's one-line error; they are not the user's concern."""
+    follow the command's one-line error; they are not the user's concern. (loky's workers:
+    forked ones start no resource tracker.)"""
     import subprocess
     import sys
 
     script = (
         "from joblib.externals.loky.backend import resource_tracker\n"
-        "from sourcetrack.campaign.backends import loky_executor, stop_loky_workers\n"
+        "from sourcetrack.campaign.backends import local_executor, stop_local_workers\n"
         "import warnings\n"
-        "loky_executor(1)\n"
+        "local_executor(1)\n"
         "resource_tracker.register('/sourcetrack-test-no-such-lock', 'semlock')\n"
-        "stop_loky_workers()\n"
+        "stop_local_workers()\n"
         "warnings.warn('the command keeps its own warnings')\n"
     )
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    env = {**os.environ, "PYTHONPATH": str(REPO), "SOURCETRACK_WORKERS": "loky"}
     env.pop("PYTHONWARNINGS", None)
     proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           env=env, cwd=tmp_path, timeout=120)

@@ -1,0 +1,102 @@
+"""Local workers forked from the study process (Linux's default; docs/performance.md §3).
+
+A loky worker is a new interpreter: before its first trial it imports numpy, pydantic, the
+configuration, the trial modules and numba again, about 0.7 s of CPU each, while the study
+process does the same on the same cores. A worker forked from the study process after it has
+loaded all of that starts with it in memory (shared with the parent until written), so on
+two cores the paper's study reaches its first trial sooner and spends less CPU in all.
+
+The executor is the standard library's ``ProcessPoolExecutor`` with the fork start method,
+made only when the study asks for workers (after its imports and its scenarios), and kept
+for the process's later studies like loky's reusable executor. A worker that dies breaks
+it, as with loky; the study then kills the rest and forks a new one (``forked_executor``).
+Each worker asks the kernel for SIGKILL when the study process dies (``PR_SET_PDEATHSIG``),
+since a forked worker holds its own copy of the task pipe's write end and would otherwise
+wait on it for ever. Elsewhere, or with ``SOURCETRACK_WORKERS=loky``, loky starts them.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import gc
+import multiprocessing
+import os
+import signal
+import sys
+from concurrent.futures import ProcessPoolExecutor
+
+from sourcetrack.errors import InputError
+
+#: The environment variable that picks how local workers start: ``fork`` (Linux's default)
+#: or ``loky`` (fresh interpreters; the default elsewhere, where forking is not safe).
+START_ENV = "SOURCETRACK_WORKERS"
+START_METHODS = ("fork", "loky")
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+_CURRENT: dict[str, ProcessPoolExecutor] = {}
+
+
+def worker_start() -> str:
+    """``fork`` or ``loky``: from ``SOURCETRACK_WORKERS``, else fork on Linux only."""
+    value = os.environ.get(START_ENV, "").strip()
+    linux = sys.platform.startswith("linux")
+    if not value:
+        return "fork" if linux else "loky"
+    if value not in START_METHODS:
+        raise InputError(f"must be one of {', '.join(START_METHODS)}, got {value!r}",
+                         field=START_ENV)
+    if value == "fork" and not linux:
+        raise InputError("fork is offered on Linux only (use loky)", field=START_ENV)
+    return value
+
+
+def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
+    """The process's executor of ``jobs`` forked workers, each with ``env`` set (the thread
+    caps); a broken, shut-down or differently sized one is stopped and replaced."""
+    current = _CURRENT.get("executor")
+    if current is not None:
+        if (not current._broken and not current._shutdown_thread
+                and current._max_workers == jobs):
+            return current
+        stop(current)
+    # The parent's objects go to the collector's permanent generation: a worker's
+    # collections then skip them instead of touching (and so copying) their pages.
+    gc.freeze()
+    executor = ProcessPoolExecutor(max_workers=jobs,
+                                   mp_context=multiprocessing.get_context("fork"),
+                                   initializer=_init_worker, initargs=(os.getpid(), env))
+    _CURRENT["executor"] = executor
+    return executor
+
+
+def _init_worker(parent_pid: int, env: dict[str, str]) -> None:
+    """In a new worker: die with the parent, take the thread caps."""
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent_pid:  # the parent died before the request took effect
+        os._exit(1)
+    os.environ.update(env)
+
+
+def kill_workers(executor: ProcessPoolExecutor) -> None:
+    """SIGKILL every worker of ``executor``: it then fails what it held (broken)."""
+    for process in list((getattr(executor, "_processes", None) or {}).values()):
+        with contextlib.suppress(OSError, AttributeError, ValueError):
+            process.kill()
+
+
+def stop(executor: ProcessPoolExecutor | None = None) -> None:
+    """Kill the workers of ``executor`` (default: this process's) and wait for its threads,
+    so that a later fork happens with no other thread alive."""
+    if executor is None:
+        executor = _CURRENT.pop("executor", None)
+    elif _CURRENT.get("executor") is executor:
+        del _CURRENT["executor"]
+    if executor is None:
+        return
+    kill_workers(executor)
+    with contextlib.suppress(Exception):
+        executor.shutdown(wait=True, cancel_futures=True)

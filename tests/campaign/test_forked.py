@@ -1,0 +1,129 @@
+"""Forked local workers: how they are chosen, what they inherit, and that they die with the
+study process."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from joblib import cpu_count
+
+from sourcetrack.campaign import forked
+from sourcetrack.campaign.backends import executor_broken, local_executor, submit_deaf
+from sourcetrack.errors import InputError
+
+REPO = Path(__file__).resolve().parents[2]
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork: Linux")
+
+
+def test_the_start_method_defaults_to_fork_on_linux_only(monkeypatch):
+    monkeypatch.delenv(forked.START_ENV, raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert forked.worker_start() == "fork"
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert forked.worker_start() == "loky"
+    monkeypatch.setenv(forked.START_ENV, "loky")
+    monkeypatch.setattr(sys, "platform", "linux")
+    assert forked.worker_start() == "loky"
+
+
+@pytest.mark.parametrize(("platform", "value", "says"), [
+    ("linux", "spawn", "must be one of fork, loky, got 'spawn'"),
+    ("darwin", "fork", "Linux only"),
+])
+def test_a_bad_start_method_names_the_variable(monkeypatch, platform, value, says):
+    monkeypatch.setattr(sys, "platform", platform)
+    monkeypatch.setenv(forked.START_ENV, value)
+    with pytest.raises(InputError, match=says) as err:
+        forked.worker_start()
+    assert err.value.field == forked.START_ENV
+
+
+def test_the_cli_rejects_a_bad_start_method_with_exit_2(tmp_path):
+    env = {**os.environ, "PYTHONPATH": str(REPO), forked.START_ENV: "threads"}
+    proc = subprocess.run(
+        [sys.executable, "-m", "sourcetrack.cli", "compare", str(REPO / "scenarios" / "a.yaml"),
+         "--out", str(tmp_path / "out"), "--jobs", "2"],
+        capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and forked.START_ENV in lines[0] and "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def _environment() -> tuple[int, int, str | None]:
+    return os.getpid(), os.getppid(), os.environ.get("OMP_NUM_THREADS")
+
+
+@linux_only
+def test_forked_workers_are_children_with_the_thread_caps(monkeypatch):
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    executor = local_executor(2)
+    try:
+        assert executor is local_executor(2)  # kept for the process's next study
+        seen = {submit_deaf(executor, _environment).result(timeout=60) for _ in range(8)}
+        assert {ppid for _, ppid, _ in seen} == {os.getpid()}
+        assert {caps for *_, caps in seen} == {str(max(cpu_count() // 2, 1))}
+    finally:
+        forked.stop()
+
+
+@linux_only
+def test_a_broken_executor_is_replaced(monkeypatch):
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    executor = local_executor(2)
+    try:
+        pid = submit_deaf(executor, os.getpid).result(timeout=60)
+        os.kill(pid, signal.SIGKILL)
+        deadline = time.monotonic() + 30
+        while not executor_broken(executor) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert executor_broken(executor)
+        fresh = local_executor(2)
+        assert fresh is not executor
+        assert submit_deaf(fresh, os.getpid).result(timeout=60) != pid
+        assert not any(p.is_alive() for p in (executor._processes or {}).values())
+    finally:
+        forked.stop()
+
+
+def _gone(pid: int) -> bool:
+    """Exited (a zombie counts: nobody may reap it in a container)."""
+    try:
+        state = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return True
+    return "State:\tZ" in state or "State:\tX" in state
+
+
+@linux_only
+def test_forked_workers_die_with_the_study_process(tmp_path):
+    """A forked worker holds the task pipe's write end itself, so it would wait on it for ever
+    once the study process is killed; it asks for SIGKILL when its parent dies."""
+    script = (
+        "import os, signal, sys\n"
+        "from sourcetrack.campaign import forked\n"
+        "ex = forked.forked_executor(2, {})\n"
+        "ex.submit(os.getpid).result(timeout=60)\n"  # every worker is forked on the first
+        "print(' '.join(map(str, ex._processes)), flush=True)\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          env=env, cwd=tmp_path, timeout=120)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    pids = [int(p) for p in proc.stdout.split()]
+    assert len(pids) == 2
+    deadline = time.monotonic() + 30
+    while not all(_gone(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = [p for p in pids if not _gone(p)]
+    for p in left:  # do not leave them behind if the test fails
+        os.kill(p, signal.SIGKILL)
+    assert not left
