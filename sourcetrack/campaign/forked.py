@@ -70,9 +70,11 @@ def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
 
 
 def _init_worker(parent_pid: int, env: dict[str, str]) -> None:
-    """In a new worker: die with the parent, take the thread caps."""
+    """In a new worker: die with the parent, take the thread caps, and ignore Ctrl-C (the
+    study process handles it; the inherited handler is the parent's)."""
     import ctypes
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     with contextlib.suppress(OSError, AttributeError):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL)
