@@ -261,7 +261,8 @@ def test_the_cache_reuses_the_file_and_a_changed_scenario_reruns_the_case(tmp_pa
     assert cached and path2 == path
     assert (path.stat().st_mtime_ns, log.stat().st_mtime_ns) == first  # not rerun
     changed = with_overrides(sc, {"source.rate": 50.0}, path="test")
-    _, cached = ensure_plume_status(changed, tmp_path)
+    with pytest.warns(UserWarning, match="holds the plume of other settings"):
+        _, cached = ensure_plume_status(changed, tmp_path)
     assert not cached
     assert log.stat().st_mtime_ns != first[1]
     case_cfg = json.loads((tmp_path / "small.openfoam" / "sourcetrack.json").read_text())
