@@ -33,7 +33,7 @@ START_ENV = "SOURCETRACK_WORKERS"
 START_METHODS = ("fork", "loky")
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
-_CURRENT: dict[str, ProcessPoolExecutor] = {}
+_CURRENT: dict[str, tuple[ProcessPoolExecutor, int]] = {}  # the executor and its size
 
 
 def worker_start() -> str:
@@ -53,10 +53,13 @@ def worker_start() -> str:
 def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
     """The process's executor of ``jobs`` forked workers, each with ``env`` set (the thread
     caps); a broken, shut-down or differently sized one is stopped and replaced."""
-    current = _CURRENT.get("executor")
+    current, size = _CURRENT.get("executor", (None, 0))
     if current is not None:
-        if (not current._broken and not current._shutdown_thread
-                and current._max_workers == jobs):
+        # The executor's own flags (private, hence read with defaults): a worker died, or
+        # it was shut down.
+        if (not getattr(current, "_broken", False)
+                and not getattr(current, "_shutdown_thread", False)
+                and size == jobs):
             return current
         stop(current)
     # The parent's objects go to the collector's permanent generation: a worker's
@@ -65,7 +68,7 @@ def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
     executor = ProcessPoolExecutor(max_workers=jobs,
                                    mp_context=multiprocessing.get_context("fork"),
                                    initializer=_init_worker, initargs=(os.getpid(), env))
-    _CURRENT["executor"] = executor
+    _CURRENT["executor"] = (executor, jobs)
     return executor
 
 
@@ -93,10 +96,10 @@ def kill_workers(executor: ProcessPoolExecutor) -> None:
 def stop(executor: ProcessPoolExecutor | None = None) -> None:
     """Kill the workers of ``executor`` (default: this process's) and wait for its threads,
     so that a later fork happens with no other thread alive."""
-    if executor is None:
-        executor = _CURRENT.pop("executor", None)
-    elif _CURRENT.get("executor") is executor:
-        del _CURRENT["executor"]
+    current = _CURRENT.get("executor", (None, 0))[0]
+    if executor is None or executor is current:
+        executor = current
+        _CURRENT.pop("executor", None)
     if executor is None:
         return
     kill_workers(executor)

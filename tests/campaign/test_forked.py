@@ -93,6 +93,20 @@ def test_a_broken_executor_is_replaced(monkeypatch):
         forked.stop()
 
 
+@linux_only
+def test_another_size_replaces_the_executor(monkeypatch):
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    try:
+        two = local_executor(2)
+        first = submit_deaf(two, os.getpid).result(timeout=60)
+        one = local_executor(1)
+        assert one is not two
+        assert submit_deaf(one, os.getpid).result(timeout=60) != first
+        assert not any(p.is_alive() for p in (two._processes or {}).values())
+    finally:
+        forked.stop()
+
+
 def _gone(pid: int) -> bool:
     """Exited (a zombie counts: nobody may reap it in a container)."""
     try:
