@@ -249,6 +249,9 @@ def part_study(plumes: Path, reps: int, cell_trials: int | None = None) -> None:
         _codec(plumes), "reported", None)
     tmp = Path(tempfile.mkdtemp(prefix="bench-goals-"))
     try:
+        # Untimed: a compile of the kernels (first run of a source version) or a cold page
+        # cache would otherwise land in the first pair's --jobs 1 run.
+        _study(tmp / "warm", plumes, ["--jobs", "1", "--min-trials", "1", "--max-trials", "1"])
         one, two = [], []
         for _ in range(reps):
             one.append(_study(tmp / "j1", plumes, ["--jobs", "1", *extra]))
