@@ -271,7 +271,7 @@ def part_study(plumes: Path, reps: int, cell_trials: int | None = None) -> None:
             rate2 >= 15_000)
         eff = statistics.median(sum(float(x["wall_s"]) for x in r) / (2 * w) for w, r in two)
         say(f"{what}, --jobs 2: parallel efficiency Σ trial wall / (2 × wall)",
-            f"{100 * eff:.0f} %", "≥ 80 %", eff >= 0.8)
+            f"{100 * eff:.1f} %", "≥ 80 %", eff >= 0.8)
         against = []  # per pair: the --jobs 2 rate over the slowest method's own (--jobs 1)
         for (_, rows1), (wall2, rows2) in zip(one, two, strict=True):
             own = {}
