@@ -478,6 +478,9 @@ class _StudyArgs:
 def _study_args(scenarios, methods, starts, out, plumes, jobs, backend, scheduler, seed,
                 min_trials, min_successes, max_trials, set_, force, dry_run) -> _StudyArgs:
     """Load and check the scenarios and the shared options (nothing written)."""
+    from sourcetrack.campaign.forked import worker_start
+
+    worker_start()  # SOURCETRACK_WORKERS checked whatever runs the trials
     if backend == "loky" and not dry_run and (jobs is None or jobs > 1):
         from joblib import cpu_count
 

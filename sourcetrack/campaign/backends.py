@@ -139,6 +139,16 @@ def _quiet_resource_trackers() -> Iterator[None]:
             os.environ["PYTHONWARNINGS"] = before
 
 
+def local_start() -> str:
+    """How this thread's local workers start: ``fork`` or ``loky`` (``forked.worker_start``),
+    forked from the main thread only: a worker's parent-death signal follows the thread that
+    forked it, so workers forked by a thread that ends would die with it."""
+    import threading
+
+    start = forked.worker_start()
+    return start if threading.current_thread() is threading.main_thread() else "loky"
+
+
 def local_executor(jobs: int) -> Any:
     """The process's reusable executor of ``jobs`` local workers: forked from this process on
     Linux (``forked``), else loky's, started deaf to Ctrl-C: a Ctrl-C at the terminal then
@@ -147,8 +157,8 @@ def local_executor(jobs: int) -> Any:
     --alternative``, a sweep, the plume preparation) gets the same workers, with what they
     hold (imports, plumes, compiled kernels); a broken or shut-down executor (a worker died,
     a stalled trial was killed) is replaced, deaf too."""
-    if forked.worker_start() == "fork":
-        with workers_deaf_to_ctrl_c():  # the workers fork on the first submit: see there
+    if local_start() == "fork":
+        with workers_deaf_to_ctrl_c():
             return forked.forked_executor(jobs, _worker_env(jobs))
     from multiprocessing import resource_tracker as stdlib_tracker
 
@@ -259,7 +269,7 @@ def start_local_workers(jobs: int, early: bool = False) -> Any:
     start-up overlaps whatever this process does next; returns the executor. ``early``:
     before this process has loaded its modules and scenarios, when only new interpreters
     (loky) gain from starting at once; forked workers are then started later (None)."""
-    if early and forked.worker_start() == "fork":
+    if early and local_start() == "fork":
         return None
     executor = local_executor(jobs)
     known = _STARTING.get("current")
@@ -528,7 +538,7 @@ class LokyRunner:
 
     def describe(self) -> dict[str, Any]:
         return {"backend": "loky", "jobs": self.jobs,
-                "workers": "in process" if self.jobs < 2 else forked.worker_start()}
+                "workers": "in process" if self.jobs < 2 else local_start()}
 
     def close(self) -> None:
         """Abandon what is in flight (after a Ctrl-C or an error): the workers are killed, so

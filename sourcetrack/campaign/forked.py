@@ -52,7 +52,9 @@ def worker_start() -> str:
 
 def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
     """The process's executor of ``jobs`` forked workers, each with ``env`` set (the thread
-    caps); a broken, shut-down or differently sized one is stopped and replaced."""
+    caps); a broken, shut-down or differently sized one is stopped and replaced. Call it from
+    the main thread (``backends.local_executor`` does): a worker's parent-death signal
+    follows the thread that forked it."""
     current, size = _CURRENT.get("executor", (None, 0))
     if current is not None:
         # The executor's own flags (private, hence read with defaults): a worker died, or
@@ -62,19 +64,34 @@ def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
                 and size == jobs):
             return current
         stop(current)
-    # The parent's objects go to the collector's permanent generation: a worker's
-    # collections then skip them instead of touching (and so copying) their pages.
-    gc.freeze()
     executor = ProcessPoolExecutor(max_workers=jobs,
                                    mp_context=multiprocessing.get_context("fork"),
-                                   initializer=_init_worker, initargs=(os.getpid(), env))
+                                   initializer=_init_worker,
+                                   initargs=(os.getpid(), env, _blas_threads(env)))
+    # Fork every worker now (the fork start method starts them all on the first task) with
+    # the heap frozen: a worker's collections then skip the inherited objects instead of
+    # touching (and so copying) their pages. The parent's own collections take them again.
+    gc.freeze()
+    try:
+        executor.submit(int)  # returns once every worker is forked
+    finally:
+        gc.unfreeze()
     _CURRENT["executor"] = (executor, jobs)
     return executor
 
 
-def _init_worker(parent_pid: int, env: dict[str, str]) -> None:
+def _blas_threads(env: dict[str, str]) -> int | None:
+    """The BLAS threads a worker may use: the cap in ``env`` (None: no cap to apply)."""
+    value = env.get("OPENBLAS_NUM_THREADS") or env.get("OMP_NUM_THREADS") or ""
+    return int(value) if value.isdigit() and int(value) > 0 else None
+
+
+def _init_worker(parent_pid: int, env: dict[str, str], blas_threads: int | None) -> None:
     """In a new worker: die with the parent, take the thread caps, and ignore Ctrl-C (the
-    study process handles it; the inherited handler is the parent's)."""
+    study process handles it; the inherited handler is the parent's). The BLAS library was
+    loaded (and its thread count read) before the fork, so the cap is applied to it directly
+    (threadpoolctl), not only through the environment. (numba's thread count cannot change
+    after its import; sourcetrack has no parallel kernels.)"""
     import ctypes
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -84,6 +101,10 @@ def _init_worker(parent_pid: int, env: dict[str, str]) -> None:
     if os.getppid() != parent_pid:  # the parent died before the request took effect
         os._exit(1)
     os.environ.update(env)
+    if blas_threads is not None:
+        from threadpoolctl import threadpool_limits
+
+        threadpool_limits(limits=blas_threads, user_api="blas")
 
 
 def kill_workers(executor: ProcessPoolExecutor) -> None:
@@ -95,7 +116,8 @@ def kill_workers(executor: ProcessPoolExecutor) -> None:
 
 def stop(executor: ProcessPoolExecutor | None = None) -> None:
     """Kill the workers of ``executor`` (default: this process's) and wait for its threads,
-    so that a later fork happens with no other thread alive."""
+    so that a later fork does not happen beside them (other libraries' threads, such as
+    pyarrow's allocator's, may still be alive: they are fork-safe)."""
     current = _CURRENT.get("executor", (None, 0))[0]
     if executor is None or executor is current:
         executor = current

@@ -44,11 +44,13 @@ def test_a_bad_start_method_names_the_variable(monkeypatch, platform, value, say
     assert err.value.field == forked.START_ENV
 
 
-def test_the_cli_rejects_a_bad_start_method_with_exit_2(tmp_path):
+@pytest.mark.parametrize("jobs", ["1", "2"])
+def test_the_cli_rejects_a_bad_start_method_with_exit_2(tmp_path, jobs):
+    """Checked at the boundary, also where no worker would start (one job)."""
     env = {**os.environ, "PYTHONPATH": str(REPO), forked.START_ENV: "threads"}
     proc = subprocess.run(
         [sys.executable, "-m", "sourcetrack.cli", "compare", str(REPO / "scenarios" / "a.yaml"),
-         "--out", str(tmp_path / "out"), "--jobs", "2"],
+         "--out", str(tmp_path / "out"), "--jobs", jobs],
         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
@@ -56,20 +58,31 @@ def test_the_cli_rejects_a_bad_start_method_with_exit_2(tmp_path):
     assert not (tmp_path / "out").exists()
 
 
-def _environment() -> tuple[int, int, str | None]:
-    return os.getpid(), os.getppid(), os.environ.get("OMP_NUM_THREADS")
+def _environment() -> tuple[int, int, str | None, tuple[int, ...]]:
+    from threadpoolctl import threadpool_info
+
+    blas = tuple(lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas")
+    return os.getpid(), os.getppid(), os.environ.get("OMP_NUM_THREADS"), blas
 
 
 @linux_only
 def test_forked_workers_are_children_with_the_thread_caps(monkeypatch):
+    from threadpoolctl import threadpool_limits
+
     monkeypatch.setenv(forked.START_ENV, "fork")
     monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
-    executor = local_executor(2)
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    cap = max(cpu_count() // 2, 1)
+    with threadpool_limits(limits=cap + 1, user_api="blas"):  # what the workers inherit
+        executor = local_executor(2)
     try:
         assert executor is local_executor(2)  # kept for the process's next study
         seen = {submit_deaf(executor, _environment).result(timeout=60) for _ in range(8)}
-        assert {ppid for _, ppid, _ in seen} == {os.getpid()}
-        assert {caps for *_, caps in seen} == {str(max(cpu_count() // 2, 1))}
+        assert {ppid for _, ppid, *_ in seen} == {os.getpid()}
+        assert {caps for *_, caps, _ in seen} == {str(cap)}
+        # The BLAS library was loaded before the fork: its own thread count is capped too.
+        assert {blas for *_, blas in seen} == {(cap,) * len(next(iter(seen))[3])}
+        assert next(iter(seen))[3]  # numpy's BLAS is there to cap
     finally:
         forked.stop()
 
@@ -107,6 +120,59 @@ def test_another_size_replaces_the_executor(monkeypatch):
         forked.stop()
 
 
+class _Cycle:
+    def __init__(self) -> None:
+        self.me = self
+
+
+@linux_only
+def test_the_parents_garbage_stays_collectable(monkeypatch):
+    """The heap is frozen only while the workers fork: a cycle that was garbage then is
+    still collected in the parent afterwards."""
+    import gc
+    import weakref
+
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    cycle = _Cycle()
+    alive = weakref.ref(cycle)
+    del cycle
+    try:
+        local_executor(2)
+        assert gc.get_freeze_count() == 0
+        gc.collect()
+        assert alive() is None
+    finally:
+        forked.stop()
+
+
+@linux_only
+def test_another_thread_gets_lokys_workers(monkeypatch):
+    """Workers forked from a thread would die when it ends (their parent-death signal
+    follows the thread): from any thread but the main one, loky starts them."""
+    import threading
+    from concurrent.futures import ProcessPoolExecutor
+
+    from sourcetrack.campaign.backends import local_start, stop_local_workers
+
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    got = {}
+
+    def start() -> None:
+        got["start"] = local_start()
+        got["executor"] = local_executor(1)
+
+    thread = threading.Thread(target=start)
+    thread.start()
+    thread.join()
+    try:
+        assert local_start() == "fork" and got["start"] == "loky"
+        assert not isinstance(got["executor"], ProcessPoolExecutor)
+        assert submit_deaf(got["executor"], os.getpid).result(timeout=120) != os.getpid()
+    finally:
+        got["executor"].shutdown(wait=True, kill_workers=True)
+        stop_local_workers()
+
+
 def _gone(pid: int) -> bool:
     """Exited (a zombie counts: nobody may reap it in a container)."""
     try:
@@ -129,15 +195,20 @@ def test_forked_workers_die_with_the_study_process(tmp_path):
         "os.kill(os.getpid(), signal.SIGKILL)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
-                          env=env, cwd=tmp_path, timeout=120)
-    assert proc.returncode == -signal.SIGKILL, proc.stderr
-    pids = [int(p) for p in proc.stdout.split()]
-    assert len(pids) == 2
-    deadline = time.monotonic() + 30
-    while not all(_gone(p) for p in pids) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    left = [p for p in pids if not _gone(p)]
-    for p in left:  # do not leave them behind if the test fails
-        os.kill(p, signal.SIGKILL)
-    assert not left
+    out = tmp_path / "pids.txt"
+    # Files, not pipes: a worker left alive would hold a pipe open and block the wait.
+    with open(out, "w") as fh, open(tmp_path / "stderr.txt", "w") as err:
+        proc = subprocess.run([sys.executable, "-c", script], stdout=fh, stderr=err, env=env,
+                              cwd=tmp_path, timeout=120)
+    pids = [int(p) for p in out.read_text().split()]
+    try:
+        assert proc.returncode == -signal.SIGKILL, (tmp_path / "stderr.txt").read_text()
+        assert len(pids) == 2
+        deadline = time.monotonic() + 30
+        while not all(_gone(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert all(_gone(p) for p in pids)
+    finally:  # never leave them behind, whatever failed
+        for p in pids:
+            if not _gone(p):
+                os.kill(p, signal.SIGKILL)
