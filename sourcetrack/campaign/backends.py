@@ -288,6 +288,26 @@ def ready_local_executor(jobs: int) -> Any:
     return executor
 
 
+def remove_orphan_logs(trials_dir: Path) -> None:
+    """Remove the temporary logs of workers that were killed mid-write (a study stopped by a
+    signal): ``.<key>.<pid>.h5.tmp`` and its own temporary name, whose worker ``pid`` is
+    gone. A live worker's (another study sharing the directory) is left alone."""
+    for stale in trials_dir.glob(".*.h5.tmp*"):
+        parts = stale.name.split(".")
+        if "h5" not in parts:
+            continue
+        pid = parts[parts.index("h5") - 1]
+        if not pid.isdigit():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            with contextlib.suppress(FileNotFoundError):
+                stale.unlink()
+        except OSError:
+            pass  # alive, another user's
+
+
 def _later_first(spec: TrialSpec) -> int:
     return -spec.trial
 
@@ -342,6 +362,7 @@ class LokyRunner:
         for stale in self.trials_dir.glob(".*.running"):
             with contextlib.suppress(FileNotFoundError):
                 stale.unlink()
+        remove_orphan_logs(self.trials_dir)
 
     def add_plume(self, scenario_key: str, path: Path | None) -> None:
         self._refs[scenario_key] = None if path is None else PlumePath(str(Path(path).resolve()))

@@ -350,3 +350,25 @@ def test_the_resource_trackers_say_nothing_after_the_command(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "resource_tracker" not in proc.stderr, proc.stderr  # its pipe closes after it
     assert "the command keeps its own warnings" in proc.stderr
+
+
+def test_the_logs_of_killed_workers_are_removed(tmp_path):
+    """A worker killed while writing its log (a study stopped by a signal) leaves its
+    temporary files; the next study's runner removes them, not a live worker's."""
+    import subprocess
+    import sys
+
+    from sourcetrack.campaign.backends import LokyRunner
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True, check=True).stdout.strip()
+    alive = str(os.getpid())
+    names = {pid: [f".{'a' * 16}.{pid}.h5.tmp", f"..{'a' * 16}.{pid}.h5.tmp.x1y2.tmp"]
+             for pid in (dead, alive)}
+    for group in names.values():
+        for name in group:
+            (tmp_path / name).write_bytes(b"half")
+    (tmp_path / "kept.h5").write_bytes(b"a finished log")
+    LokyRunner(2, None, tmp_path, write_log=True, timeout_s=None)  # as a study starts
+    left = sorted(p.name for p in tmp_path.iterdir())
+    assert left == sorted([*names[alive], "kept.h5"])
