@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from sourcetrack.campaign import forked
+from sourcetrack.campaign.lock import pid_alive
 from sourcetrack.campaign.runner import TrialRunner, TrialSpec
 from sourcetrack.campaign.worker import (
     InstalledPlume,
@@ -180,7 +181,7 @@ def executor_broken(executor: Any) -> bool:
     flags = getattr(executor, "_flags", None)
     if flags is not None:
         return flags.broken is not None
-    return bool(getattr(executor, "_broken", False))
+    return forked.broken(executor)
 
 
 def submit_deaf(executor: Any, fn: Any, *args: Any) -> Any:
@@ -297,15 +298,9 @@ def remove_orphan_logs(trials_dir: Path) -> None:
         if "h5" not in parts:
             continue
         pid = parts[parts.index("h5") - 1]
-        if not pid.isdigit():
-            continue
-        try:
-            os.kill(int(pid), 0)
-        except ProcessLookupError:
+        if pid.isdigit() and not pid_alive(int(pid)):
             with contextlib.suppress(FileNotFoundError):
                 stale.unlink()
-        except OSError:
-            pass  # alive, another user's
 
 
 def _later_first(spec: TrialSpec) -> int:

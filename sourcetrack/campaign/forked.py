@@ -57,11 +57,7 @@ def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
     follows the thread that forked it."""
     current, size = _CURRENT.get("executor", (None, 0))
     if current is not None:
-        # The executor's own flags (private, hence read with defaults): a worker died, or
-        # it was shut down.
-        if (not getattr(current, "_broken", False)
-                and not getattr(current, "_shutdown_thread", False)
-                and size == jobs):
+        if not broken(current) and size == jobs:
             return current
         stop(current)
     executor = ProcessPoolExecutor(max_workers=jobs,
@@ -78,6 +74,12 @@ def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
         gc.unfreeze()
     _CURRENT["executor"] = (executor, jobs)
     return executor
+
+
+def broken(executor: ProcessPoolExecutor) -> bool:
+    """Whether ``executor`` can take no more work: a worker died, or it was shut down (its
+    own flags, private, hence read with defaults)."""
+    return bool(getattr(executor, "_broken", False) or getattr(executor, "_shutdown_thread", False))
 
 
 def _blas_threads(env: dict[str, str]) -> int | None:

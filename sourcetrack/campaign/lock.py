@@ -21,7 +21,8 @@ from sourcetrack.errors import InputError
 LOCK_NAME = ".lock"
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this machine (a zombie counts; another user's too)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -75,7 +76,7 @@ class StudyLock:
             host, pid = str(owner["host"]), int(owner["pid"])
         except (OSError, ValueError, KeyError, TypeError):
             owner, host, pid = {}, "", -1
-        if host == socket.gethostname() and pid > 0 and not _alive(pid):
+        if host == socket.gethostname() and pid > 0 and not pid_alive(pid):
             self.path.unlink(missing_ok=True)  # stale: its process is gone
             return
         since = f", since {owner['started_utc']}" if owner.get("started_utc") else ""
