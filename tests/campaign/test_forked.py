@@ -87,6 +87,13 @@ def test_forked_workers_are_children_with_the_thread_caps(monkeypatch):
         forked.stop()
 
 
+def _assert_replaced(old, new, old_pid: int) -> None:
+    """``new`` is another executor, with other workers, and ``old``'s are all gone."""
+    assert new is not old
+    assert submit_deaf(new, os.getpid).result(timeout=60) != old_pid
+    assert not any(p.is_alive() for p in (old._processes or {}).values())
+
+
 @linux_only
 def test_a_broken_executor_is_replaced(monkeypatch):
     monkeypatch.setenv(forked.START_ENV, "fork")
@@ -98,10 +105,7 @@ def test_a_broken_executor_is_replaced(monkeypatch):
         while not executor_broken(executor) and time.monotonic() < deadline:
             time.sleep(0.05)
         assert executor_broken(executor)
-        fresh = local_executor(2)
-        assert fresh is not executor
-        assert submit_deaf(fresh, os.getpid).result(timeout=60) != pid
-        assert not any(p.is_alive() for p in (executor._processes or {}).values())
+        _assert_replaced(executor, local_executor(2), pid)
     finally:
         forked.stop()
 
@@ -112,10 +116,7 @@ def test_another_size_replaces_the_executor(monkeypatch):
     try:
         two = local_executor(2)
         first = submit_deaf(two, os.getpid).result(timeout=60)
-        one = local_executor(1)
-        assert one is not two
-        assert submit_deaf(one, os.getpid).result(timeout=60) != first
-        assert not any(p.is_alive() for p in (two._processes or {}).values())
+        _assert_replaced(two, local_executor(1), first)
     finally:
         forked.stop()
 
