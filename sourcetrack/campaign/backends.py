@@ -160,7 +160,7 @@ def local_executor(jobs: int) -> Any:
     a stalled trial was killed) is replaced, deaf too."""
     if local_start() == "fork":
         with workers_deaf_to_ctrl_c():
-            return forked.forked_executor(jobs, _worker_env(jobs))
+            return forked.forked_executor(jobs, _worker_env(jobs), IDLE_WORKER_S)
     from multiprocessing import resource_tracker as stdlib_tracker
 
     from joblib.externals.loky import get_reusable_executor

@@ -12,7 +12,10 @@ for the process's later studies like loky's reusable executor. A worker that die
 it, as with loky; the study then kills the rest and forks a new one (``forked_executor``).
 Each worker asks the kernel for SIGKILL when the study process dies (``PR_SET_PDEATHSIG``),
 since a forked worker holds its own copy of the task pipe's write end and would otherwise
-wait on it for ever. Elsewhere, or with ``SOURCETRACK_WORKERS=loky``, loky starts them.
+wait on it for ever. Workers left without work for ``idle_s`` are stopped, as loky's idle
+workers exit, so that a long-lived process (a notebook, a service calling the API) does not
+keep them and their plumes after its studies; the next study forks new ones. Elsewhere, or
+with ``SOURCETRACK_WORKERS=loky``, loky starts them.
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ import multiprocessing
 import os
 import signal
 import sys
-from concurrent.futures import ProcessPoolExecutor
+import threading
+from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 
 from sourcetrack.errors import InputError
 
@@ -34,6 +39,63 @@ START_METHODS = ("fork", "loky")
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 _CURRENT: dict[str, tuple[ProcessPoolExecutor, int]] = {}  # the executor and its size
+_CURRENT_LOCK = threading.Lock()
+
+
+class IdleStoppingExecutor(ProcessPoolExecutor):
+    """A ``ProcessPoolExecutor`` that stops its workers once it has had no work for
+    ``idle_s`` seconds (a timer armed when its last task ends, cancelled by the next
+    submit). Once stopped it is broken: a submit raises ``BrokenProcessPool``, and
+    ``forked_executor`` forks a replacement."""
+
+    def __init__(self, *args: object, idle_s: float, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.idle_s = float(idle_s)
+        self._idle_lock = threading.Lock()
+        self._outstanding = 0
+        self._idle_timer: threading.Timer | None = None
+        self.idle_stopped = False
+
+    def submit(self, fn, /, *args, **kwargs):  # type: ignore[no-untyped-def, override]
+        with self._idle_lock:
+            if self.idle_stopped:
+                raise BrokenProcessPool("its workers were stopped after being idle")
+            if self._idle_timer is not None:
+                self._idle_timer.cancel()
+                self._idle_timer = None
+            self._outstanding += 1
+        try:
+            future = super().submit(fn, *args, **kwargs)
+        except BaseException:
+            self._task_done(None)
+            raise
+        future.add_done_callback(self._task_done)
+        return future
+
+    def _task_done(self, _future: Future | None) -> None:
+        with self._idle_lock:
+            self._outstanding -= 1
+            if self._outstanding or broken(self):
+                return  # busy, or stopped already (its failed tasks end here too)
+            timer = threading.Timer(self.idle_s, self._expire)
+            timer.daemon = True
+            self._idle_timer = timer
+            timer.start()
+
+    def cancel_idle_timer(self) -> None:
+        """No idle stop any more (the executor is being stopped anyway)."""
+        with self._idle_lock:
+            if self._idle_timer is not None:
+                self._idle_timer.cancel()
+                self._idle_timer = None
+
+    def _expire(self) -> None:
+        with self._idle_lock:
+            if self._outstanding or self._idle_timer is not threading.current_thread():
+                return  # work came in meanwhile (its submit cancelled this timer)
+            self.idle_stopped = True
+            self._idle_timer = None
+        stop(self)
 
 
 def worker_start() -> str:
@@ -50,20 +112,22 @@ def worker_start() -> str:
     return value
 
 
-def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
+def forked_executor(jobs: int, env: dict[str, str], idle_s: float) -> ProcessPoolExecutor:
     """The process's executor of ``jobs`` forked workers, each with ``env`` set (the thread
-    caps); a broken, shut-down or differently sized one is stopped and replaced. Call it from
-    the main thread (``backends.local_executor`` does): a worker's parent-death signal
-    follows the thread that forked it."""
+    caps), stopped after ``idle_s`` seconds without work; a broken, shut-down, idle-stopped
+    or differently sized one is stopped and replaced. Call it from the main thread
+    (``backends.local_executor`` does): a worker's parent-death signal follows the thread
+    that forked it."""
     current, size = _CURRENT.get("executor", (None, 0))
     if current is not None:
         if not broken(current) and size == jobs:
             return current
         stop(current)
-    executor = ProcessPoolExecutor(max_workers=jobs,
-                                   mp_context=multiprocessing.get_context("fork"),
-                                   initializer=_init_worker,
-                                   initargs=(os.getpid(), env, _blas_threads(env)))
+    executor = IdleStoppingExecutor(max_workers=jobs,
+                                    mp_context=multiprocessing.get_context("fork"),
+                                    initializer=_init_worker,
+                                    initargs=(os.getpid(), env, _blas_threads(env)),
+                                    idle_s=idle_s)
     # Fork every worker now (the fork start method starts them all on the first task) with
     # the heap frozen: a worker's collections then skip the inherited objects instead of
     # touching (and so copying) their pages. The parent's own collections take them again.
@@ -72,14 +136,16 @@ def forked_executor(jobs: int, env: dict[str, str]) -> ProcessPoolExecutor:
         executor.submit(int)  # returns once every worker is forked
     finally:
         gc.unfreeze()
-    _CURRENT["executor"] = (executor, jobs)
+    with _CURRENT_LOCK:
+        _CURRENT["executor"] = (executor, jobs)
     return executor
 
 
 def broken(executor: ProcessPoolExecutor) -> bool:
-    """Whether ``executor`` can take no more work: a worker died, or it was shut down (its
-    own flags, private, hence read with defaults)."""
-    return bool(getattr(executor, "_broken", False) or getattr(executor, "_shutdown_thread", False))
+    """Whether ``executor`` can take no more work: a worker died, or it was shut down or
+    stopped when idle (its own flags, private, hence read with defaults)."""
+    return bool(getattr(executor, "_broken", False) or getattr(executor, "_shutdown_thread", False)
+                or getattr(executor, "idle_stopped", False))
 
 
 def _blas_threads(env: dict[str, str]) -> int | None:
@@ -120,12 +186,15 @@ def stop(executor: ProcessPoolExecutor | None = None) -> None:
     """Kill the workers of ``executor`` (default: this process's) and wait for its threads,
     so that a later fork does not happen beside them (other libraries' threads, such as
     pyarrow's allocator's, may still be alive: they are fork-safe)."""
-    current = _CURRENT.get("executor", (None, 0))[0]
-    if executor is None or executor is current:
-        executor = current
-        _CURRENT.pop("executor", None)
+    with _CURRENT_LOCK:  # an idle executor's timer thread may stop it beside the main thread
+        current = _CURRENT.get("executor", (None, 0))[0]
+        if executor is None or executor is current:
+            executor = current
+            _CURRENT.pop("executor", None)
     if executor is None:
         return
+    if isinstance(executor, IdleStoppingExecutor):
+        executor.cancel_idle_timer()
     kill_workers(executor)
     with contextlib.suppress(Exception):
         executor.shutdown(wait=True, cancel_futures=True)

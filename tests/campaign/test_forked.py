@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 import pytest
@@ -121,6 +122,55 @@ def test_another_size_replaces_the_executor(monkeypatch):
         forked.stop()
 
 
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return False
+
+
+@linux_only
+def test_idle_workers_are_stopped_and_then_replaced(monkeypatch):
+    """As loky's idle workers exit: a process that keeps running after its studies (a
+    notebook) does not keep its workers and their plumes."""
+    from sourcetrack.campaign import backends
+
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    monkeypatch.setattr(backends, "IDLE_WORKER_S", 0.3)
+    try:
+        executor = local_executor(2)
+        pids = {submit_deaf(executor, os.getpid).result(timeout=60) for _ in range(4)}
+        deadline = time.monotonic() + 30
+        while not (executor_broken(executor) and all(map(_gone, pids))) \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert executor_broken(executor) and all(map(_gone, pids))
+        with pytest.raises(BrokenProcessPool):
+            executor.submit(os.getpid)
+        _assert_replaced(executor, local_executor(2), next(iter(pids)))
+    finally:
+        forked.stop()
+
+
+@linux_only
+def test_a_busy_executor_is_not_stopped_as_idle(monkeypatch):
+    """The idle clock starts when the last task ends: a task longer than it runs to the end."""
+    from sourcetrack.campaign import backends
+
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    monkeypatch.setattr(backends, "IDLE_WORKER_S", 0.2)
+    try:
+        executor = local_executor(2)
+        long = submit_deaf(executor, time.sleep, 1.5)
+        time.sleep(0.5)
+        short = submit_deaf(executor, os.getpid)  # submitted while the long one runs
+        assert short.result(timeout=60) > 0
+        assert long.result(timeout=60) is None  # a stop mid-task would fail it
+    finally:
+        forked.stop()
+
+
 class _Cycle:
     def __init__(self) -> None:
         self.me = self
@@ -190,7 +240,7 @@ def test_forked_workers_die_with_the_study_process(tmp_path):
     script = (
         "import os, signal, sys\n"
         "from sourcetrack.campaign import forked\n"
-        "ex = forked.forked_executor(2, {})\n"
+        "ex = forked.forked_executor(2, {}, 300.0)\n"
         "ex.submit(os.getpid).result(timeout=60)\n"  # every worker is forked on the first
         "print(' '.join(map(str, ex._processes)), flush=True)\n"
         "os.kill(os.getpid(), signal.SIGKILL)\n"
