@@ -426,12 +426,6 @@ def run_studies(
         # No more workers than trials can run at once: the first round is the widest.
         first_round = {c.keys[j - 1] for t in targets for c, p in t.initial for j in p.todo}
         jobs = min(jobs, max(1, len(first_round)))
-        if backend == "loky" and jobs > 1:
-            # Their start-up overlaps the rest of the set-up here (forked workers start now,
-            # from what this process has loaded; loky's were started by the CLI and still
-            # import); nothing is written by it, and a failure below leaves them idle until
-            # this process exits.
-            start_local_workers(jobs)
 
     bar = ProgressBar(sys.stderr.isatty() if progress is None else progress)
     versions = _versions(backend)
@@ -465,6 +459,12 @@ def run_studies(
             t.new_dir = not t.out_dir.exists()
             t.lock.acquire()
             locked.append(t)
+        if first_pending is not None and backend == "loky" and jobs > 1:
+            # Once the studies are this process's (a study another process holds forks no
+            # workers). Their start-up overlaps the rest of the set-up here (forked workers
+            # start now, from what this process has loaded; loky's were started by the CLI
+            # and still import); a failure below leaves them idle until they are stopped.
+            start_local_workers(jobs)
         todo = [(sc, t.where.plumes_dirs[name], keys[name])
                 for t, keys in zip(targets, plume_keys_of, strict=True)
                 for name, sc in t.pending.items()]

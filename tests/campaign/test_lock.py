@@ -10,6 +10,7 @@ import sys
 
 import pytest
 
+from sourcetrack.campaign.backends import stop_local_workers
 from sourcetrack.campaign.lock import LOCK_NAME
 from sourcetrack.errors import InputError
 from tests.campaign.test_study import study
@@ -27,6 +28,23 @@ def test_a_running_owner_is_refused_with_one_line(tmp_path):
         study(tmp_path)
     assert "\n" not in str(exc.value) and str(os.getpid()) in str(exc.value)
     assert not (tmp_path / "out" / "trials.csv").exists()
+
+
+def test_a_refused_study_starts_no_workers(tmp_path, monkeypatch):
+    import sourcetrack.campaign.study as study_module
+
+    started = []
+    monkeypatch.setattr(study_module, "start_local_workers", started.append)
+    _lock(tmp_path / "out", os.getpid())
+    with pytest.raises(InputError, match="another compare"):
+        study(tmp_path, jobs=2)
+    assert started == []
+    (tmp_path / "out" / LOCK_NAME).unlink()  # the same study, free now, starts them
+    try:
+        assert study(tmp_path, jobs=2).rows > 0
+    finally:
+        stop_local_workers()
+    assert started == [2]
 
 
 def test_a_lock_from_another_host_is_refused(tmp_path):
