@@ -265,6 +265,20 @@ def outer_bounds(r: int, ia: int, ib: int, last: int) -> tuple[int, int, int, in
     return 0, ia - 3, ib + k, ib + k
 
 
+@njit(cache=True, inline="always")
+def rectangle_sum_dd(hi: np.ndarray, lo: np.ndarray, ia0: int, ia1: int, ib0: int,
+                     ib1: int) -> float:
+    """Sum over bins [ia0, ia1] × [ib0, ib1] (0.0 if reversed) from the double-double prefix
+    table ``hi``/``lo``: exact to rounding of its own size."""
+    if ia0 > ia1 or ib0 > ib1:
+        return 0.0
+    s, e1 = two_sum(hi[ia1 + 1, ib1 + 1], -hi[ia0, ib1 + 1])
+    s, e2 = two_sum(s, -hi[ia1 + 1, ib0])
+    s, e3 = two_sum(s, hi[ia0, ib0])
+    tail = lo[ia1 + 1, ib1 + 1] - lo[ia0, ib1 + 1] - lo[ia1 + 1, ib0] + lo[ia0, ib0]
+    return s + (e1 + e2 + e3 + tail)
+
+
 @njit(cache=True)
 def outer_region_sums(
     hi: np.ndarray,
@@ -280,22 +294,21 @@ def outer_region_sums(
 
     ``hi``/``lo`` from ``binned_prefix_dd`` (or a plain table with ``lo`` = 0) built for a
     span that includes this candidate; out[9..24] is written. The regions' queries are
-    written out in one loop (no call per region: a compiled call with array arguments costs
-    more than the query).
+    written out one by one (``outer_bounds``' rectangles with the region fixed: no branch on
+    the region and no call per region, which with array arguments costs more than a query).
     """
     last = hi.shape[0] - 2  # the upper open bin
     ia = iy - ix + nx - 1 - a_lo + 1  # bin of the candidate's own a (exact bins near it)
     ib = iy + ix - b_lo + 1
-    for r in range(N_WINDOW, N_REGIONS):
-        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
-        if ia0 > ia1 or ib0 > ib1:
-            out[r] = 0.0
-            continue
-        s, e1 = two_sum(hi[ia1 + 1, ib1 + 1], -hi[ia0, ib1 + 1])
-        s, e2 = two_sum(s, -hi[ia1 + 1, ib0])
-        s, e3 = two_sum(s, hi[ia0, ib0])
-        tail = lo[ia1 + 1, ib1 + 1] - lo[ia0, ib1 + 1] - lo[ia1 + 1, ib0] + lo[ia0, ib0]
-        out[r] = s + (e1 + e2 + e3 + tail)
+    out[CONE_N] = rectangle_sum_dd(hi, lo, ia + 2, last, ib + 2, last)
+    out[CONE_S] = rectangle_sum_dd(hi, lo, 0, ia - 2, 0, ib - 2)
+    out[CONE_E] = rectangle_sum_dd(hi, lo, 0, ia - 2, ib + 2, last)
+    out[CONE_W] = rectangle_sum_dd(hi, lo, ia + 2, last, 0, ib - 2)
+    for k in range(-1, 2):
+        out[RAYS_NE + k] = rectangle_sum_dd(hi, lo, ia + k, ia + k, ib + 3, last)
+        out[RAYS_SW + k] = rectangle_sum_dd(hi, lo, ia + k, ia + k, 0, ib - 3)
+        out[RAYS_NW + k] = rectangle_sum_dd(hi, lo, ia + 3, last, ib + k, ib + k)
+        out[RAYS_SE + k] = rectangle_sum_dd(hi, lo, 0, ia - 3, ib + k, ib + k)
 
 
 @njit(cache=True)
