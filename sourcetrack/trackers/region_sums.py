@@ -21,8 +21,6 @@ from sourcetrack.trackers.kernel_regions import (
     CONE_N,
     CONE_S,
     CONE_W,
-    N_REGIONS,
-    N_WINDOW,
     RAYS_NE,
     RAYS_NW,
     RAYS_SE,
