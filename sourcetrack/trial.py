@@ -21,7 +21,7 @@ from sourcetrack.interrupts import held_interrupts
 from sourcetrack.outcome import TrialResult
 from sourcetrack.session import MaxTime
 from sourcetrack.session.factory import build_session
-from sourcetrack.sim.backends import backend_for, realise
+from sourcetrack.sim.backends import backend_for, realise_for_trial
 from sourcetrack.sim.env import SurveyEnv
 from sourcetrack.sim.plume import PlumeField
 from sourcetrack.sim.store import ensure_plume, load_plume, plume_key
@@ -53,7 +53,7 @@ def run_trial(
     step_s = scenario.update_interval_s
     backend = backend_for(scenario)
     if backend.stochastic:  # realised from the trial's seed: the same for every method
-        plume = realise(scenario, seed)
+        plume = realise_for_trial(scenario, seed)
     elif plume is None:
         raise ValueError("a precomputed plume backend needs its field (sim.store.load_plume)")
     env = SurveyEnv(scenario, plume, step_s)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+from collections import OrderedDict
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Protocol
 
@@ -107,6 +108,41 @@ def realise(scenario: Scenario, trial_seed: int) -> ConcentrationField:
     """The field of one trial of a stochastic backend, from the trial's seed alone."""
     rng = np.random.default_rng(np.random.SeedSequence([int(trial_seed), PLUME_STREAM]))
     return backend_for(scenario).build(scenario, rng)
+
+
+#: Realisations a process keeps for its next trials (``realise_for_trial``), at most these
+#: bytes of their arrays (a realisation larger than this is not kept).
+REALISED_CACHE_BYTES = 128 * 2**20
+_REALISED: OrderedDict[tuple[int, int], tuple[Scenario, Any, int]] = OrderedDict()
+
+
+def realise_for_trial(scenario: Scenario, trial_seed: int) -> ConcentrationField:
+    """``realise``, kept for the process's next trials of the same scenario object and seed.
+
+    Every method in trial k of a variant faces the same realisation, and a study sends the
+    methods' trial k one after the other (docs/performance.md §3): a worker that runs two of
+    them builds the field once (the puff plume: about 26 ms of a 50-110 ms trial). The same
+    object is returned, so its arrays are made read-only: a trial that wrote to them would
+    change its neighbours'. Keyed by the scenario object (kept alive by its entry, so its id
+    cannot be reused) and the seed, a few realisations at most (``REALISED_CACHE_BYTES``).
+    """
+    key = (id(scenario), int(trial_seed))
+    hit = _REALISED.get(key)
+    if hit is not None and hit[0] is scenario:
+        _REALISED.move_to_end(key)
+        return hit[1]
+    field = realise(scenario, trial_seed)
+    arrays = [v for v in vars(field).values() if isinstance(v, np.ndarray)] \
+        if hasattr(field, "__dict__") else []
+    size = sum(a.nbytes for a in arrays)
+    if size > REALISED_CACHE_BYTES:
+        return field
+    for a in arrays:
+        a.flags.writeable = False
+    while _REALISED and sum(e[2] for e in _REALISED.values()) + size > REALISED_CACHE_BYTES:
+        _REALISED.popitem(last=False)
+    _REALISED[key] = (scenario, field, size)
+    return field
 
 
 def _base_config(scenario: Scenario) -> dict[str, Any]:

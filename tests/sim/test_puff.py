@@ -163,7 +163,7 @@ def test_every_method_in_a_trial_samples_the_same_realisation(monkeypatch):
         fields[(method["name"], seed)] = rec
         return rec
 
-    monkeypatch.setattr(trial_module, "realise", recording_realise)
+    monkeypatch.setattr(trial_module, "realise_for_trial", recording_realise)
     for name in ("proposed", "cimb"):
         method["name"] = name
         run_trial(sc, 2, name, 4, None)
@@ -176,6 +176,47 @@ def test_every_method_in_a_trial_samples_the_same_realisation(monkeypatch):
         assert rec.reads and any(c > 0 for *_, c in rec.reads)
         for t, x, y, c in rec.reads:
             assert peer.field.sample(t, x, y) == c
+
+
+def test_a_trials_realisation_is_kept_for_the_next_method(monkeypatch):
+    monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
+    sc = _puff(duration=200.0)
+    first = backends.realise_for_trial(sc, 4)
+    assert backends.realise_for_trial(sc, 4) is first
+    fresh = backends.realise(sc, 4)
+    assert np.array_equal(first.pos, fresh.pos) and np.array_equal(first.exit_step,
+                                                                    fresh.exit_step)
+    assert backends.realise_for_trial(sc, 5) is not first
+    with pytest.raises(ValueError, match="read-only"):
+        first.pos[0, 0, 0] = 1.0  # shared by the trials of every method: never written
+    assert backends.realise_for_trial(_puff(duration=200.0), 4) is not first  # another object
+
+
+def test_kept_realisations_stay_within_their_byte_budget(monkeypatch):
+    monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
+    sc = _puff(duration=200.0)
+    one = backends.realise(sc, 1)
+    size = sum(v.nbytes for v in vars(one).values() if isinstance(v, np.ndarray))
+    monkeypatch.setattr(backends, "REALISED_CACHE_BYTES", size + size // 2)
+    a = backends.realise_for_trial(sc, 1)
+    b = backends.realise_for_trial(sc, 2)  # a leaves: both would not fit
+    assert backends.realise_for_trial(sc, 2) is b
+    assert backends.realise_for_trial(sc, 1) is not a
+    monkeypatch.setattr(backends, "REALISED_CACHE_BYTES", size - 1)
+    big = backends.realise_for_trial(sc, 3)  # larger than the budget: not kept
+    assert backends.realise_for_trial(sc, 3) is not big and big.pos.flags.writeable
+
+
+def test_a_kept_realisation_gives_each_method_the_trial_it_gets_alone(monkeypatch):
+    sc = _puff(duration=240.0)
+    monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
+    shared = [run_trial(sc, 2, name, 4, None) for name in ("proposed", "cimb", "bessel")]
+    alone = []
+    for name in ("proposed", "cimb", "bessel"):
+        backends._REALISED.clear()
+        alone.append(run_trial(sc, 2, name, 4, None))
+    for x, y in zip(shared, alone, strict=True):
+        assert {**x.__dict__, "wall_s": 0} == {**y.__dict__, "wall_s": 0}
 
 
 @pytest.mark.parametrize(("setting", "value", "field"), [
