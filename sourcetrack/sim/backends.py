@@ -110,9 +110,10 @@ def realise(scenario: Scenario, trial_seed: int) -> ConcentrationField:
     return backend_for(scenario).build(scenario, rng)
 
 
-#: Realisations a process keeps for its next trials (``realise_for_trial``), at most these
-#: bytes of their arrays (a realisation larger than this is not kept).
-REALISED_CACHE_BYTES = 128 * 2**20
+#: Realisations a process keeps for its next trials (``realise_for_trial``): at most this
+#: many, and at most these bytes of their arrays (a realisation larger is not kept).
+REALISED_KEPT = 2
+REALISED_CACHE_BYTES = 256 * 2**20
 _REALISED: OrderedDict[tuple[int, int], tuple[Scenario, Any, int]] = OrderedDict()
 
 
@@ -124,7 +125,9 @@ def realise_for_trial(scenario: Scenario, trial_seed: int) -> ConcentrationField
     them builds the field once (the puff plume: about 26 ms of a 50-110 ms trial). The same
     object is returned, so its arrays are made read-only: a trial that wrote to them would
     change its neighbours'. Keyed by the scenario object (kept alive by its entry, so its id
-    cannot be reused) and the seed, a few realisations at most (``REALISED_CACHE_BYTES``).
+    cannot be reused) and the seed; the last ``REALISED_KEPT`` only (8 MB each for the
+    turbulent scenarios): the methods of one trial come together, so a longer memory would
+    only take the worker's memory.
     """
     key = (id(scenario), int(trial_seed))
     hit = _REALISED.get(key)
@@ -139,7 +142,8 @@ def realise_for_trial(scenario: Scenario, trial_seed: int) -> ConcentrationField
         return field
     for a in arrays:
         a.flags.writeable = False
-    while _REALISED and sum(e[2] for e in _REALISED.values()) + size > REALISED_CACHE_BYTES:
+    while _REALISED and (len(_REALISED) >= REALISED_KEPT
+                         or sum(e[2] for e in _REALISED.values()) + size > REALISED_CACHE_BYTES):
         _REALISED.popitem(last=False)
     _REALISED[key] = (scenario, field, size)
     return field

@@ -192,19 +192,21 @@ def test_a_trials_realisation_is_kept_for_the_next_method(monkeypatch):
     assert backends.realise_for_trial(_puff(duration=200.0), 4) is not first  # another object
 
 
-def test_kept_realisations_stay_within_their_byte_budget(monkeypatch):
+def test_only_the_last_realisations_are_kept_within_their_byte_budget(monkeypatch):
     monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
     sc = _puff(duration=200.0)
+    a, b = (backends.realise_for_trial(sc, s) for s in (1, 2))
+    assert backends.realise_for_trial(sc, 1) is a  # both kept (REALISED_KEPT = 2) ...
+    backends.realise_for_trial(sc, 3)
+    assert backends.realise_for_trial(sc, 2) is not b  # ... then the oldest used leaves
     one = backends.realise(sc, 1)
     size = sum(v.nbytes for v in vars(one).values() if isinstance(v, np.ndarray))
     monkeypatch.setattr(backends, "REALISED_CACHE_BYTES", size + size // 2)
-    a = backends.realise_for_trial(sc, 1)
-    b = backends.realise_for_trial(sc, 2)  # a leaves: both would not fit
-    assert backends.realise_for_trial(sc, 2) is b
-    assert backends.realise_for_trial(sc, 1) is not a
+    c = backends.realise_for_trial(sc, 4)  # the others leave: they would not fit beside it
+    assert len(backends._REALISED) == 1 and backends.realise_for_trial(sc, 4) is c
     monkeypatch.setattr(backends, "REALISED_CACHE_BYTES", size - 1)
-    big = backends.realise_for_trial(sc, 3)  # larger than the budget: not kept
-    assert backends.realise_for_trial(sc, 3) is not big and big.pos.flags.writeable
+    big = backends.realise_for_trial(sc, 5)  # larger than the budget: not kept
+    assert backends.realise_for_trial(sc, 5) is not big and big.pos.flags.writeable
 
 
 def test_a_kept_realisation_gives_each_method_the_trial_it_gets_alone(monkeypatch):
