@@ -123,6 +123,17 @@ def n_steps(p: PuffPlume) -> int:
 
 
 @njit(cache=True, error_model="numpy")
+def ou_amplitudes(amps: np.ndarray, kicks: np.ndarray, rho: float) -> None:
+    """amps[:, k] = rho·amps[:, k − 1] + kicks[:, k − 1] for k ≥ 1: the meander modes'
+    Ornstein–Uhlenbeck amplitudes, step by step (compiled: a numpy row per step took 2.8 ms
+    of a 26 ms realisation; the same operations, so the same bits)."""
+    for c in range(amps.shape[0]):
+        for k in range(1, amps.shape[1]):
+            for m in range(amps.shape[2]):
+                amps[c, k, m] = rho * amps[c, k - 1, m] + kicks[c, k - 1, m]
+
+
+@njit(cache=True, error_model="numpy")
 def _integrate(pos, exit_step, release_t, n_released, src_x, src_y, vel_x, vel_y, dt,
                half_x, half_y, kx, ky, phase, dir_x, dir_y, amp_a, amp_b, mode_speed,
                walk_scale, noise):  # pragma: no cover - compiled
@@ -407,8 +418,7 @@ def realise_puffs(scenario: Scenario, rng: np.random.Generator) -> PuffField:
     amps = np.empty((2, n_st, m))
     amps[:, 0] = rng.standard_normal((2, m))
     kicks = rng.standard_normal((2, n_st - 1, m)) * math.sqrt(1.0 - rho * rho)
-    for k in range(1, n_st):
-        amps[:, k] = rho * amps[:, k - 1] + kicks[:, k - 1]
+    ou_amplitudes(amps, kicks, rho)
     noise = rng.standard_normal((int(n_released.sum()), 2), dtype=np.float32)
     pos = np.empty((n_st, n_p, 2), dtype=np.float64)
     pos[:] = scenario.source.position

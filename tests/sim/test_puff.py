@@ -178,6 +178,21 @@ def test_every_method_in_a_trial_samples_the_same_realisation(monkeypatch):
             assert peer.field.sample(t, x, y) == c
 
 
+def test_the_compiled_amplitudes_are_the_step_by_step_recurrence_to_the_bit():
+    from sourcetrack.sim.puff import ou_amplitudes
+
+    rng = np.random.default_rng(3)
+    rho = math.exp(-1.0 / 20.0)
+    amps = np.empty((2, 300, 16))
+    amps[:, 0] = rng.standard_normal((2, 16))
+    kicks = rng.standard_normal((2, 299, 16)) * math.sqrt(1.0 - rho * rho)
+    want = amps.copy()
+    for k in range(1, 300):  # the numpy rows the realisation computed before
+        want[:, k] = rho * want[:, k - 1] + kicks[:, k - 1]
+    ou_amplitudes(amps, kicks, rho)
+    assert np.array_equal(amps, want)
+
+
 def test_a_trials_realisation_is_kept_for_the_next_method(monkeypatch):
     monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
     sc = _puff(duration=200.0)
