@@ -66,6 +66,10 @@ class ConcentrationField(Protocol):
 class PlumeBackend(Protocol):
     name: ClassVar[str]
     stochastic: ClassVar[bool]
+    #: (optional, default False) a stochastic backend whose field is a pure function of the
+    #: scenario and the generator and is never changed by sampling: its realisation may then
+    #: serve the process's next trials of that seed (``realise_for_trial``)
+    reusable_realisation: ClassVar[bool]
     #: the backend's ``plume:`` section: ``PlumeSettings`` plus its own settings
     Settings: ClassVar[type[PlumeSettings]]
 
@@ -122,13 +126,16 @@ def realise_for_trial(scenario: Scenario, trial_seed: int) -> ConcentrationField
 
     Every method in trial k of a variant faces the same realisation, and a study sends the
     methods' trial k one after the other (docs/performance.md §3): a worker that runs two of
-    them builds the field once (the puff plume: about 26 ms of a 50-110 ms trial). The same
+    them builds the field once (the puff plume: about 26 ms of a 50-110 ms trial), if its
+    backend says the field allows it (``reusable_realisation``; else as ``realise``). The same
     object is returned, so its arrays are made read-only: a trial that wrote to them would
     change its neighbours'. Keyed by the scenario object (kept alive by its entry, so its id
     cannot be reused) and the seed; the last ``REALISED_KEPT`` only (8 MB each for the
     turbulent scenarios): the methods of one trial come together, so a longer memory would
     only take the worker's memory.
     """
+    if not getattr(backend_for(scenario), "reusable_realisation", False):
+        return realise(scenario, trial_seed)  # a field with a state of its own, say
     key = (id(scenario), int(trial_seed))
     hit = _REALISED.get(key)
     if hit is not None and hit[0] is scenario:

@@ -482,6 +482,8 @@ class PuffBackend:
 
     name: ClassVar[str] = "puff"
     stochastic: ClassVar[bool] = True
+    #: a ``PuffField`` is the stored centres and constants: sampling never changes it
+    reusable_realisation: ClassVar[bool] = True
     Settings: ClassVar[type[PlumeSettings]] = PuffPlume
 
     def key_config(self, scenario: Scenario) -> dict[str, Any]:

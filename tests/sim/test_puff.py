@@ -207,6 +207,16 @@ def test_a_trials_realisation_is_kept_for_the_next_method(monkeypatch):
     assert backends.realise_for_trial(_puff(duration=200.0), 4) is not first  # another object
 
 
+def test_a_backend_that_does_not_say_its_field_is_reusable_realises_every_trial(monkeypatch):
+    """A plug-in's field may hold a state of its own (its own random stream, say)."""
+    monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
+    monkeypatch.delattr(backends.backend_for(_puff()).__class__, "reusable_realisation")
+    sc = _puff(duration=200.0)
+    first = backends.realise_for_trial(sc, 4)
+    assert backends.realise_for_trial(sc, 4) is not first and first.pos.flags.writeable
+    assert not backends._REALISED
+
+
 def test_only_the_last_realisations_are_kept_within_their_byte_budget(monkeypatch):
     monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
     sc = _puff(duration=200.0)
