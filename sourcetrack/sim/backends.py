@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import threading
 from collections import OrderedDict
 from pathlib import Path
 from typing import Annotated, Any, ClassVar, Literal, Protocol
@@ -119,6 +120,7 @@ def realise(scenario: Scenario, trial_seed: int) -> ConcentrationField:
 REALISED_KEPT = 2
 REALISED_CACHE_BYTES = 256 * 2**20
 _REALISED: OrderedDict[tuple[int, int], tuple[Scenario, Any, int]] = OrderedDict()
+_REALISED_LOCK = threading.Lock()
 
 
 def realise_for_trial(scenario: Scenario, trial_seed: int) -> ConcentrationField:
@@ -137,10 +139,11 @@ def realise_for_trial(scenario: Scenario, trial_seed: int) -> ConcentrationField
     if not getattr(backend_for(scenario), "reusable_realisation", False):
         return realise(scenario, trial_seed)  # a field with a state of its own, say
     key = (id(scenario), int(trial_seed))
-    hit = _REALISED.get(key)
-    if hit is not None and hit[0] is scenario:
-        _REALISED.move_to_end(key)
-        return hit[1]
+    with _REALISED_LOCK:  # a dask worker may run trials in threads
+        hit = _REALISED.get(key)
+        if hit is not None and hit[0] is scenario:
+            _REALISED.move_to_end(key)
+            return hit[1]
     field = realise(scenario, trial_seed)
     arrays = [v for v in vars(field).values() if isinstance(v, np.ndarray)] \
         if hasattr(field, "__dict__") else []
@@ -149,10 +152,11 @@ def realise_for_trial(scenario: Scenario, trial_seed: int) -> ConcentrationField
         return field
     for a in arrays:
         a.flags.writeable = False
-    while _REALISED and (len(_REALISED) >= REALISED_KEPT
-                         or sum(e[2] for e in _REALISED.values()) + size > REALISED_CACHE_BYTES):
-        _REALISED.popitem(last=False)
-    _REALISED[key] = (scenario, field, size)
+    with _REALISED_LOCK:
+        while _REALISED and (len(_REALISED) >= REALISED_KEPT or size + sum(
+                e[2] for e in _REALISED.values()) > REALISED_CACHE_BYTES):
+            _REALISED.popitem(last=False)
+        _REALISED[key] = (scenario, field, size)
     return field
 
 
