@@ -379,8 +379,8 @@ class LokyRunner:
             elif ident not in todo:
                 name = hashlib.sha256(ident.encode()).hexdigest()[:20] + ".pkl"
                 ram, disk = _share_dirs()
-                todo[ident] = (ref.path, submit_deaf(
-                    self._pool(), share_plume, self.runner.plumes, ref.path, name,
+                todo[ident] = (ref.path, self._submit(
+                    share_plume, self.runner.plumes, ref.path, name,
                     None if ram is None else str(ram), str(disk)))
         for ident, (source, fut) in todo.items():
             with contextlib.suppress(Exception):
@@ -418,6 +418,18 @@ class LokyRunner:
             self._executor = ready_local_executor(self.jobs)
         return self._executor
 
+    def _submit(self, fn: Any, *args: Any) -> Any:
+        """``submit_deaf`` on the pool; an executor stopped for being idle between the pool's
+        check and the submit (``forked.IdleStoppingExecutor``) is replaced and the task
+        submitted to the new one."""
+        try:
+            return submit_deaf(self._pool(), fn, *args)
+        except RuntimeError:  # BrokenProcessPool, or a shut-down executor's refusal
+            if not executor_broken(self._executor):
+                raise
+            self._executor = None
+            return submit_deaf(self._pool(), fn, *args)
+
     def _fill(self) -> None:
         if self.jobs < 2 or self._suspects:
             return  # sequential, or a suspect is next and must run alone
@@ -427,7 +439,7 @@ class LokyRunner:
             self._progress_t = time.time()
         while self._queue and len(self._running) < self.jobs + PREFETCH:
             spec = self._queue.pop(0)
-            self._running[submit_deaf(self._pool(), execute_trial, *self._args(spec))] = spec
+            self._running[self._submit(execute_trial, *self._args(spec))] = spec
 
     def results(self) -> list[Result]:
         if self.jobs < 2:  # in this process, one at a time (no timeout: not enforceable)
@@ -531,7 +543,7 @@ class LokyRunner:
 
         t0 = time.perf_counter()
         try:
-            fut = submit_deaf(self._pool(), execute_trial, *self._args(spec))
+            fut = self._submit(execute_trial, *self._args(spec))
             self._running = {fut: spec}
             self._progress_t = time.time()
             while not wait([fut], timeout=self._wait_s())[0]:

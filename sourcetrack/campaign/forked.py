@@ -14,7 +14,9 @@ Each worker asks the kernel for SIGKILL when the study process dies (``PR_SET_PD
 since a forked worker holds its own copy of the task pipe's write end and would otherwise
 wait on it for ever. Workers left without work for ``idle_s`` are stopped, as loky's idle
 workers exit, so that a long-lived process (a notebook, a service calling the API) does not
-keep them and their plumes after its studies; the next study forks new ones. Elsewhere, or
+keep them after its studies; the next study forks new ones. (The decoded plume copies they
+mapped stay in the RAM filesystem for the process's later studies, as with loky, until
+``backends.stop_local_workers`` or the process's exit.) Elsewhere, or
 with ``SOURCETRACK_WORKERS=loky``, loky starts them.
 """
 
@@ -39,7 +41,9 @@ START_METHODS = ("fork", "loky")
 _PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 _CURRENT: dict[str, tuple[ProcessPoolExecutor, int]] = {}  # the executor and its size
-_CURRENT_LOCK = threading.Lock()
+#: Held while the executor is replaced or stopped: an idle executor's timer thread stops it
+#: beside the main thread, which must not fork a replacement while the old one still stops.
+_CURRENT_LOCK = threading.RLock()
 
 
 class IdleStoppingExecutor(ProcessPoolExecutor):
@@ -54,6 +58,7 @@ class IdleStoppingExecutor(ProcessPoolExecutor):
         self._idle_lock = threading.Lock()
         self._outstanding = 0
         self._idle_timer: threading.Timer | None = None
+        self._stopping = False
         self.idle_stopped = False
 
     def submit(self, fn, /, *args, **kwargs):  # type: ignore[no-untyped-def, override]
@@ -75,7 +80,7 @@ class IdleStoppingExecutor(ProcessPoolExecutor):
     def _task_done(self, _future: Future | None) -> None:
         with self._idle_lock:
             self._outstanding -= 1
-            if self._outstanding or broken(self):
+            if self._outstanding or self._stopping or broken(self):
                 return  # busy, or stopped already (its failed tasks end here too)
             timer = threading.Timer(self.idle_s, self._expire)
             timer.daemon = True
@@ -83,16 +88,19 @@ class IdleStoppingExecutor(ProcessPoolExecutor):
             timer.start()
 
     def cancel_idle_timer(self) -> None:
-        """No idle stop any more (the executor is being stopped anyway)."""
+        """No idle stop any more, and no timer armed by a task that ends from now on (the
+        executor is being stopped anyway)."""
         with self._idle_lock:
+            self._stopping = True
             if self._idle_timer is not None:
                 self._idle_timer.cancel()
                 self._idle_timer = None
 
     def _expire(self) -> None:
         with self._idle_lock:
-            if self._outstanding or self._idle_timer is not threading.current_thread():
-                return  # work came in meanwhile (its submit cancelled this timer)
+            if (self._outstanding or self._stopping
+                    or self._idle_timer is not threading.current_thread()):
+                return  # work came in meanwhile (its submit cancelled this timer), or a stop
             self.idle_stopped = True
             self._idle_timer = None
         stop(self)
@@ -118,6 +126,11 @@ def forked_executor(jobs: int, env: dict[str, str], idle_s: float) -> ProcessPoo
     or differently sized one is stopped and replaced. Call it from the main thread
     (``backends.local_executor`` does): a worker's parent-death signal follows the thread
     that forked it."""
+    with _CURRENT_LOCK:
+        return _current_or_new(jobs, env, idle_s)
+
+
+def _current_or_new(jobs: int, env: dict[str, str], idle_s: float) -> ProcessPoolExecutor:
     current, size = _CURRENT.get("executor", (None, 0))
     if current is not None:
         if not broken(current) and size == jobs:
@@ -136,8 +149,7 @@ def forked_executor(jobs: int, env: dict[str, str], idle_s: float) -> ProcessPoo
         executor.submit(int)  # returns once every worker is forked
     finally:
         gc.unfreeze()
-    with _CURRENT_LOCK:
-        _CURRENT["executor"] = (executor, jobs)
+    _CURRENT["executor"] = (executor, jobs)
     return executor
 
 
@@ -186,15 +198,15 @@ def stop(executor: ProcessPoolExecutor | None = None) -> None:
     """Kill the workers of ``executor`` (default: this process's) and wait for its threads,
     so that a later fork does not happen beside them (other libraries' threads, such as
     pyarrow's allocator's, may still be alive: they are fork-safe)."""
-    with _CURRENT_LOCK:  # an idle executor's timer thread may stop it beside the main thread
+    with _CURRENT_LOCK:  # the whole stop: no replacement forks while this one stops
         current = _CURRENT.get("executor", (None, 0))[0]
         if executor is None or executor is current:
             executor = current
             _CURRENT.pop("executor", None)
-    if executor is None:
-        return
-    if isinstance(executor, IdleStoppingExecutor):
-        executor.cancel_idle_timer()
-    kill_workers(executor)
-    with contextlib.suppress(Exception):
-        executor.shutdown(wait=True, cancel_futures=True)
+        if executor is None:
+            return
+        if isinstance(executor, IdleStoppingExecutor):
+            executor.cancel_idle_timer()
+        kill_workers(executor)
+        with contextlib.suppress(Exception):
+            executor.shutdown(wait=True, cancel_futures=True)

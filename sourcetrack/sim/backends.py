@@ -119,7 +119,7 @@ def realise(scenario: Scenario, trial_seed: int) -> ConcentrationField:
 #: many, and at most these bytes of their arrays (a realisation larger is not kept).
 REALISED_KEPT = 2
 REALISED_CACHE_BYTES = 256 * 2**20
-_REALISED: OrderedDict[tuple[int, int], tuple[Scenario, Any, int]] = OrderedDict()
+_REALISED: OrderedDict[tuple[int, int, tuple], tuple[Scenario, Any, int]] = OrderedDict()
 _REALISED_LOCK = threading.Lock()
 
 
@@ -132,13 +132,16 @@ def realise_for_trial(scenario: Scenario, trial_seed: int) -> ConcentrationField
     backend says the field allows it (``reusable_realisation``; else as ``realise``). The same
     object is returned, so its arrays are made read-only: a trial that wrote to them would
     change its neighbours'. Keyed by the scenario object (kept alive by its entry, so its id
-    cannot be reused) and the seed; the last ``REALISED_KEPT`` only (8 MB each for the
+    cannot be reused), the seed and the stamps of the site's files (an edited current or land
+    file is read again by ``realise``); the last ``REALISED_KEPT`` only (8 MB each for the
     turbulent scenarios): the methods of one trial come together, so a longer memory would
     only take the worker's memory.
     """
     if not getattr(backend_for(scenario), "reusable_realisation", False):
         return realise(scenario, trial_seed)  # a field with a state of its own, say
-    key = (id(scenario), int(trial_seed))
+    from sourcetrack.site import site_file_stamps
+
+    key = (id(scenario), int(trial_seed), site_file_stamps(scenario))  # an edited file: anew
     with _REALISED_LOCK:  # a dask worker may run trials in threads
         hit = _REALISED.get(key)
         if hit is not None and hit[0] is scenario:

@@ -97,6 +97,12 @@ def _site_files(scenario: Scenario) -> list[Path]:
     return files
 
 
+def site_file_stamps(scenario: Scenario) -> tuple:
+    """(path, size, mtime) of each file the scenario's site reads (empty for open water with
+    an inline current): what tells an in-process cache that a file was edited."""
+    return tuple(_stamp(p) for p in _site_files(scenario))
+
+
 def _stamp(path: Path) -> tuple:
     """A file's identity for the in-process cache: an edited file is read again."""
     try:

@@ -130,16 +130,20 @@ def _gone(pid: int) -> bool:
     return False
 
 
+def _short_idle(executor, idle_s: float) -> None:
+    """The idle time from now on: the executor's own timer (300 s, armed by its start-up
+    task) is cancelled by the next submit, so a slow moment before it cannot stop it."""
+    executor.idle_s = idle_s
+
+
 @linux_only
 def test_idle_workers_are_stopped_and_then_replaced(monkeypatch):
     """As loky's idle workers exit: a process that keeps running after its studies (a
-    notebook) does not keep its workers and their plumes."""
-    from sourcetrack.campaign import backends
-
+    notebook) does not keep its workers."""
     monkeypatch.setenv(forked.START_ENV, "fork")
-    monkeypatch.setattr(backends, "IDLE_WORKER_S", 0.3)
     try:
         executor = local_executor(2)
+        _short_idle(executor, 0.3)
         pids = {submit_deaf(executor, os.getpid).result(timeout=60) for _ in range(4)}
         deadline = time.monotonic() + 30
         while not (executor_broken(executor) and all(map(_gone, pids))) \
@@ -156,17 +160,51 @@ def test_idle_workers_are_stopped_and_then_replaced(monkeypatch):
 @linux_only
 def test_a_busy_executor_is_not_stopped_as_idle(monkeypatch):
     """The idle clock starts when the last task ends: a task longer than it runs to the end."""
-    from sourcetrack.campaign import backends
-
     monkeypatch.setenv(forked.START_ENV, "fork")
-    monkeypatch.setattr(backends, "IDLE_WORKER_S", 0.2)
     try:
         executor = local_executor(2)
+        _short_idle(executor, 0.2)
         long = submit_deaf(executor, time.sleep, 1.5)
         time.sleep(0.5)
         short = submit_deaf(executor, os.getpid)  # submitted while the long one runs
         assert short.result(timeout=60) > 0
         assert long.result(timeout=60) is None  # a stop mid-task would fail it
+    finally:
+        forked.stop()
+
+
+@linux_only
+def test_a_task_ending_while_the_executor_stops_arms_no_timer(monkeypatch):
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    try:
+        executor = local_executor(2)
+        _short_idle(executor, 60.0)
+        task = submit_deaf(executor, time.sleep, 0.3)
+        executor.cancel_idle_timer()  # what stop() does first, before killing the workers
+        task.result(timeout=60)
+        time.sleep(0.1)  # the done-callbacks run in the executor's own thread
+        assert executor._idle_timer is None
+    finally:
+        forked.stop()
+
+
+@linux_only
+def test_a_pool_stopped_for_idleness_just_after_its_check_is_replaced(tmp_path, monkeypatch):
+    """The runner checks its executor, then submits: an idle stop in between (a timer firing
+    at that moment) must not reach the study as BrokenProcessPool."""
+    from sourcetrack.campaign.backends import LokyRunner
+
+    monkeypatch.setenv(forked.START_ENV, "fork")
+    try:
+        pool = LokyRunner(2, None, tmp_path, False, None)
+        stopped = pool._pool()
+        old_pid = submit_deaf(stopped, os.getpid).result(timeout=60)
+        stopped.idle_stopped = True  # as the timer does, then it stops the executor
+        forked.stop(stopped)
+        real_pool = LokyRunner._pool
+        handed = [stopped]  # the check already passed: the stopped one is handed out once
+        monkeypatch.setattr(pool, "_pool", lambda: handed.pop() if handed else real_pool(pool))
+        assert pool._submit(os.getpid).result(timeout=60) != old_pid
     finally:
         forked.stop()
 

@@ -238,10 +238,8 @@ def test_a_kept_realisation_gives_each_method_the_trial_it_gets_alone(monkeypatc
     sc = _puff(duration=240.0)
     monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
     shared = [run_trial(sc, 2, name, 4, None) for name in ("proposed", "cimb", "bessel")]
-    alone = []
-    for name in ("proposed", "cimb", "bessel"):
-        backends._REALISED.clear()
-        alone.append(run_trial(sc, 2, name, 4, None))
+    monkeypatch.setattr(trial_module, "realise_for_trial", backends.realise)  # nothing kept
+    alone = [run_trial(sc, 2, name, 4, None) for name in ("proposed", "cimb", "bessel")]
     for x, y in zip(shared, alone, strict=True):
         assert {**x.__dict__, "wall_s": 0} == {**y.__dict__, "wall_s": 0}
 

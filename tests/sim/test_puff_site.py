@@ -74,3 +74,25 @@ def test_puffs_follow_the_potential_flow_around_the_wall():
     # ... and none is stuck against its face
     stuck = (np.abs(xy[:, 0] - 30.0) < 1.0) & (xy[:, 1] > 25.0) & (xy[:, 1] < 65.0)
     assert not stuck[present].any()
+
+
+def test_a_kept_realisation_is_built_again_once_a_site_file_is_edited(tmp_path, monkeypatch):
+    """A notebook that edits its coast file and runs the same scenario object again gets the
+    field of the new coast (``backends.realise_for_trial`` keys on the files' stamps)."""
+    import os
+
+    from tests.site.files import write_geojson
+
+    monkeypatch.setattr(backends, "_REALISED", type(backends._REALISED)())
+    coast = write_geojson(tmp_path / "coast.geojson", [FAR_ISLAND])
+    data = _puff().resolved()
+    data["workspace"]["land"] = {"geojson": "coast.geojson"}
+    sc = parse_scenario(data, base_dir=str(tmp_path))
+    before = backends.realise_for_trial(sc, 3)
+    assert backends.realise_for_trial(sc, 3) is before
+    write_geojson(coast, [WALL])
+    os.utime(coast, ns=(os.stat(coast).st_atime_ns, os.stat(coast).st_mtime_ns + 10**9))
+    after = backends.realise_for_trial(sc, 3)
+    assert after is not before
+    np.testing.assert_array_equal(after.pos, backends.realise(sc, 3).pos)
+    assert not np.array_equal(after.pos, before.pos)
