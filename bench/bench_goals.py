@@ -84,7 +84,9 @@ def part_methods(plumes: Path, seeds: int, methods: list[str]) -> None:
 
     scen = _scenarios(plumes)
     for method in methods:
-        run_trial(scen[0][0], 1, method, 99, scen[0][1])  # warm-up: numba's cache loaded
+        for sc, field in scen:  # warm-up: every kernel loaded (or compiled) before timing;
+            for start in (1, 2):  # the edge band's, for one, only on some scenarios' paths
+                run_trial(sc, start, method, 99, field)
         full, sim_s, wall_s, cpu_s = [], 0.0, 0.0, 0.0
         for sc, field in scen:
             for start in (1, 2):
