@@ -469,6 +469,68 @@ def second_term_bounds(
     return b0, b1, l0, l1
 
 
+@njit(cache=True, inline="always")
+def quick_upper_bounds(
+    k: int,
+    iy: int,
+    ix: int,
+    nx: int,
+    a_lo: int,
+    b_lo: int,
+    S: np.ndarray,
+    squares: np.ndarray,
+    slack: float,
+    patch_c2: np.ndarray,
+    py0: int,
+    px0: int,
+    ny: int,
+) -> tuple[float, float]:
+    """Upper bounds of closed-form candidate k's second term (hit, miss), looser than
+    ``second_term_bounds``' and cheaper: φ's factor is at most 1 (``phi_factor``), the window
+    cells and the four cones take their own squares, and the twelve rays, which fill the rest
+    of the grid, share what the table's total leaves (``total − cones − window``) at their
+    largest (s − 1)². Each cone's and the total's rounding is far below the ``slack`` added per
+    region (``slack`` also covers the cells the table leaves out)."""
+    last = squares.shape[0] - 2
+    nb = squares.shape[0] - 1
+    ia = iy - ix + nx - 1 - a_lo + 1
+    ib = iy + ix - b_lo + 1
+    b0 = 0.0
+    b1 = 0.0
+    rest = squares[nb, nb, 0]
+    for r in range(N_WINDOW):
+        rr = iy + r // 3 - 1
+        cc = ix + r % 3 - 1
+        if 0 <= rr < ny and 0 <= cc < nx:
+            t = patch_c2[rr - py0, cc - px0]
+            d0 = S[k, 0, r] - 1.0
+            d1 = S[k, 1, r] - 1.0
+            b0 += d0 * d0 * t
+            b1 += d1 * d1 * t
+            rest -= t
+    for r in range(N_WINDOW, N_WINDOW + 4):  # the cones
+        ia0, ia1, ib0, ib1 = outer_bounds(r, ia, ib, last)
+        if ia0 > ia1 or ib0 > ib1:
+            continue
+        v = ((squares[ia1 + 1, ib1 + 1, 0] - squares[ia0, ib1 + 1, 0])
+             - (squares[ia1 + 1, ib0, 0] - squares[ia0, ib0, 0]))  # fmt: skip
+        t = (v if v > 0.0 else 0.0) + slack
+        d0 = S[k, 0, r] - 1.0
+        d1 = S[k, 1, r] - 1.0
+        b0 += d0 * d0 * t
+        b1 += d1 * d1 * t
+        rest -= v
+    rays = (rest if rest > 0.0 else 0.0) + 40.0 * slack
+    e0 = 0.0
+    e1 = 0.0
+    for r in range(N_WINDOW + 4, N_REGIONS):
+        d0 = S[k, 0, r] - 1.0
+        d1 = S[k, 1, r] - 1.0
+        e0 = max(e0, d0 * d0)
+        e1 = max(e1, d1 * d1)
+    return b0 + e0 * rays, b1 + e1 * rays
+
+
 @njit(cache=True)
 def all_second_term_bounds(
     q: np.ndarray,
@@ -524,8 +586,32 @@ def all_second_term_bounds(
     t = np.empty(N_REGIONS)
     t_below = np.empty(N_REGIONS)
     top_r = np.empty(N_REGIONS)
+    # Without every lower bound (the first look), a closed-form candidate whose gain cannot
+    # reach the best first term's tie band even with ``quick_upper_bounds`` keeps those: it
+    # can then neither win, nor tie, nor set the bound that settles a decision or orders the
+    # exact pass (first_look's tests use the same margins against a best that is ≥ this one).
+    # About two thirds of the candidates, each for about half the cost of its close bounds.
+    floor = np.inf
+    if not lower_for_all:
+        low0 = -np.inf
+        for k in range(n):
+            v = p_hit[k] * first[k, 0] + (1.0 - p_hit[k]) * first[k, 1]
+            if v > low0:
+                low0 = v
+        if low0 > -np.inf:
+            floor = low0 * (1.0 - BOUND_RTOL) - TIE_RTOL * max(abs(low0), 1e-300)
     for k in range(n):
         if regular[k]:
+            if floor < np.inf:
+                u0, u1 = quick_upper_bounds(k, cand_iy[k], cand_ix[k], nx, a_lo, b_lo, S,
+                                            squares, slack, patch_c2, py0, px0, ny)
+                v = p_hit[k] * (first[k, 0] + u0) + (1.0 - p_hit[k]) * (first[k, 1] + u1)
+                if v * (1.0 + BOUND_RTOL) < floor:
+                    bounds[k, 0] = u0
+                    bounds[k, 1] = u1
+                    bounds[k, 2] = 0.0
+                    bounds[k, 3] = 0.0
+                    continue
             cy, cx, labels = cand_iy[k], cand_ix[k], identity
         else:
             j = band_slot[k]

@@ -345,7 +345,7 @@ def test_second_term_bounds_hold(kind: str) -> None:
     from tests.trackers.test_information_gain import make_belief
 
     rng = np.random.default_rng(len(kind))
-    n_band = 0
+    n_band = quick = 0
     lower_share = []
     for iy, ix in [(25, 50), (0, 0), (49, 3), (10, 97), (44, 93)]:
         tr = make_tracker("cimb", ctx())
@@ -380,8 +380,21 @@ def test_second_term_bounds_hold(kind: str) -> None:
                 assert bounds[k, o] * (1 + 1e-12) + atol >= second[k, o], (kind, iy, ix, k, o)
                 assert bounds[k, 2 + o] <= second[k, o] * (1 + 1e-12) + atol, (kind, iy, ix, k, o)
         lower_share.append(bounds[: job.n, 2:].sum() / second.sum())
+        # The first look's own call: the candidates that cannot reach the best first term keep
+        # the quicker, looser bounds (``quick_upper_bounds``), still above the term.
+        looked = np.empty((job.n, 4))
+        C.all_second_term_bounds(job.q, job.a_lo, job.b_lo, job.cand_iy, job.cand_ix, job.n,
+                                 job.regular, job.S, job.band_slot, centre, region_label,
+                                 job.squares, job.q_top, job.p_hit, first, False,
+                                 looked)  # fmt: skip
+        for k in range(job.n):
+            for o in range(2):
+                assert looked[k, o] >= bounds[k, o] * (1 - 1e-12), (kind, iy, ix, k, o)
+                assert looked[k, 2 + o] <= second[k, o] * (1 + 1e-12) + atol
+        quick += int((looked[: job.n, :2] > bounds[: job.n, :2] * (1 + 1e-9)).any(axis=1).sum())
     assert n_band > 0
     assert np.median(lower_share) > 0.3, lower_share  # the lower bounds are not trivially 0
+    assert quick > 0  # some candidates took the quick bounds
 
 
 def test_phi_factor_bounds_each_cell_and_is_tight_for_small_u() -> None:
