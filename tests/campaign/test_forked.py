@@ -130,62 +130,57 @@ def _gone(pid: int) -> bool:
     return False
 
 
-def _short_idle(executor, idle_s: float) -> None:
-    """The idle time from now on: the executor's own timer (300 s, armed by its start-up
-    task) is cancelled by the next submit, so a slow moment before it cannot stop it."""
-    executor.idle_s = idle_s
+@pytest.fixture
+def idle_executor(monkeypatch):
+    """The process's forked executor of two workers, with a short idle time set per test
+    (``idle_executor(seconds)``) after its start: its own timer (300 s, armed by its start-up
+    task) is cancelled by the next submit, so a slow moment before that cannot stop it."""
+    monkeypatch.setenv(forked.START_ENV, "fork")
+
+    def make(idle_s: float):
+        executor = local_executor(2)
+        executor.idle_s = idle_s
+        return executor
+
+    yield make
+    forked.stop()
 
 
 @linux_only
-def test_idle_workers_are_stopped_and_then_replaced(monkeypatch):
+def test_idle_workers_are_stopped_and_then_replaced(idle_executor):
     """As loky's idle workers exit: a process that keeps running after its studies (a
     notebook) does not keep its workers."""
-    monkeypatch.setenv(forked.START_ENV, "fork")
-    try:
-        executor = local_executor(2)
-        _short_idle(executor, 0.3)
-        pids = {submit_deaf(executor, os.getpid).result(timeout=60) for _ in range(4)}
-        deadline = time.monotonic() + 30
-        while not (executor_broken(executor) and all(map(_gone, pids))) \
-                and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert executor_broken(executor) and all(map(_gone, pids))
-        with pytest.raises(BrokenProcessPool):
-            executor.submit(os.getpid)
-        _assert_replaced(executor, local_executor(2), next(iter(pids)))
-    finally:
-        forked.stop()
+    executor = idle_executor(0.3)
+    pids = {submit_deaf(executor, os.getpid).result(timeout=60) for _ in range(4)}
+    deadline = time.monotonic() + 30
+    while not (executor_broken(executor) and all(map(_gone, pids))) \
+            and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert executor_broken(executor) and all(map(_gone, pids))
+    with pytest.raises(BrokenProcessPool):
+        executor.submit(os.getpid)
+    _assert_replaced(executor, local_executor(2), next(iter(pids)))
 
 
 @linux_only
-def test_a_busy_executor_is_not_stopped_as_idle(monkeypatch):
+def test_a_busy_executor_is_not_stopped_as_idle(idle_executor):
     """The idle clock starts when the last task ends: a task longer than it runs to the end."""
-    monkeypatch.setenv(forked.START_ENV, "fork")
-    try:
-        executor = local_executor(2)
-        _short_idle(executor, 0.2)
-        long = submit_deaf(executor, time.sleep, 1.5)
-        time.sleep(0.5)
-        short = submit_deaf(executor, os.getpid)  # submitted while the long one runs
-        assert short.result(timeout=60) > 0
-        assert long.result(timeout=60) is None  # a stop mid-task would fail it
-    finally:
-        forked.stop()
+    executor = idle_executor(0.2)
+    long = submit_deaf(executor, time.sleep, 1.5)
+    time.sleep(0.5)
+    short = submit_deaf(executor, os.getpid)  # submitted while the long one runs
+    assert short.result(timeout=60) > 0
+    assert long.result(timeout=60) is None  # a stop mid-task would fail it
 
 
 @linux_only
-def test_a_task_ending_while_the_executor_stops_arms_no_timer(monkeypatch):
-    monkeypatch.setenv(forked.START_ENV, "fork")
-    try:
-        executor = local_executor(2)
-        _short_idle(executor, 60.0)
-        task = submit_deaf(executor, time.sleep, 0.3)
-        executor.cancel_idle_timer()  # what stop() does first, before killing the workers
-        task.result(timeout=60)
-        time.sleep(0.1)  # the done-callbacks run in the executor's own thread
-        assert executor._idle_timer is None
-    finally:
-        forked.stop()
+def test_a_task_ending_while_the_executor_stops_arms_no_timer(idle_executor):
+    executor = idle_executor(60.0)
+    task = submit_deaf(executor, time.sleep, 0.3)
+    executor.cancel_idle_timer()  # what stop() does first, before killing the workers
+    task.result(timeout=60)
+    time.sleep(0.1)  # the done-callbacks run in the executor's own thread
+    assert executor._idle_timer is None
 
 
 @linux_only
